@@ -22,21 +22,27 @@ NOMINAL_INERTIA = np.array([[9.0, 0.1, 0.1], [0.1, 10.0, 0.1], [0.1, 0.1, 14.0]]
 N_ERROR = 25
 N_STATE = 29
 # Error-state offsets (docs/models/estimator.md).
-DX_OMEGA, DX_THETA, DX_N_D, DX_K_E = 0, 3, 6, 9
-DX_THETA_MAG, DX_B_MAG, DX_THETA_SUN, DX_THETA_HOR, DX_B_ERR = 10, 13, 16, 19, 22
+DX_OMEGA, DX_THETA, DX_N_D, DX_K_E, DX_B_ERR = 0, 3, 6, 9, 10
+DX_THETA_MAG, DX_B_MAG, DX_THETA_SUN, DX_THETA_HOR = 13, 16, 19, 22
+X_B_ERR, X_Q_MAG, X_B_MAG, X_Q_SUN, X_Q_HOR = 11, 14, 18, 21, 25
 # Reference-state offsets of the four quaternions and their error offsets.
-QUATERNION_BLOCKS = [(3, DX_THETA), (11, DX_THETA_MAG), (18, DX_THETA_SUN), (22, DX_THETA_HOR)]
+QUATERNION_BLOCKS = [
+    (3, DX_THETA),
+    (X_Q_MAG, DX_THETA_MAG),
+    (X_Q_SUN, DX_THETA_SUN),
+    (X_Q_HOR, DX_THETA_HOR),
+]
 ADDITIVE_BLOCKS = [
     (0, DX_OMEGA, 3),
     (7, DX_N_D, 3),
     (10, DX_K_E, 1),
-    (15, DX_B_MAG, 3),
-    (26, DX_B_ERR, 3),
+    (X_B_ERR, DX_B_ERR, 3),
+    (X_B_MAG, DX_B_MAG, 3),
 ]
 # Typical error sizes: finite-difference steps and the common footing for comparing Jacobian
 # elements of different units.
 ERROR_SCALES = np.array(
-    [1e-3] * 3 + [1e-2] * 3 + [1e-6] * 3 + [1e4] + [1e-2] * 3 + [1e2] * 3 + [1e-2] * 6 + [5e1] * 3
+    [1e-3] * 3 + [1e-2] * 3 + [1e-6] * 3 + [1e4] + [5e1] * 3 + [1e-2] * 3 + [1e2] * 3 + [1e-2] * 6
 )
 FD_STEP_FRACTION = 1e-4
 # Analytic Jacobians against central differences, relative to the largest scaled element of
@@ -138,11 +144,11 @@ def state(
             q,
             n_d,
             [k_e],
+            b_err,
             ident if q_mag is None else q_mag,
             b_mag,
             ident if q_sun is None else q_sun,
             ident if q_hor is None else q_hor,
-            b_err,
         ]
     ).astype(float)
 
@@ -218,7 +224,8 @@ def test_sun_sensor_model_and_jacobian():
     worst = 0.0
     for _ in range(20):
         x = random_state(rng)
-        a_sensor_gcrs = dcm(quat_mul(quat_mul(x[18:22], c["q_sun_body_nominal"]), x[3:7]))
+        q_sun = x[X_Q_SUN : X_Q_SUN + 4]
+        a_sensor_gcrs = dcm(quat_mul(quat_mul(q_sun, c["q_sun_body_nominal"]), x[3:7]))
         s_sensor = np.array([0.0, 0.0, 1.0]) + rng.normal(size=3) * 0.2
         s_sensor /= np.linalg.norm(s_sensor)
         sun = a_sensor_gcrs.T @ s_sensor
@@ -239,10 +246,11 @@ def test_magnetometer_model_and_jacobian():
         x = random_state(rng)
         b = rng.normal(size=3) * 25_000.0
         y, h = _core.magnetometer_model(x, b, c)
-        a = dcm(quat_mul(quat_mul(x[11:15], c["q_mag_body_nominal"]), x[3:7]))
+        a = dcm(quat_mul(quat_mul(x[X_Q_MAG : X_Q_MAG + 4], c["q_mag_body_nominal"]), x[3:7]))
         # The field-model error (GCRS) adds to the model field; its columns are that rotation.
-        np.testing.assert_allclose(y, a @ (b + x[26:29]) + x[15:18], rtol=0, atol=MODEL_TOL * 1e5)
-        np.testing.assert_allclose(h[:, DX_B_ERR:], a, rtol=0, atol=1e-12)
+        expected = a @ (b + x[X_B_ERR : X_B_ERR + 3]) + x[X_B_MAG : X_B_MAG + 3]
+        np.testing.assert_allclose(y, expected, rtol=0, atol=MODEL_TOL * 1e5)
+        np.testing.assert_allclose(h[:, DX_B_ERR : DX_B_ERR + 3], a, rtol=0, atol=1e-12)
         fd = finite_differences(x, lambda x, b=b: _core.magnetometer_model(x, b, c)[0])
         worst = max(worst, row_relative_error(h, fd))
     assert worst < JACOBIAN_REL_TOL, worst
@@ -274,7 +282,8 @@ def test_horizon_model_and_jacobian():
         except ValueError:
             continue
         tested += 1
-        a_sensor_gcrs = dcm(quat_mul(quat_mul(x[22:26], c["q_hor_body_nominal"]), x[3:7]))
+        q_hor = x[X_Q_HOR : X_Q_HOR + 4]
+        a_sensor_gcrs = dcm(quat_mul(quat_mul(q_hor, c["q_hor_body_nominal"]), x[3:7]))
         u_itrs = m @ (a_sensor_gcrs.T @ [0.0, 0.0, 1.0])
         assert abs(y[0] - horizon_g(r_itrs, u_itrs, 40.0)) < MODEL_TOL
         # sigma_g = sqrt((|dg/dt| σ_t)^2 + (∂g/∂h σ_h)^2) with ∂g/∂h from numpy here.
@@ -368,7 +377,7 @@ COILS = {"coil_t_s": [30.5, 95.25], "coil_dipole_body_A_m2": [[0, 0, 2.0], [0.5,
 def test_transition_matrix_matches_finite_differences(t0_s, dt_s, field_error_correlation_s):
     env = grid(200.0)
     x0 = truth_start()
-    x0[26:29] = [40.0, -25.0, 60.0]
+    x0[X_B_ERR : X_B_ERR + 3] = [40.0, -25.0, 60.0]
     # Off (the default), or a 50 nT field-model error decaying over the given time.
     field = (
         {}
@@ -398,10 +407,13 @@ def test_transition_matrix_matches_finite_differences(t0_s, dt_s, field_error_co
     worst = np.max(np.abs(scaled_a - scaled_d) / column_scale)
     assert worst < JACOBIAN_REL_TOL, worst
     decay = 1.0 if field_error_correlation_s is None else np.exp(-dt_s / field_error_correlation_s)
-    np.testing.assert_allclose(phi[DX_B_ERR:, DX_B_ERR:], decay * np.eye(3), rtol=1e-15, atol=0)
-    np.testing.assert_allclose(result["x"][0][26:29], decay * x0[26:29], rtol=1e-14)
-    np.testing.assert_array_equal(phi[10:DX_B_ERR, 10:DX_B_ERR], np.eye(12))
-    assert not phi[10:DX_B_ERR, DX_B_ERR:].any() and not phi[DX_B_ERR:, :DX_B_ERR].any()
+    field, calibration = slice(DX_B_ERR, DX_B_ERR + 3), slice(DX_B_ERR + 3, N_ERROR)
+    x_field = slice(X_B_ERR, X_B_ERR + 3)
+    np.testing.assert_allclose(phi[field, field], decay * np.eye(3), rtol=1e-15, atol=0)
+    np.testing.assert_allclose(result["x"][0][x_field], decay * x0[x_field], rtol=1e-14)
+    np.testing.assert_array_equal(phi[calibration, calibration], np.eye(12))
+    assert not phi[field, :DX_B_ERR].any() and not phi[field, calibration].any()
+    assert not phi[:DX_B_ERR, field].any() and not phi[calibration, : DX_B_ERR + 3].any()
 
 
 # --- SRIF against a covariance Kalman filter ---------------------------------------------------
@@ -453,12 +465,13 @@ def sensor_measurements(t, x, c):
     binding's arrays (sun and mag rows at each time, sun first)."""
     n = len(t)
     a_body = dcm_many(x[:, 3:7])
-    q_sun_full = quat_mul(x[:, 18:22], np.asarray(c["q_sun_body_nominal"], float))
-    q_mag_full = quat_mul(x[:, 11:15], np.asarray(c["q_mag_body_nominal"], float))
+    q_sun_full = quat_mul(x[:, X_Q_SUN : X_Q_SUN + 4], np.asarray(c["q_sun_body_nominal"], float))
+    q_mag_full = quat_mul(x[:, X_Q_MAG : X_Q_MAG + 4], np.asarray(c["q_mag_body_nominal"], float))
     sun = sun_gcrs()
     s = np.einsum("nij,njk,k->ni", dcm_many(q_sun_full), a_body, sun)
     b = field_gcrs(t)
-    y_mag = np.einsum("nij,njk,nk->ni", dcm_many(q_mag_full), a_body, b) + x[:, 15:18]
+    bias = x[:, X_B_MAG : X_B_MAG + 3]
+    y_mag = np.einsum("nij,njk,nk->ni", dcm_many(q_mag_full), a_body, b) + bias
     meas_t = np.repeat(t, 2)
     kind = np.tile([0, 1], n)
     value = np.zeros((2 * n, 3))
@@ -639,8 +652,9 @@ def test_triad_and_rate_from_fixes():
 def test_layout_names():
     layout = _core.estimator_layout()
     assert len(layout["state_names"]) == N_STATE and len(layout["error_names"]) == N_ERROR
-    assert layout["state_names"][26:] == ["b_err_x_gcrs_nT", "b_err_y_gcrs_nT", "b_err_z_gcrs_nT"]
-    assert layout["error_names"][DX_B_ERR:] == layout["state_names"][26:]
+    field_names = ["b_err_x_gcrs_nT", "b_err_y_gcrs_nT", "b_err_z_gcrs_nT"]
+    assert layout["state_names"][X_B_ERR : X_B_ERR + 3] == field_names
+    assert layout["error_names"][DX_B_ERR : DX_B_ERR + 3] == field_names
     assert layout["state_names"][3] == "q_w_body_gcrs"
     assert layout["error_names"][DX_B_MAG] == "b_mag_x_nT"
     assert layout["status_names"][:2] == ["used", "rejected_gate"]
@@ -719,8 +733,8 @@ def test_bad_measurements_and_states_raise_value_error(scenario):
     with pytest.raises(ValueError, match="x has shape"):
         _core.sun_sensor_model(np.zeros(25), sun_gcrs(), config())
     x = truth_start()
-    x[11] = 2.0
-    with pytest.raises(ValueError, match=r"x\[11:15\].* has norm"):
+    x[X_Q_MAG] = 2.0
+    with pytest.raises(ValueError, match=r"x\[14:18\].* has norm"):
         _core.sun_sensor_model(x, sun_gcrs(), config())
     with pytest.raises(ValueError, match="Sun is behind the sun sensor"):
         _core.sun_sensor_model(truth_start(), -sun_gcrs(), config())

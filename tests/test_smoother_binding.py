@@ -238,12 +238,12 @@ def truth_start():
             q,
             [4e-8, -2.5e-8, 1e-8],
             [2e4],
+            # The field-model error: none, the model field is the truth's here.
+            [0.0, 0.0, 0.0],
             from_rotvec(np.radians(0.5) * np.array([0.28, -0.96, 0.0])),
             [120.0, -80.0, 200.0],
             from_rotvec(np.radians(0.25) * np.array([0.6, 0.8, 0.0])),
             [1.0, 0.0, 0.0, 0.0],
-            # The field-model error: none, the model field is the truth's here.
-            [0.0, 0.0, 0.0],
         ]
     )
 
@@ -349,7 +349,7 @@ def test_smoother_on_the_noisy_scenario(scenario):
     # The dynamic states always learn from later data, so their ratios exist.
     assert np.all(np.isfinite(smoothed["consistency_rms"][:10]))
     # Quaternions stay unit and canonical (w >= 0).
-    for offset in (3, 11, 18, 22):
+    for offset in (3, 14, 21, 25):
         q = smoothed["x"][:, offset : offset + 4]
         np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, rtol=0, atol=1e-12)
         assert np.all(q[:, 0] >= 0)

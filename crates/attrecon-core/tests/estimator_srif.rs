@@ -1,6 +1,6 @@
 //! The SRIF updates as implemented against a covariance-form Kalman filter written here, on
 //! linear test problems (a general Φ and G, and the filter's block structure with the noise
-//! entering at the start of the step, also with the field-model error's decaying tail); the innovation statistic against its covariance
+//! entering at the start of the step, also with the field-model error's decaying block); the innovation statistic against its covariance
 //! formula; the chi-square survival function against numerical integration of the density;
 //! the fold-and-reset against its definition; 1-sigma values against the full covariance.
 
@@ -8,7 +8,7 @@ mod common;
 
 use attrecon_core::estimator::srif::{
     chi_square_quantile, chi_square_survival, fold_and_reset, innovation, sigmas_from_sqrt_info,
-    srif_time_update, srif_time_update_general, srif_time_update_with_tail, TimeUpdateWork,
+    srif_time_update, srif_time_update_general, srif_time_update_with_decay, TimeUpdateWork,
 };
 use attrecon_core::estimator::state::*;
 use attrecon_core::householder::{
@@ -146,11 +146,11 @@ fn general_time_update_agrees_with_a_covariance_kalman_filter() {
 }
 
 #[test]
-fn time_update_with_a_decaying_tail_agrees_with_a_covariance_kalman_filter() {
-    // The field-model error's layout: n = 12, a 5-state dynamic block, constants, and a
-    // 3-state tail decaying by a random factor per step; noise on dynamic state 2 and on the
-    // whole tail (as the filter does), then again with no noise on the tail.
-    for noisy in [vec![2, 9, 10, 11], vec![2, 4]] {
+fn time_update_with_a_decaying_block_agrees_with_a_covariance_kalman_filter() {
+    // The field-model error's layout: n = 12, a 5-state dynamic block, a 3-state block
+    // decaying by a random factor per step, then constants; noise on dynamic state 2 and on
+    // the whole decaying block (as the filter does), then again with no noise on it.
+    for noisy in [vec![2, 5, 6, 7], vec![2, 4]] {
         let mut rng = SplitMix64::new(104);
         let (n, d, t) = (12, 5, 3);
         let mut e = DMatrix::zeros(n, noisy.len());
@@ -168,7 +168,7 @@ fn time_update_with_a_decaying_tail_agrees_with_a_covariance_kalman_filter() {
                 let block = DMatrix::identity(d, d) + rng.matrix(d, d) * 0.2;
                 phi.view_mut((0, 0), (d, d)).copy_from(&block);
                 let decay = 0.5 + 0.5 * rng.uniform();
-                for i in n - t..n {
+                for i in d..d + t {
                     phi[(i, i)] = decay;
                 }
                 phi
@@ -176,14 +176,14 @@ fn time_update_with_a_decaying_tail_agrees_with_a_covariance_kalman_filter() {
             &|phi| phi * &e_for_g,
             |r, z, phi, _g, r_w| {
                 let phi_dyn_inv = phi.view((0, 0), (d, d)).into_owned().try_inverse().unwrap();
-                let tail: Vec<f64> = (n - t..n).map(|i| 1.0 / phi[(i, i)]).collect();
+                let decay: Vec<f64> = (d..d + t).map(|i| 1.0 / phi[(i, i)]).collect();
                 let z_w = DVector::zeros(r_w.nrows());
-                srif_time_update_with_tail(r, z, &phi_dyn_inv, &tail, &e, r_w, &z_w, &mut work)
+                srif_time_update_with_decay(r, z, &phi_dyn_inv, &decay, &e, r_w, &z_w, &mut work)
                     .unwrap();
             },
         );
         println!(
-            "structured Φ with a decaying tail, noise on {noisy:?}: SRIF vs KF state {:.2e}, \
+            "structured Φ with a decaying block, noise on {noisy:?}: SRIF vs KF state {:.2e}, \
              covariance {:.2e}",
             worst.state, worst.covariance
         );

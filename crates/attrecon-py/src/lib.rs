@@ -12,8 +12,8 @@ use attrecon_core::estimator::smoother::{smooth_linear, LinearRecord};
 use attrecon_core::estimator::srif::{self, TimeUpdateWork};
 use attrecon_core::estimator::start;
 use attrecon_core::estimator::state::{
-    ReferenceState, SqrtInfo, DX_B_ERR, DYNAMIC_LEN, ERROR_LEN, ERROR_NAMES, KINEMATIC_LEN,
-    STATE_LEN, STATE_NAMES,
+    ReferenceState, SqrtInfo, DX_B_ERR, DYNAMIC_LEN, ERROR_LEN, ERROR_NAMES, FIELD_ERROR_LEN,
+    KINEMATIC_LEN, STATE_LEN, STATE_NAMES,
 };
 use attrecon_core::estimator::{
     propagate_states, run_filter, smooth_record, CoilCommand, CoilSchedule, EstimatorConfig,
@@ -1371,7 +1371,7 @@ fn estimator_propagate<'py>(
                     p[(i, j)]
                 } else if i != j {
                     0.0
-                } else if i >= DX_B_ERR {
+                } else if (DX_B_ERR..DX_B_ERR + FIELD_ERROR_LEN).contains(&i) {
                     phi_field
                 } else {
                     1.0

@@ -21,6 +21,16 @@ import numpy as np
 from attrecon import __version__, _core
 from attrecon.environment.table import EnvironmentTable
 from attrecon.errors import AttreconError, TelemetryError
+from attrecon.estimation.layout import (
+    DX_THETA,
+    STATE_NAMES,
+    X_K_E,
+    X_OMEGA,
+    X_Q,
+    X_Q_HOR,
+    X_Q_MAG,
+    X_Q_SUN,
+)
 from attrecon.estimation.start import Start, deterministic_start
 from attrecon.estimation.stream import KIND_NAMES, MeasurementStream, build_stream
 from attrecon.io import staged_folder, write_csv, write_parquet
@@ -74,19 +84,13 @@ def prior(knowledge: Knowledge, start: Start) -> tuple[np.ndarray, np.ndarray]:
     """The reference state at the start (the prior mean) and its square-root information."""
     g = knowledge.ground
     identity = [1.0, 0.0, 0.0, 0.0]
-    x0 = np.concatenate(
-        [
-            start.omega_body_rad_s,
-            start.q_body_gcrs,
-            np.zeros(3),
-            [g.eddy_factor_prior_N_m_s_T2],
-            identity,
-            np.zeros(3),
-            identity,
-            identity,
-            np.zeros(3),
-        ]
-    )
+    # Disturbance torque, magnetometer bias and field-model error start at zero.
+    x0 = np.zeros(len(STATE_NAMES))
+    x0[X_OMEGA] = start.omega_body_rad_s
+    x0[X_Q] = start.q_body_gcrs
+    x0[X_K_E] = g.eddy_factor_prior_N_m_s_T2
+    for misalignment in (X_Q_MAG, X_Q_SUN, X_Q_HOR):
+        x0[misalignment] = identity
     r0 = _core.a_priori_sqrt_info(
         {
             "omega_sigma_rad_s": g.rate_prior_rad_s,
@@ -298,18 +302,19 @@ def write_solution(
         orbit = Path(inputs["orbit"])
         shutil.copyfile(orbit, staging / f"{ORBIT_COPY}{orbit.suffix or '.tle'}")
         shutil.copyfile(inputs["spacecraft"], staging / SPACECRAFT_COPY)
+        sigma_att_rad = np.asarray(main["sigma"])[:, DX_THETA]
         write_aem(
             staging / "attitude.aem",
             times,
-            np.asarray(main["x"])[:, 3:7],
-            np.asarray(main["x"])[:, 0:3],
+            np.asarray(main["x"])[:, X_Q],
+            np.asarray(main["x"])[:, X_OMEGA],
             object_name=run.summary["spacecraft"].upper(),
             object_id=run.summary.get("object_id", "UNKNOWN"),
             version=aem_version,
             stamps_utc=stamps,
             comments=(
                 f"{summary['kind']} solution; median 1-sigma attitude "
-                f"{np.median(np.degrees(np.asarray(main['sigma'])[:, 3:6]).max(axis=1)):.3f} deg",
+                f"{np.median(np.degrees(sigma_att_rad).max(axis=1)):.3f} deg",
                 "Attitude between epochs: propagate with attrecon attitude-at (the body spins",
                 "about 7 deg/s; interpolation over long steps is inaccurate).",
             ),

@@ -17,6 +17,18 @@ import numpy as np
 from attrecon import _core
 from attrecon.environment.table import EnvironmentTable
 from attrecon.errors import AttreconError
+from attrecon.estimation.layout import (
+    STATE_NAMES,
+    X_B_ERR,
+    X_B_MAG,
+    X_K_E,
+    X_N_D,
+    X_OMEGA,
+    X_Q,
+    X_Q_HOR,
+    X_Q_MAG,
+    X_Q_SUN,
+)
 from attrecon.estimation.reconstitute import filter_config
 from attrecon.orbit import load_orbit
 from attrecon.products.solution import ORBIT_COPY, SPACECRAFT_COPY, Solution
@@ -27,18 +39,16 @@ from attrecon.times import Time
 def solution_state(solution: Solution) -> np.ndarray:
     """The 29-element state at every solution epoch, from the attitude and parameter tables."""
     p = solution.parameters
-    columns = [
-        solution.omega_body_rad_s,
-        solution.q_body_gcrs,
-        np.column_stack([p[f"n_d_{a}_body_N_m"] for a in "xyz"]),
-        p["k_e_N_m_s_T2"][:, None],
-        np.column_stack([p[f"dq_{a}_mag"] for a in "wxyz"]),
-        np.column_stack([p[f"b_mag_{a}_nT"] for a in "xyz"]),
-        np.column_stack([p[f"dq_{a}_sun"] for a in "wxyz"]),
-        np.column_stack([p[f"dq_{a}_hor"] for a in "wxyz"]),
-        np.column_stack([p[f"field_error_{a}_gcrs_nT"] for a in "xyz"]),
-    ]
-    return np.ascontiguousarray(np.column_stack(columns))
+    x = np.empty((len(solution.t_s), len(STATE_NAMES)))
+    x[:, X_OMEGA] = solution.omega_body_rad_s
+    x[:, X_Q] = solution.q_body_gcrs
+    x[:, X_N_D] = np.column_stack([p[f"n_d_{a}_body_N_m"] for a in "xyz"])
+    x[:, X_K_E] = p["k_e_N_m_s_T2"]
+    x[:, X_B_ERR] = np.column_stack([p[f"field_error_{a}_gcrs_nT"] for a in "xyz"])
+    x[:, X_B_MAG] = np.column_stack([p[f"b_mag_{a}_nT"] for a in "xyz"])
+    for sensor, block in (("mag", X_Q_MAG), ("sun", X_Q_SUN), ("hor", X_Q_HOR)):
+        x[:, block] = np.column_stack([p[f"dq_{c}_{sensor}"] for c in "wxyz"])
+    return x
 
 
 def attitude_at(solution: Solution, times: Time):
@@ -92,8 +102,8 @@ def attitude_at(solution: Solution, times: Time):
         result = _core.estimator_propagate(
             *grid, config, states[k], float(solution.t_s[k]), wanted, **coil_args
         )
-        q[order[group]] = result["x"][:, 3:7]
-        omega[order[group]] = result["x"][:, 0:3]
+        q[order[group]] = result["x"][:, X_Q]
+        omega[order[group]] = result["x"][:, X_OMEGA]
     q = np.where(q[:, :1] < 0.0, -q, q)
     sigma = np.column_stack(
         [np.interp(t_s, solution.t_s, solution.sigma_att_body_deg[:, i]) for i in range(3)]

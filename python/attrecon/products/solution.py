@@ -16,6 +16,27 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pa_parquet
 
 from attrecon.errors import AttreconError
+from attrecon.estimation.layout import (
+    DX_B_ERR,
+    DX_B_MAG,
+    DX_K_E,
+    DX_N_D,
+    DX_OMEGA,
+    DX_THETA,
+    DX_THETA_HOR,
+    DX_THETA_MAG,
+    DX_THETA_SUN,
+    ERROR_NAMES,
+    X_B_ERR,
+    X_B_MAG,
+    X_K_E,
+    X_N_D,
+    X_OMEGA,
+    X_Q,
+    X_Q_HOR,
+    X_Q_MAG,
+    X_Q_SUN,
+)
 from attrecon.times import Time
 
 AXES = "xyz"
@@ -90,22 +111,20 @@ class Solution:
 # --------------------------------------------------------------------------------------------
 # Writing
 
-#: The 22 error states, in the core's order: (column stem, unit, scale from the core's unit).
-ERROR_STATES = (
-    *((f"omega_{a}_body", "rad_s", 1.0) for a in AXES),
-    *((f"att_{a}_body", "deg", np.degrees(1.0)) for a in AXES),
-    *((f"n_d_{a}_body", "N_m", 1.0) for a in AXES),
-    ("k_e", "N_m_s_T2", 1.0),
-    *((f"mag_misalignment_{a}", "deg", np.degrees(1.0)) for a in AXES),
-    *((f"b_mag_{a}", "nT", 1.0) for a in AXES),
-    *((f"sun_misalignment_{a}", "deg", np.degrees(1.0)) for a in AXES),
-    *((f"hor_misalignment_{a}", "deg", np.degrees(1.0)) for a in AXES),
-    *((f"field_error_{a}_gcrs", "nT", 1.0) for a in AXES),
-)
-#: Slices of the 26-element reference state.
-X_OMEGA, X_Q, X_N_D, X_K_E = slice(0, 3), slice(3, 7), slice(7, 10), 10
-X_Q_MAG, X_B_MAG, X_Q_SUN, X_Q_HOR = slice(11, 15), slice(15, 18), slice(18, 22), slice(22, 26)
-X_B_ERR = slice(26, 29)
+#: Each error state's column stem, unit and scale from the core's unit, by the core's name.
+_ERROR_COLUMNS = {
+    **{f"omega_{a}_body_rad_s": (f"omega_{a}_body", "rad_s", 1.0) for a in AXES},
+    **{f"theta_{a}_body_rad": (f"att_{a}_body", "deg", np.degrees(1.0)) for a in AXES},
+    **{f"n_d_{a}_body_N_m": (f"n_d_{a}_body", "N_m", 1.0) for a in AXES},
+    "k_e_N_m_s_T2": ("k_e", "N_m_s_T2", 1.0),
+    **{f"b_err_{a}_gcrs_nT": (f"field_error_{a}_gcrs", "nT", 1.0) for a in AXES},
+    **{f"theta_{a}_mag_rad": (f"mag_misalignment_{a}", "deg", np.degrees(1.0)) for a in AXES},
+    **{f"b_mag_{a}_nT": (f"b_mag_{a}", "nT", 1.0) for a in AXES},
+    **{f"theta_{a}_sun_rad": (f"sun_misalignment_{a}", "deg", np.degrees(1.0)) for a in AXES},
+    **{f"theta_{a}_hor_rad": (f"hor_misalignment_{a}", "deg", np.degrees(1.0)) for a in AXES},
+}
+#: The error states in the core's order: (column stem, unit, scale from the core's unit).
+ERROR_STATES = tuple(_ERROR_COLUMNS[name] for name in ERROR_NAMES)
 
 
 def attitude_columns(time_utc, t_s, x, sigma) -> dict[str, np.ndarray]:
@@ -119,9 +138,9 @@ def attitude_columns(time_utc, t_s, x, sigma) -> dict[str, np.ndarray]:
     for i, a in enumerate(AXES):
         columns[f"omega_{a}_body_rad_s"] = x[:, X_OMEGA][:, i]
     for i, a in enumerate(AXES):
-        columns[f"sigma_att_{a}_body_deg"] = np.degrees(sigma[:, 3 + i])
+        columns[f"sigma_att_{a}_body_deg"] = np.degrees(sigma[:, DX_THETA][:, i])
     for i, a in enumerate(AXES):
-        columns[f"sigma_omega_{a}_body_rad_s"] = sigma[:, i]
+        columns[f"sigma_omega_{a}_body_rad_s"] = sigma[:, DX_OMEGA][:, i]
     return columns
 
 
@@ -168,17 +187,17 @@ def final_estimates(x_last, sigma_last) -> dict:
 
     q = x_last[X_Q] if x_last[X_Q][0] >= 0 else -x_last[X_Q]
     return {
-        "omega_body_rad_s": entry(x_last[X_OMEGA], sigma_last[0:3], "rad/s"),
-        "q_body_gcrs": entry(q, sigma_last[3:6] * deg, "sigma in deg about body x, y, z"),
-        "n_d_body_N_m": entry(x_last[X_N_D], sigma_last[6:9], "N m"),
+        "omega_body_rad_s": entry(x_last[X_OMEGA], sigma_last[DX_OMEGA], "rad/s"),
+        "q_body_gcrs": entry(q, sigma_last[DX_THETA] * deg, "sigma in deg about body x, y, z"),
+        "n_d_body_N_m": entry(x_last[X_N_D], sigma_last[DX_N_D], "N m"),
         "k_e_N_m_s_T2": {
             "value": float(x_last[X_K_E]),
-            "sigma": float(sigma_last[9]),
+            "sigma": float(sigma_last[DX_K_E]),
             "unit": "N m s/T^2",
         },
-        "dq_mag": entry(x_last[X_Q_MAG], sigma_last[10:13] * deg, "sigma in deg"),
-        "b_mag_nT": entry(x_last[X_B_MAG], sigma_last[13:16], "nT"),
-        "dq_sun": entry(x_last[X_Q_SUN], sigma_last[16:19] * deg, "sigma in deg"),
-        "dq_hor": entry(x_last[X_Q_HOR], sigma_last[19:22] * deg, "sigma in deg"),
-        "field_error_gcrs_nT": entry(x_last[X_B_ERR], sigma_last[22:25], "nT"),
+        "dq_mag": entry(x_last[X_Q_MAG], sigma_last[DX_THETA_MAG] * deg, "sigma in deg"),
+        "b_mag_nT": entry(x_last[X_B_MAG], sigma_last[DX_B_MAG], "nT"),
+        "dq_sun": entry(x_last[X_Q_SUN], sigma_last[DX_THETA_SUN] * deg, "sigma in deg"),
+        "dq_hor": entry(x_last[X_Q_HOR], sigma_last[DX_THETA_HOR] * deg, "sigma in deg"),
+        "field_error_gcrs_nT": entry(x_last[X_B_ERR], sigma_last[DX_B_ERR], "nT"),
     }

@@ -20,7 +20,7 @@ use super::dynamics::{
 use super::measurements::{horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry};
 use super::srif::{
     chi_square_quantile, fold_and_reset, innovation, sigmas_from_sqrt_info,
-    srif_time_update_with_tail, TimeUpdateWork,
+    srif_time_update_with_decay, TimeUpdateWork,
 };
 use super::state::{
     DynamicTransition, ErrorVector, ReferenceState, SqrtInfo, DX_B_ERR, DYNAMIC_LEN, ERROR_LEN,
@@ -147,7 +147,7 @@ pub struct ResidualRecord {
 /// * `phi_top[k]`: rows δω, δθ of the dynamic-block Φ, row-major (6 x 10); the other rows
 ///   are `[0 0 I 0; 0 0 0 1]` and the calibration block the identity;
 /// * `phi_field[k]`: the field-model error's transition `exp(-dt/τ)` (1 when off), the same
-///   on its three axes: Φ's last diagonal block is `phi_field[k] I`;
+///   on its three axes: Φ's diagonal block after the dynamic one is `phi_field[k] I`;
 /// * `starred[k]`: the rows `[R_w* | R_wx* | z_w*]`, row-major, `nw x (nw + 25 + 1)`. The
 ///   field-model error's noise inputs are scaled so that `E` stays a selection:
 ///   `w = Φ⁻¹ G w_true`, variance `σ² (1 − φ²) / φ²`;
@@ -227,7 +227,7 @@ struct Filter<'a> {
     r: SqrtInfo,
     z: ErrorVector,
     /// `(error index, spectral density)` per noise input; the field-model error's inputs
-    /// (index `DX_B_ERR..`) carry its sigma instead.
+    /// (indices `DX_B_ERR..DX_B_ERR + 3`) carry its sigma instead.
     noise: Vec<(usize, f64)>,
     e: NoiseMatrix,
     r_w: DMatrix<f64>,
@@ -396,20 +396,20 @@ impl<'a> Filter<'a> {
         // x⁺ = φ (x + w) with w = w_true / φ keeps E a selection (see SmootherRecord).
         let r_w_field = phi_field / field.noise_variance_nT2(dt_s).sqrt();
         for (col, (index, density)) in self.noise.iter().enumerate() {
-            self.r_w[(col, col)] = if *index >= DX_B_ERR {
+            self.r_w[(col, col)] = if (DX_B_ERR..DX_B_ERR + FIELD_ERROR_LEN).contains(index) {
                 r_w_field
             } else {
                 1.0 / (density * sqrt_dt)
             };
         }
-        let tail_inv = [1.0 / phi_field; FIELD_ERROR_LEN];
-        // Off, φ = 1: no tail to scale.
-        let tail: &[f64] = if field.is_on() { &tail_inv } else { &[] };
-        srif_time_update_with_tail(
+        let decay_inv = [1.0 / phi_field; FIELD_ERROR_LEN];
+        // Off, φ = 1: nothing decays.
+        let decay: &[f64] = if field.is_on() { &decay_inv } else { &[] };
+        srif_time_update_with_decay(
             &mut self.r,
             &mut self.z,
             &phi_inv,
-            tail,
+            decay,
             &self.e,
             &self.r_w,
             &self.z_w,
@@ -572,15 +572,18 @@ pub fn run_filter(
         FIELD_ERROR_LEN,
         config.field_error_sigma_nT,
     ));
-    // The field-model error is the last block, so its inputs come last and the indices stay
-    // increasing.
-    let noise: Vec<(usize, f64)> = config
+    // Noise inputs in increasing state order (the field-model error's after k_e).
+    let mut groups: Vec<(usize, usize, f64)> = config
         .process_noise
         .groups()
         .iter()
         .copied()
         .chain(field_noise)
         .filter(|(_, _, density)| *density > 0.0)
+        .collect();
+    groups.sort_by_key(|(first, _, _)| *first);
+    let noise: Vec<(usize, f64)> = groups
+        .into_iter()
         .flat_map(|(first, len, density)| (first..first + len).map(move |i| (i, density)))
         .collect();
     let nw = noise.len();

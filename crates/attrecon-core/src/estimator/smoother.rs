@@ -27,7 +27,7 @@ use super::run::{FilterRun, SmootherRecord};
 use super::srif::sigmas_from_sqrt_info;
 use super::state::{
     ErrorVector, ReferenceState, SqrtInfo, DX_B_ERR, DYNAMIC_LEN, ERROR_LEN, ERROR_NAMES,
-    KINEMATIC_LEN, MULTIPLICATIVE_BLOCKS, STATE_LEN,
+    FIELD_ERROR_LEN, KINEMATIC_LEN, MULTIPLICATIVE_BLOCKS, STATE_LEN,
 };
 use super::EstimatorError;
 use crate::householder::{self, LinalgError};
@@ -188,9 +188,9 @@ trait Steps {
     /// The reset at epoch `k + 1`: fills the blocks of `M⁻¹` where `M` is not the identity
     /// and returns `dx_hat` (n numbers).
     fn reset(&self, k: usize, inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>) -> &[f64];
-    /// A diagonal tail of `Φ_k`: `(first state, value)` when the states from there to the end
-    /// have the transition `value I` instead of `I` (after the dynamic block).
-    fn tail(&self, _k: usize) -> Option<(usize, f64)> {
+    /// A diagonal block of `Φ_k` outside the dynamic block: `(first state, length, value)`
+    /// when those states have the transition `value I` instead of `I`.
+    fn decay(&self, _k: usize) -> Option<(usize, usize, f64)> {
         None
     }
 }
@@ -256,7 +256,7 @@ impl SweepArray {
 /// Buffers of one backward step besides the array, allocated once per sweep.
 struct StepWork {
     phi_dyn: Vec<f64>,
-    tail: Option<(usize, f64)>,
+    decay: Option<(usize, usize, f64)>,
     entries: Vec<(usize, usize, f64)>,
     blocks: Vec<(usize, Matrix3<f64>)>,
     scratch: Vec<f64>,
@@ -389,10 +389,10 @@ fn combine_with_step(array: &mut SweepArray, starred: &[f64], d: usize, work: &m
         }
         row[nw..nw + d].copy_from_slice(product);
     }
-    // The diagonal tail of Φ scales its columns, in every row (R's and the starred ones).
-    if let Some((first, value)) = work.tail {
+    // A diagonal block of Φ scales its columns, in every row (R's and the starred ones).
+    if let Some((first, len, value)) = work.decay {
         for row in a.chunks_exact_mut(width).take(m) {
-            for v in &mut row[nw + first..nw + n] {
+            for v in &mut row[nw + first..nw + first + len] {
                 *v *= value;
             }
         }
@@ -422,7 +422,7 @@ where
     let mut array = SweepArray::new(r, z, nw);
     let mut work = StepWork {
         phi_dyn: vec![0.0; d * d],
-        tail: None,
+        decay: None,
         entries: Vec::with_capacity(n * nw),
         blocks: Vec::with_capacity(MULTIPLICATIVE_BLOCKS.len()),
         scratch: vec![0.0; nw + n + 1],
@@ -432,7 +432,7 @@ where
         let dx_hat = steps.reset(k, &mut work.blocks);
         undo_reset_info(&mut array, dx_hat, &work.blocks);
         steps.transition(k, &mut work.phi_dyn);
-        work.tail = steps.tail(k);
+        work.decay = steps.decay(k);
         steps.noise_entries(k, &mut work.entries);
         combine_with_step(&mut array, steps.starred(k), d, &mut work);
     }
@@ -794,9 +794,9 @@ impl Steps for EstimatorSteps<'_> {
         dx_hat
     }
 
-    fn tail(&self, k: usize) -> Option<(usize, f64)> {
+    fn decay(&self, k: usize) -> Option<(usize, usize, f64)> {
         let phi = self.record.phi_field[k];
-        (phi != 1.0).then_some((DX_B_ERR, phi))
+        (phi != 1.0).then_some((DX_B_ERR, FIELD_ERROR_LEN, phi))
     }
 }
 

@@ -15,8 +15,8 @@
 //! The starred rows are what a smoother needs. With `Φ = blockdiag(Φ_d, I)` and `G` non-zero
 //! only in the first `m` rows, rows `m..n` of the lower block are `[0, R_i, z_i]`, already in
 //! triangular position, so only the `nw + max(d, m)` active rows are reduced (for the filter:
-//! 3 noise inputs and the 10 dynamic states, 13 rows instead of 25; with the field-model
-//! error estimated, its noise reaches the last row and all rows are reduced).
+//! the noise inputs, the 10 dynamic states and the 3 field-model error states right after
+//! them, whose transition is a diagonal decay: 13 state rows instead of 25).
 
 use super::state::{ErrorVector, ReferenceState, SqrtInfo, ERROR_LEN, MULTIPLICATIVE_BLOCKS};
 use crate::householder::{self, LinalgError};
@@ -81,19 +81,19 @@ where
     SRW: Storage<f64, W, W>,
     SZW: Storage<f64, W, U1>,
 {
-    srif_time_update_with_tail(r, z, phi_dyn_inv, &[], phi_inv_g, r_w, z_w, work)
+    srif_time_update_with_decay(r, z, phi_dyn_inv, &[], phi_inv_g, r_w, z_w, work)
 }
 
-/// [`srif_time_update`] with `Φ⁻¹ = blockdiag(phi_dyn_inv, I, diag(tail_phi_inv))`: the last
-/// `t = tail_phi_inv.len()` states have a diagonal transition (the field-model error's
-/// Gauss-Markov decay). Scaling columns keeps `R Φ⁻¹` triangular, so rows that meet neither
-/// the dynamic block nor the noise are only rescaled in place, not reduced.
+/// [`srif_time_update`] with `Φ⁻¹ = blockdiag(phi_dyn_inv, diag(decay_phi_inv), I)`: the
+/// `t = decay_phi_inv.len()` states right after the dynamic block have a diagonal transition
+/// (the field-model error's Gauss-Markov decay). They are reduced with the dynamic block; the
+/// rows after them, which meet neither a transition nor the noise, are left as they are.
 #[allow(clippy::too_many_arguments)]
-pub fn srif_time_update_with_tail<N, D, W, SR, SZ, SP, SG, SRW, SZW>(
+pub fn srif_time_update_with_decay<N, D, W, SR, SZ, SP, SG, SRW, SZW>(
     r: &mut Matrix<f64, N, N, SR>,
     z: &mut Matrix<f64, N, U1, SZ>,
     phi_dyn_inv: &Matrix<f64, D, D, SP>,
-    tail_phi_inv: &[f64],
+    decay_phi_inv: &[f64],
     phi_inv_g: &Matrix<f64, N, W, SG>,
     r_w: &Matrix<f64, W, W, SRW>,
     z_w: &Matrix<f64, W, U1, SZW>,
@@ -127,17 +127,17 @@ where
             phi_dyn_inv.ncols()
         ));
     }
-    let tail_len = tail_phi_inv.len();
-    if d + tail_len > n {
+    let decay_end = d + decay_phi_inv.len();
+    if decay_end > n {
         return shape_error(format!(
-            "phi_dyn_inv ({d}, {d}) and the diagonal tail of {tail_len} states overlap in {n} \
-             states; expected d + tail <= n"
+            "phi_dyn_inv ({d}, {d}) and the {} decaying states after it exceed the {n} \
+             states; expected d + decaying <= n",
+            decay_phi_inv.len()
         ));
     }
-    let tail_start = n - tail_len;
     let scale = |j: usize| {
-        if j >= tail_start {
-            tail_phi_inv[j - tail_start]
+        if (d..decay_end).contains(&j) {
+            decay_phi_inv[j - d]
         } else {
             1.0
         }
@@ -157,7 +157,7 @@ where
         .rev()
         .find(|&i| (0..nw).any(|j| phi_inv_g[(i, j)] != 0.0))
         .map_or(0, |i| i + 1);
-    let active = d.max(last_noisy_row);
+    let active = decay_end.max(last_noisy_row);
     let rows = nw + active;
     let cols = nw + n + 1;
     if work.array.shape() != (rows, cols) {
@@ -206,12 +206,10 @@ where
         }
         z[i] = a[(row, nw + n)];
     }
+    // Rows from `active` on start at or after `decay_end`: no column there changes.
     for i in active..n {
         for j in 0..i {
             r[(i, j)] = 0.0;
-        }
-        for j in tail_start.max(i)..n {
-            r[(i, j)] *= scale(j);
         }
     }
     Ok(())

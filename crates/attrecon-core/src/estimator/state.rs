@@ -11,11 +11,11 @@
 //! | [`X_Q_BODY_GCRS`] | 4 | `q_body_gcrs`, scalar first | |
 //! | [`X_N_D`] | 3 | `n_d_body_N_m`, unmodelled disturbance torque, body axes | N m |
 //! | [`X_K_E`] | 1 | `k_e_N_m_s_T2`, eddy-current factor | N m s / T^2 |
+//! | [`X_B_ERR`] | 3 | `b_err_gcrs_nT`, field-model error (truth field minus the model's), GCRS | nT |
 //! | [`X_Q_MAG`] | 4 | magnetometer misalignment `q_mag` | |
 //! | [`X_B_MAG`] | 3 | `b_mag_nT`, magnetometer bias, sensor axes | nT |
 //! | [`X_Q_SUN`] | 4 | fine sun sensor misalignment `q_sun` | |
 //! | [`X_Q_HOR`] | 4 | horizon crossing indicator misalignment `q_hor` | |
-//! | [`X_B_ERR`] | 3 | `b_err_gcrs_nT`, field-model error (truth field minus the model's), GCRS | nT |
 //!
 //! Error state `δx` (25): the same order with each quaternion replaced by a rotation vector
 //! (rad). The attitude error is in body axes, `q_true = δq(δθ) ⊗ q_ref`; each misalignment
@@ -23,10 +23,12 @@
 //! orientation is `q_sensor_body = q_mis ⊗ q_sensor_body_nominal` (so `q_mis` starts at the
 //! identity). The other elements are additive.
 //!
-//! Only the first [`DYNAMIC_LEN`] error states (δω, δθ, δn_d, δk_e) have dynamics; the
-//! calibration block after them is constant between updates (or a slow random walk). The
-//! field-model error at the end is a first-order Gauss-Markov process (transition
-//! `exp(-dt/τ)` per axis); see [`super::config::FieldErrorModel`].
+//! Only the first [`DYNAMIC_LEN`] error states (δω, δθ, δn_d, δk_e) have dynamics. The
+//! field-model error after them is a first-order Gauss-Markov process (transition
+//! `exp(-dt/τ)` per axis; see [`super::config::FieldErrorModel`]); the calibration block after
+//! that is constant between updates (or a slow random walk). The field-model error sits in the
+//! paper's state between `k_e` and `q_mag` for that reason: a time update then reduces only
+//! the rows where the transition or the noise is not the identity.
 
 // Unit symbols keep their case in names (`N_m`, `nT`), as docs/conventions.md asks.
 #![allow(non_snake_case)]
@@ -47,23 +49,24 @@ pub const X_OMEGA: usize = 0;
 pub const X_Q_BODY_GCRS: usize = 3;
 pub const X_N_D: usize = 7;
 pub const X_K_E: usize = 10;
-pub const X_Q_MAG: usize = 11;
-pub const X_B_MAG: usize = 15;
-pub const X_Q_SUN: usize = 18;
-pub const X_Q_HOR: usize = 22;
-pub const X_B_ERR: usize = 26;
+pub const X_B_ERR: usize = 11;
+pub const X_Q_MAG: usize = 14;
+pub const X_B_MAG: usize = 18;
+pub const X_Q_SUN: usize = 21;
+pub const X_Q_HOR: usize = 25;
 
 pub const DX_OMEGA: usize = 0;
 pub const DX_THETA: usize = 3;
 pub const DX_N_D: usize = 6;
 pub const DX_K_E: usize = 9;
-pub const DX_THETA_MAG: usize = 10;
-pub const DX_B_MAG: usize = 13;
-pub const DX_THETA_SUN: usize = 16;
-pub const DX_THETA_HOR: usize = 19;
-/// The field-model error block; it is the last, so its Gauss-Markov decay only scales the
-/// trailing columns of `R` (see [`super::srif::srif_time_update_with_tail`]).
-pub const DX_B_ERR: usize = 22;
+/// The field-model error block, right after the dynamic block: its Gauss-Markov decay and
+/// noise then touch only the first 13 rows of `R` in a time update, and the calibration
+/// block after it is left alone (see [`super::srif::srif_time_update_with_decay`]).
+pub const DX_B_ERR: usize = 10;
+pub const DX_THETA_MAG: usize = 13;
+pub const DX_B_MAG: usize = 16;
+pub const DX_THETA_SUN: usize = 19;
+pub const DX_THETA_HOR: usize = 22;
 /// Length of the field-model error block.
 pub const FIELD_ERROR_LEN: usize = 3;
 
@@ -97,6 +100,9 @@ pub const STATE_NAMES: [&str; STATE_LEN] = [
     "n_d_y_body_N_m",
     "n_d_z_body_N_m",
     "k_e_N_m_s_T2",
+    "b_err_x_gcrs_nT",
+    "b_err_y_gcrs_nT",
+    "b_err_z_gcrs_nT",
     "q_w_mag",
     "q_x_mag",
     "q_y_mag",
@@ -112,9 +118,6 @@ pub const STATE_NAMES: [&str; STATE_LEN] = [
     "q_x_hor",
     "q_y_hor",
     "q_z_hor",
-    "b_err_x_gcrs_nT",
-    "b_err_y_gcrs_nT",
-    "b_err_z_gcrs_nT",
 ];
 
 /// Column names of the error state, for tables of 1-sigma values.
@@ -129,6 +132,9 @@ pub const ERROR_NAMES: [&str; ERROR_LEN] = [
     "n_d_y_body_N_m",
     "n_d_z_body_N_m",
     "k_e_N_m_s_T2",
+    "b_err_x_gcrs_nT",
+    "b_err_y_gcrs_nT",
+    "b_err_z_gcrs_nT",
     "theta_x_mag_rad",
     "theta_y_mag_rad",
     "theta_z_mag_rad",
@@ -141,9 +147,6 @@ pub const ERROR_NAMES: [&str; ERROR_LEN] = [
     "theta_x_hor_rad",
     "theta_y_hor_rad",
     "theta_z_hor_rad",
-    "b_err_x_gcrs_nT",
-    "b_err_y_gcrs_nT",
-    "b_err_z_gcrs_nT",
 ];
 
 /// An error-state vector.

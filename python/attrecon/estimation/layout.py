@@ -1,0 +1,49 @@
+"""Where each quantity sits in the estimator's reference state (29) and error state (25).
+
+The Rust core owns the layout (``crates/attrecon-core/src/estimator/state.rs``); the slices
+here are found from the names it exports, so the two cannot disagree.
+"""
+
+from __future__ import annotations
+
+from attrecon import _core
+
+_LAYOUT = _core.estimator_layout()
+STATE_NAMES: tuple[str, ...] = tuple(_LAYOUT["state_names"])
+ERROR_NAMES: tuple[str, ...] = tuple(_LAYOUT["error_names"])
+
+
+def _span(names: tuple[str, ...], members: list[str]) -> slice:
+    first = names.index(members[0])
+    if list(names[first : first + len(members)]) != members:
+        raise RuntimeError(f"the core's layout does not hold {members} together")
+    return slice(first, first + len(members))
+
+
+def _xyz(pattern: str) -> list[str]:
+    return [pattern.format(a) for a in "xyz"]
+
+
+def _wxyz(pattern: str) -> list[str]:
+    return [pattern.format(c) for c in "wxyz"]
+
+
+X_OMEGA = _span(STATE_NAMES, _xyz("omega_{}_body_rad_s"))
+X_Q = _span(STATE_NAMES, _wxyz("q_{}_body_gcrs"))
+X_N_D = _span(STATE_NAMES, _xyz("n_d_{}_body_N_m"))
+X_K_E = STATE_NAMES.index("k_e_N_m_s_T2")
+X_B_ERR = _span(STATE_NAMES, _xyz("b_err_{}_gcrs_nT"))
+X_Q_MAG = _span(STATE_NAMES, _wxyz("q_{}_mag"))
+X_B_MAG = _span(STATE_NAMES, _xyz("b_mag_{}_nT"))
+X_Q_SUN = _span(STATE_NAMES, _wxyz("q_{}_sun"))
+X_Q_HOR = _span(STATE_NAMES, _wxyz("q_{}_hor"))
+
+DX_OMEGA = _span(ERROR_NAMES, _xyz("omega_{}_body_rad_s"))
+DX_THETA = _span(ERROR_NAMES, _xyz("theta_{}_body_rad"))
+DX_N_D = _span(ERROR_NAMES, _xyz("n_d_{}_body_N_m"))
+DX_K_E = ERROR_NAMES.index("k_e_N_m_s_T2")
+DX_B_ERR = _span(ERROR_NAMES, _xyz("b_err_{}_gcrs_nT"))
+DX_THETA_MAG = _span(ERROR_NAMES, _xyz("theta_{}_mag_rad"))
+DX_B_MAG = _span(ERROR_NAMES, _xyz("b_mag_{}_nT"))
+DX_THETA_SUN = _span(ERROR_NAMES, _xyz("theta_{}_sun_rad"))
+DX_THETA_HOR = _span(ERROR_NAMES, _xyz("theta_{}_hor_rad"))
