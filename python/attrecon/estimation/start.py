@@ -92,6 +92,15 @@ def start_sun_mag(stream: MeasurementStream, knowledge: Knowledge) -> Start | No
     return None
 
 
+def major_axis_body(inertia_kg_m2) -> np.ndarray:
+    """The unit axis of largest nominal inertia, on the +z side: a spinner turns about it, and
+    with products of inertia it is not body +z (1.7 deg off for the default inertia, a
+    transverse rate of 4e-3 rad/s at the default spin, four times the rate prior)."""
+    values, vectors = np.linalg.eigh(np.asarray(inertia_kg_m2, float))
+    axis = vectors[:, np.argmax(values)]
+    return axis if axis[2] >= 0.0 else -axis
+
+
 def start_sun_horizon(stream: MeasurementStream, knowledge: Knowledge) -> Start | None:
     """Sun plus the nadir from a crossing pair; the spin rate from successive pairs."""
     horizon = stream.of_kind(HORIZON)
@@ -133,7 +142,7 @@ def start_sun_horizon(stream: MeasurementStream, knowledge: Knowledge) -> Start 
         across /= np.linalg.norm(across)
         los_gcrs = np.cos(cone) * sun_gcrs + np.sin(cone) * across
         q, _ = _core.triad(s_body, sun_gcrs, los_body, los_gcrs)
-        omega = np.array([0.0, 0.0, 2.0 * np.pi / period])
+        omega = 2.0 * np.pi / period * major_axis_body(knowledge.spacecraft.inertia_kg_m2)
         return Start(
             "sun + nadir from horizon crossings", float(t_mid), q, omega, "crossing period"
         )
