@@ -64,9 +64,10 @@ def main() -> None:
     print()
     print(
         "| seed | filter rms | smoother rms | filter rms without horizon | smoother rms without "
-        "horizon | ratio | filter outside 3σ | smoother outside 3σ |"
+        "horizon | ratio | filter outside 3σ | smoother outside 3σ | filter p99 | filter rate "
+        "rel | phase floor |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for seed, f, m in gaps:
         fg = f["attitude_error_deg_without_horizon"]["rms"]
         mg = m["attitude_error_deg_without_horizon"]["rms"]
@@ -74,7 +75,9 @@ def main() -> None:
             f"| {seed} | {f['attitude_error_deg']['rms']:.3f} | "
             f"{m['attitude_error_deg']['rms']:.3f} "
             f"| {fg:.3f} | {mg:.3f} | {fg / mg:.2f} | {f['fraction_outside_3sigma']:.3f} | "
-            f"{m['fraction_outside_3sigma']:.3f} |"
+            f"{m['fraction_outside_3sigma']:.3f} | {f['attitude_error_deg']['p99']:.3f} | "
+            f"{f['rate_error_rel_max_after_560s']:.1e} | "
+            f"{m['common_misalignment_deg']['spin_phase_deg']:.3f} |"
         )
 
 

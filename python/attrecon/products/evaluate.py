@@ -117,6 +117,46 @@ def horizon_gap_mask(solution: Solution, t_s: np.ndarray) -> np.ndarray:
     return nearest > NO_HORIZON_S
 
 
+def common_misalignment_deg(solution: Solution, truth: Truth) -> dict | None:
+    """The body rotation that the three misalignment priors alone would leave.
+
+    A rotation common to the body and all three sensor frames changes no measurement, so the
+    data fix each sensor's frame and the priors (zero-mean, 1-sigma per axis from the
+    spacecraft file) share the truth misalignments between the sensors and the body: the
+    least-squares body error is ``e = Σ A_i^T δθ_i / σ_i² / Σ 1/σ_i²`` (``δθ_i`` the truth
+    misalignment in sensor axes, ``A_i`` the nominal mounting). Only the dynamics can do better,
+    and only for the spin axis (the spin phase is nearly free). None without the spacecraft
+    file.
+    """
+    from attrecon.estimation.reconstitute import filter_config
+    from attrecon.products.solution import SPACECRAFT_COPY
+    from attrecon.rotations import rotation_vector
+    from attrecon.scenario import load_knowledge
+
+    path = solution.folder / SPACECRAFT_COPY
+    if not path.is_file():
+        return None
+    knowledge = load_knowledge(path)
+    config = filter_config(knowledge)
+    ground = knowledge.ground
+    weighted, weights = np.zeros(3), 0.0
+    for sensor, prior_deg in (
+        ("sun", ground.sun_misalignment_prior_deg),
+        ("mag", ground.mag_misalignment_prior_deg),
+        ("hor", ground.hor_misalignment_prior_deg),
+    ):
+        theta_sensor = rotation_vector(np.array(truth.parameters["misalignment"][f"dq_{sensor}"]))
+        a_sensor_body = _core.quat_to_dcm(np.asarray(config[f"q_{sensor}_body_nominal"], float))
+        weighted += a_sensor_body.T @ theta_sensor / prior_deg**2
+        weights += 1.0 / prior_deg**2
+    body_deg = np.degrees(weighted / weights)
+    return {
+        "body_deg": body_deg.tolist(),
+        "spin_axis_deg": float(np.hypot(body_deg[0], body_deg[1])),
+        "spin_phase_deg": float(abs(body_deg[2])),
+    }
+
+
 def evaluate(
     solution: Solution, truth: Truth, after_s: float = DEFAULT_AFTER_S, final_key: str = "final"
 ) -> dict:
@@ -166,6 +206,7 @@ def evaluate(
         "eddy_factor_rel_error": float(eddy_error / eddy_true) if eddy_true else None,
         "eddy_factor_error_sigmas": float(eddy_error / eddy_sigma),
         "misalignment_error_deg": misalignment,
+        "common_misalignment_deg": common_misalignment_deg(solution, truth),
         "fraction_outside_3sigma": float(np.mean(nees[late] > CHI2_3DOF_3SIGMA))
         if late.any()
         else None,
