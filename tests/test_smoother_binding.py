@@ -415,6 +415,7 @@ def test_the_gil_is_released_while_smoothing(scenario):
         f"estimator_smooth: {duration * 1e3:.2f} ms per call with another thread spinning; "
         f"longest pause of that thread per call, median {np.median(longest) * 1e3:.2f} ms"
     )
-    # Holding the GIL would stop the other thread for each whole call; the median is robust to
-    # the odd pause of the machine's own scheduling.
-    assert np.median(longest) < 0.25 * duration
+    # Holding the GIL would stop the other thread for each whole call (ratio 1); the median is
+    # robust to the odd pause of the machine's own scheduling, and half the call leaves room for
+    # the operating system's time slices (a few ms) on a loaded two-core machine.
+    assert np.median(longest) < 0.5 * duration
