@@ -288,6 +288,8 @@ class GroundTuning:
     sun_misalignment_prior_deg: float
     hor_misalignment_prior_deg: float
     disturbance_torque_random_walk_N_m_per_sqrt_s: float
+    #: Body z, about the spin axis; the transverse walk's value when the file does not say.
+    disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s: float
     rate_random_walk_rad_s_per_sqrt_s: float
     field_model_error_nT: float
     field_model_error_correlation_s: float
@@ -309,6 +311,7 @@ _GROUND_KEYS = {
     "sun_misalignment_prior_deg": ((1e-4, 30.0), 1.0),
     "hor_misalignment_prior_deg": ((1e-4, 30.0), 1.0),
     "disturbance_torque_random_walk_N_m_per_sqrt_s": ((0.0, 1.0), 1e-9),
+    "disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s": ((0.0, 1.0), None),
     "rate_random_walk_rad_s_per_sqrt_s": ((0.0, 1.0), 0.0),
     "field_model_error_nT": ((0.0, 1e4), 50.0),
     "field_model_error_correlation_s": ((1.0, 1e6), 600.0),
@@ -477,12 +480,14 @@ def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledg
     s.finish()
 
     g = Section(data, "ground", source, required=False)
-    ground = GroundTuning(
-        **{
-            key: g.number(key, low, high, default=default)
-            for key, ((low, high), default) in _GROUND_KEYS.items()
-        }
-    )
+    values = {
+        key: g.number(key, low, high, default=default)
+        for key, ((low, high), default) in _GROUND_KEYS.items()
+    }
+    spin_axis_walk = "disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s"
+    if values[spin_axis_walk] is None:
+        values[spin_axis_walk] = values["disturbance_torque_random_walk_N_m_per_sqrt_s"]
+    ground = GroundTuning(**values)
     g.finish()
     return Knowledge(name, spacecraft, sun_sensor, magnetometer, horizon, ground)
 

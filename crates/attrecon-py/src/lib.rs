@@ -790,8 +790,9 @@ const ESTIMATOR_REQUIRED_KEYS: [&str; 10] = [
 ];
 
 /// Optional keys of the estimator's `config` dict (defaults in docs/models/estimator.md).
-const ESTIMATOR_OPTIONAL_KEYS: [&str; 13] = [
+const ESTIMATOR_OPTIONAL_KEYS: [&str; 14] = [
     "gate_probability",
+    "disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s",
     "field_error_sigma_nT",
     "field_error_correlation_s",
     "omega_random_walk_rad_s_per_sqrt_s",
@@ -891,10 +892,15 @@ fn estimator_config(config: &Bound<'_, PyDict>) -> PyResult<EstimatorConfig> {
     c.horizon_timing_sigma_s = need("horizon_timing_sigma_s")?;
     c.co2_height_km = need("co2_height_km")?;
     c.co2_height_sigma_km = need("co2_height_sigma_km")?;
+    let torque_walk = need("disturbance_torque_random_walk_N_m_per_sqrt_s")?;
     c.process_noise = ProcessNoise {
         omega_rad_s_per_sqrt_s: optional("omega_random_walk_rad_s_per_sqrt_s", 0.0)?,
         attitude_rad_per_sqrt_s: optional("attitude_random_walk_rad_per_sqrt_s", 0.0)?,
-        disturbance_torque_N_m_per_sqrt_s: need("disturbance_torque_random_walk_N_m_per_sqrt_s")?,
+        disturbance_torque_N_m_per_sqrt_s: torque_walk,
+        disturbance_torque_spin_axis_N_m_per_sqrt_s: optional(
+            "disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s",
+            torque_walk,
+        )?,
         eddy_coefficient_N_m_s_T2_per_sqrt_s: optional(
             "eddy_coefficient_random_walk_N_m_s_T2_per_sqrt_s",
             0.0,
@@ -1106,7 +1112,9 @@ fn array3(values: Vec<f64>, shape: (usize, usize, usize)) -> PyResult<Array3<f64
 /// q_mag_body_nominal, q_hor_body_nominal (4,) (sensor +z is the sun sensor's boresight and
 /// the horizon sensor's line of sight), sun_sigma_rad, mag_sigma_nT (noise and field-model
 /// error), horizon_timing_sigma_s, co2_height_km, co2_height_sigma_km,
-/// disturbance_torque_random_walk_N_m_per_sqrt_s; optional field_error_sigma_nT (0: off; the
+/// disturbance_torque_random_walk_N_m_per_sqrt_s (body x and y);
+/// optional disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s (body z, by default the
+/// same), field_error_sigma_nT (0: off; the
 /// stationary 1-sigma per GCRS axis of the Gauss-Markov field-model error),
 /// field_error_correlation_s (600), gate_probability (1 - 1e-6),
 /// the other random walks (0): omega_random_walk_rad_s_per_sqrt_s,

@@ -75,6 +75,9 @@ def filter_config(knowledge: Knowledge) -> dict:
         "disturbance_torque_random_walk_N_m_per_sqrt_s": (
             g.disturbance_torque_random_walk_N_m_per_sqrt_s
         ),
+        "disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s": (
+            g.disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s
+        ),
         "omega_random_walk_rad_s_per_sqrt_s": g.rate_random_walk_rad_s_per_sqrt_s,
         "gate_probability": g.gate_probability,
     }

@@ -51,8 +51,12 @@ pub struct ProcessNoise {
     pub omega_rad_s_per_sqrt_s: f64,
     /// Walk of the attitude itself.
     pub attitude_rad_per_sqrt_s: f64,
-    /// The unmodelled disturbance torque n_d.
+    /// The unmodelled disturbance torque n_d, its body x and y components.
     pub disturbance_torque_N_m_per_sqrt_s: f64,
+    /// The same for its body z component, about the spin axis: the inertia error that makes
+    /// the transverse walk fast gives almost no torque about the axis, where the eddy currents
+    /// are the torque to estimate.
+    pub disturbance_torque_spin_axis_N_m_per_sqrt_s: f64,
     pub eddy_coefficient_N_m_s_T2_per_sqrt_s: f64,
     pub mag_misalignment_rad_per_sqrt_s: f64,
     pub mag_bias_nT_per_sqrt_s: f64,
@@ -62,12 +66,17 @@ pub struct ProcessNoise {
 
 impl ProcessNoise {
     /// `(first error index, length, spectral density)` of every group, in error-state order.
-    pub fn groups(&self) -> [(usize, usize, f64); 8] {
+    pub fn groups(&self) -> [(usize, usize, f64); 9] {
         use super::state::*;
         [
             (DX_OMEGA, 3, self.omega_rad_s_per_sqrt_s),
             (DX_THETA, 3, self.attitude_rad_per_sqrt_s),
-            (DX_N_D, 3, self.disturbance_torque_N_m_per_sqrt_s),
+            (DX_N_D, 2, self.disturbance_torque_N_m_per_sqrt_s),
+            (
+                DX_N_D + 2,
+                1,
+                self.disturbance_torque_spin_axis_N_m_per_sqrt_s,
+            ),
             (DX_K_E, 1, self.eddy_coefficient_N_m_s_T2_per_sqrt_s),
             (DX_THETA_MAG, 3, self.mag_misalignment_rad_per_sqrt_s),
             (DX_B_MAG, 3, self.mag_bias_nT_per_sqrt_s),
@@ -76,7 +85,7 @@ impl ProcessNoise {
         ]
     }
 
-    fn named(&self) -> [(&'static str, f64); 8] {
+    fn named(&self) -> [(&'static str, f64); 9] {
         [
             (
                 "omega_random_walk_rad_s_per_sqrt_s",
@@ -89,6 +98,10 @@ impl ProcessNoise {
             (
                 "disturbance_torque_random_walk_N_m_per_sqrt_s",
                 self.disturbance_torque_N_m_per_sqrt_s,
+            ),
+            (
+                "disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s",
+                self.disturbance_torque_spin_axis_N_m_per_sqrt_s,
             ),
             (
                 "eddy_coefficient_random_walk_N_m_s_T2_per_sqrt_s",
@@ -210,6 +223,7 @@ impl EstimatorConfig {
             co2_height_sigma_km: 3.0,
             process_noise: ProcessNoise {
                 disturbance_torque_N_m_per_sqrt_s: 1e-9,
+                disturbance_torque_spin_axis_N_m_per_sqrt_s: 1e-9,
                 ..ProcessNoise::default()
             },
             gate_probability: DEFAULT_GATE_PROBABILITY,
