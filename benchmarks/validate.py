@@ -71,10 +71,12 @@ def main() -> None:
     for seed, f, m in gaps:
         fg = f["attitude_error_deg_without_horizon"]["rms"]
         mg = m["attitude_error_deg_without_horizon"]["rms"]
+        # Without horizon gaps (the dawn-dusk orbit sees the Earth all the time): dashes.
+        gap_figures = "— | — | —" if fg is None else f"{fg:.3f} | {mg:.3f} | {fg / mg:.2f}"
         print(
             f"| {seed} | {f['attitude_error_deg']['rms']:.3f} | "
             f"{m['attitude_error_deg']['rms']:.3f} "
-            f"| {fg:.3f} | {mg:.3f} | {fg / mg:.2f} | {f['fraction_outside_3sigma']:.3f} | "
+            f"| {gap_figures} | {f['fraction_outside_3sigma']:.3f} | "
             f"{m['fraction_outside_3sigma']:.3f} | {f['attitude_error_deg']['p99']:.3f} | "
             f"{f['rate_error_rel_max_after_560s']:.1e} | "
             f"{m['common_misalignment_deg']['spin_phase_deg']:.3f} |"
