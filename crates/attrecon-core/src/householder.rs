@@ -19,7 +19,7 @@
 //! full-rank array is unique and results compare directly. Neither allocates: they work on
 //! the caller's matrices, which may be owned matrices or views into a larger array.
 
-use nalgebra::{Dim, Matrix, Storage, StorageMut, U1};
+use nalgebra::{Dim, IsContiguous, Matrix, Storage, StorageMut, U1};
 use std::fmt;
 
 /// Why a linear-algebra call refused its input.
@@ -96,7 +96,7 @@ pub fn triangularize<R, C, S>(
 where
     R: Dim,
     C: Dim,
-    S: StorageMut<f64, R, C>,
+    S: StorageMut<f64, R, C> + IsContiguous,
 {
     let (m, n_cols) = a.shape();
     if n_state > n_cols {
@@ -105,29 +105,32 @@ where
              n_state <= {n_cols}"
         )));
     }
+    // Column-major storage: each column is a contiguous slice, so the loops below run over
+    // slices without bounds checks (the time update spends most of its time here).
+    let data = a.as_mut_slice();
     for j in 0..n_state.min(m) {
+        let (left, right) = data.split_at_mut((j + 1) * m);
+        let column_j = &mut left[j * m..];
         let mut tail_sq = 0.0;
-        for i in j + 1..m {
-            tail_sq += a[(i, j)] * a[(i, j)];
+        for v in &column_j[j + 1..] {
+            tail_sq += v * v;
         }
-        if let Some(refl) = Reflector::new(a[(j, j)], tail_sq) {
-            for c in j + 1..n_cols {
-                let mut dot = refl.u0 * a[(j, c)];
-                for i in j + 1..m {
-                    dot += a[(i, j)] * a[(i, c)];
+        if let Some(refl) = Reflector::new(column_j[j], tail_sq) {
+            let u_tail = &column_j[j + 1..];
+            for column_c in right.chunks_exact_mut(m) {
+                let mut dot = refl.u0 * column_c[j];
+                for (u_i, c_i) in u_tail.iter().zip(&column_c[j + 1..]) {
+                    dot += u_i * c_i;
                 }
                 let s = dot / refl.denom;
-                a[(j, c)] += s * refl.u0;
-                for i in j + 1..m {
-                    let u_i = a[(i, j)];
-                    a[(i, c)] += s * u_i;
+                column_c[j] += s * refl.u0;
+                for (c_i, u_i) in column_c[j + 1..].iter_mut().zip(u_tail) {
+                    *c_i += s * u_i;
                 }
             }
-            a[(j, j)] = refl.sigma;
+            column_j[j] = refl.sigma;
         }
-        for i in j + 1..m {
-            a[(i, j)] = 0.0;
-        }
+        column_j[j + 1..].fill(0.0);
     }
     Ok(())
 }

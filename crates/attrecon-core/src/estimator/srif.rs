@@ -415,8 +415,14 @@ pub fn fold_and_reset(
                 r[(i, block + c)] = new_row[c];
             }
         }
-        let mut rows = r.view_mut((block, block), (3, ERROR_LEN - block));
+        // Re-triangularize rows block..block+3 (columns from block on), in a contiguous copy.
+        let width = ERROR_LEN - block;
+        let mut rows = nalgebra::SMatrix::<f64, 3, ERROR_LEN>::zeros();
+        rows.view_mut((0, 0), (3, width))
+            .copy_from(&r.view((block, block), (3, width)));
         householder::triangularize(&mut rows, 3)?;
+        r.view_mut((block, block), (3, width))
+            .copy_from(&rows.view((0, 0), (3, width)));
     }
     Ok(dx_hat)
 }
@@ -427,15 +433,18 @@ pub fn sigmas_from_sqrt_info(r: &SqrtInfo) -> Result<ErrorVector, LinalgError> {
         return Err(LinalgError::Singular { index });
     }
     // Column j of R^-1 by back substitution on e_j, walking columns of R (its storage order).
+    // The diagonal's reciprocals are taken once: a division costs as much as ten of the
+    // multiply-adds around it, and there are n²/2 of them otherwise.
     let r_cols = r.as_slice();
+    let inverse_diagonal: [f64; ERROR_LEN] = std::array::from_fn(|i| 1.0 / r[(i, i)]);
     let mut variance = [0.0; ERROR_LEN];
     let mut x = [0.0; ERROR_LEN];
     for j in 0..ERROR_LEN {
         x[..=j].fill(0.0);
         x[j] = 1.0;
         for k in (0..=j).rev() {
-            let column = &r_cols[k * ERROR_LEN..k * ERROR_LEN + k + 1];
-            let x_k = x[k] / column[k];
+            let column = &r_cols[k * ERROR_LEN..k * ERROR_LEN + k];
+            let x_k = x[k] * inverse_diagonal[k];
             x[k] = x_k;
             for (x_i, r_ik) in x[..k].iter_mut().zip(&column[..k]) {
                 *x_i -= r_ik * x_k;
