@@ -29,6 +29,34 @@ def test_leap_second_reads_and_prints_as_second_60():
     t = Time.from_utc("2016-12-31T23:59:60.25Z")
     assert t.utc_iso(3) == "2016-12-31T23:59:60.250Z"
     assert t - Time.from_utc("2016-12-31T23:59:59.25Z") == 1.0
+    # Rounded up past the end of the leap second, it is the next day's midnight.
+    assert (t + 0.7499996).utc_iso(6) == "2017-01-01T00:00:00.000000Z"
+    assert (t + 0.7499996).utc_iso(9) == "2016-12-31T23:59:60.999999600Z"
+
+
+def test_iso_strings_and_their_bytes_agree_with_numpy():
+    # Random instants over the whole span, and every nanosecond around the start and the end
+    # of a leap second.
+    rng = np.random.default_rng(1)
+    first, last = Time.from_utc(["1972-01-01T00:00:00Z", "2026-01-01T00:00:00Z"]).tai_ns
+    leap = int(Time.from_utc("1998-12-31T23:59:60Z").tai_ns)
+    edges = np.arange(-3000, 3000)
+    t = Time(
+        np.concatenate([rng.integers(first, last, 10_000), leap + edges, leap + NS_PER_S + edges])
+    )
+    inside = (t.tai_ns >= leap) & (t.tai_ns < leap + NS_PER_S)
+    assert all(text[17:19] == "60" for text in t.utc_iso(9)[inside])
+    for decimals, unit in ((0, "s"), (3, "ms"), (6, "us"), (9, "ns")):
+        text = t.utc_iso(decimals)
+        assert text.dtype == f"<U{20 + (decimals + 1 if decimals else 0)}"
+        np.testing.assert_array_equal(t.utc_iso_bytes(decimals).astype(str), text)
+        step = 10 ** (9 - decimals)
+        rounded = (t.utc_datetime64().astype(np.int64) + step // 2) // step * step
+        expected = np.char.add(
+            np.datetime_as_string(rounded.astype("datetime64[ns]"), unit=unit), "Z"
+        )
+        np.testing.assert_array_equal(text[~inside], expected[~inside])
+    assert Time(np.zeros(0, dtype=np.int64)).utc_iso(6).shape == (0,)
 
 
 def test_tt_is_tai_plus_32_184_s_and_j2000():

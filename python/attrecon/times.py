@@ -385,23 +385,18 @@ class Time:
 
     def utc_iso(self, decimals: int = 6):
         """ISO 8601 UTC strings with ``Z`` (``23:59:60`` inside a leap second)."""
-        label, in_leap = self._utc_labels_ns()
-        unit = {0: "s", 3: "ms", 6: "us", 9: "ns"}.get(decimals)
-        if unit is None:
-            raise TimeError(f"decimals must be 0, 3, 6 or 9, got {decimals}")
-        step = {"s": NS_PER_S, "ms": 1_000_000, "us": 1_000, "ns": 1}[unit]
-        rounded = np.floor_divide(label + step // 2, step) * step
-        text = np.datetime_as_string(
-            (_UTC_EPOCH_DT64 + rounded.astype("timedelta64[ns]")).astype(f"datetime64[{unit}]"),
-            unit=unit,
-        )
-        text = np.char.add(text.astype(str), "Z")
-        if in_leap.any():
-            text = text.astype(object)
-            for i in np.flatnonzero(in_leap):
-                text[i] = text[i][:17] + "60" + text[i][19:]
-            text = text.astype(str)
+        text = self.utc_iso_bytes(decimals).astype(str)
         return str(text[0]) if self.is_scalar else text
+
+    def utc_iso_bytes(self, decimals: int = 6) -> np.ndarray:
+        """The strings of :meth:`utc_iso` as a 1-D array of fixed-width ASCII bytes (numpy
+        ``S``, one byte a character): what the writers hand to Arrow without a conversion."""
+        if decimals not in (0, 3, 6, 9):
+            raise TimeError(f"decimals must be 0, 3, 6 or 9, got {decimals}")
+        label, in_leap = self._utc_labels_ns()
+        step = 10 ** (9 - decimals)
+        rounded = np.floor_divide(label + step // 2, step) * step
+        return _iso_bytes(rounded, in_leap, decimals)
 
     def _split_jd(self, offset_ns: np.ndarray | int, base: np.ndarray | None = None):
         ns = (self.tai_ns if base is None else base) + offset_ns
@@ -475,6 +470,44 @@ class Time:
         ut1_tai, _, _ = self.earth_orientation()
         offset = np.round(np.asarray(ut1_tai) * NS_PER_S).astype(np.int64)
         return self._split_jd(offset)
+
+
+def _iso_bytes(label_ns: np.ndarray, in_leap: np.ndarray, decimals: int) -> np.ndarray:
+    """``YYYY-MM-DDTHH:MM:SS[.fff…]Z`` of UTC labels (ns since 2000-01-01, already rounded to
+    ``decimals``), the seconds printed as 60 inside a leap second. Built digit by digit in a
+    byte array: through numpy's datetime_as_string and string concatenation, the stamps of a
+    day's products took most of a second. Only the few distinct days go through numpy's
+    calendar."""
+    days = np.floor_divide(label_ns, NS_PER_DAY)
+    width = 20 + (decimals + 1 if decimals else 0)
+    out = np.empty((len(label_ns), width), dtype=np.uint8)
+    if len(label_ns) == 0:
+        return out.view(f"S{width}").reshape(0)
+    first = days.min()
+    calendar = np.datetime_as_string(
+        _UTC_EPOCH_DT64.astype("datetime64[D]") + np.arange(first, days.max() + 1), unit="D"
+    )
+    out[:, :10] = calendar.astype("S10").view(np.uint8).reshape(-1, 10)[days - first]
+    out[:, 10] = ord("T")
+    out[:, 13] = out[:, 16] = ord(":")
+    if decimals:
+        out[:, 19] = ord(".")
+    out[:, -1] = ord("Z")
+    ns_of_day = label_ns - days * NS_PER_DAY
+    seconds = (ns_of_day // NS_PER_S).astype(np.int32)
+    fields = [
+        (11, 2, seconds // 3600),
+        (14, 2, seconds // 60 % 60),
+        # Inside a leap second the label stays at 23:59:59; one rounded up past the leap
+        # second's end is midnight.
+        (17, 2, np.where(in_leap & (seconds == 86_399), 60, seconds % 60)),
+        (20, decimals, (ns_of_day % NS_PER_S // 10 ** (9 - decimals)).astype(np.int32)),
+    ]
+    for position, digits, value in fields:
+        for k in reversed(range(digits)):  # last digit first
+            value, digit = np.divmod(value, 10)
+            out[:, position + k] = digit + ord("0")
+    return out.view(f"S{width}").reshape(-1)
 
 
 def _looks_like_datetime(array: np.ndarray) -> bool:
