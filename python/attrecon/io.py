@@ -71,20 +71,56 @@ def csv_write_options() -> pa_csv.WriteOptions:
     return pa_csv.WriteOptions(quoting_style="none", quoting_header="none")
 
 
+def string_array(values: np.ndarray) -> pa.Array:
+    """Fixed-width ASCII bytes (numpy ``S``, NUL-padded) as an Arrow string array. When every
+    string fills the width (time stamps) the bytes are the array's data as they are;
+    otherwise the padding is squeezed out. Either way no Python string is made: converting
+    numpy's 4-byte-a-character ``U`` arrays or object arrays costs more than writing them."""
+    values = np.ascontiguousarray(values)
+    width = values.dtype.itemsize
+    chars = values.view(np.uint8).reshape(len(values), width)
+    lengths = np.char.str_len(values)
+    if np.all(lengths == width):
+        data = chars.reshape(-1)
+    else:
+        data = chars[np.arange(width) < lengths[:, None]]
+    # Arrow's string offsets are int32: past 2 GiB of text, the large type.
+    large = data.size >= 2**31
+    offsets = np.zeros(len(values) + 1, dtype=np.int64 if large else np.int32)
+    np.cumsum(lengths, out=offsets[1:])
+    return pa.Array.from_buffers(
+        pa.large_string() if large else pa.string(),
+        len(values),
+        [None, pa.py_buffer(offsets), pa.py_buffer(data)],
+    )
+
+
+def _arrow_column(values) -> pa.Array:
+    if isinstance(values, pa.Array | pa.ChunkedArray):
+        return values
+    values = np.asarray(values)
+    if values.dtype.kind == "S":
+        return string_array(values)
+    # A contiguous numeric array becomes an Arrow array without a copy; a strided one (a
+    # column of a 2-D array) is copied once, here.
+    return pa.array(values)
+
+
 def table_from_columns(columns: dict[str, np.ndarray]) -> pa.Table:
-    return pa.table({name: pa.array(np.asarray(values)) for name, values in columns.items()})
+    """Named columns (numpy arrays, ``S`` bytes for strings where speed matters, or Arrow
+    arrays) as an Arrow table, in their order."""
+    return pa.table({name: _arrow_column(values) for name, values in columns.items()})
 
 
-def write_csv(path: str | Path, columns: dict[str, np.ndarray]) -> None:
-    """Write named columns as CSV (header line, full float precision)."""
-    table = table_from_columns(columns)
+def write_csv(path: str | Path, columns: dict[str, np.ndarray] | pa.Table) -> None:
+    """Write named columns (or a table made by :func:`table_from_columns`) as CSV: header
+    line, full float precision."""
+    table = columns if isinstance(columns, pa.Table) else table_from_columns(columns)
     with atomic_path(path) as temporary:
-        pa_csv.write_csv(
-            table, temporary, pa_csv.WriteOptions(quoting_style="none", quoting_header="none")
-        )
+        pa_csv.write_csv(table, temporary, csv_write_options())
 
 
-def write_parquet(path: str | Path, columns: dict[str, np.ndarray]) -> None:
-    table = table_from_columns(columns)
+def write_parquet(path: str | Path, columns: dict[str, np.ndarray] | pa.Table) -> None:
+    table = columns if isinstance(columns, pa.Table) else table_from_columns(columns)
     with atomic_path(path) as temporary:
         pa_parquet.write_table(table, temporary)
