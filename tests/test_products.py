@@ -12,7 +12,7 @@ import pytest
 
 from attrecon.cli import main
 from attrecon.estimation.reconstitute import reconstitute
-from attrecon.products.aem import read_aem
+from attrecon.products.aem import fixed_point, read_aem, write_aem
 from attrecon.products.attitude_at import attitude_at
 from attrecon.products.evaluate import Truth
 from attrecon.products.solution import Solution
@@ -59,6 +59,41 @@ def test_aem_parses_with_an_independent_reader(one_orbit):
     np.testing.assert_allclose(np.abs(np.sum(ours.q_body_ref * q, axis=1)), 1.0, atol=1e-12)
     assert np.abs(ours.q_body_ref - q).max() < FRAME_BIAS_COMPONENT
     np.testing.assert_allclose(np.radians(values[:, 4:7]), solution.omega_body_rad_s, atol=1e-11)
+
+
+def test_aem_numbers_are_printed_as_python_prints_them():
+    # Exact ties (2**-13 * 1e12 ends in .5: to even), what rounds to zero, -0.0, and the rare
+    # values no fast path takes.
+    rng = np.random.default_rng(3)
+    tricky = [0.0, -0.0, -1e-20, 2.0**-13, -(2.0**-13), 3 * 2.0**-13, 0.9999999999995, 439.0]
+    halves = (rng.integers(-(10**12), 10**12, 2000) + 0.5) / 1e12
+    values = np.concatenate([tricky, halves, rng.uniform(-1, 1, 20_000), [np.nan, -np.inf]])
+    for decimals in (12, 10, 0):
+        expected = [f"{v:.{decimals}f}" for v in values.tolist()]
+        assert fixed_point(values, decimals).to_pylist() == expected
+
+
+def test_aem_data_lines_hold_the_epoch_quaternion_and_rate(tmp_path):
+    rng = np.random.default_rng(4)
+    times = Time.from_utc("2016-12-31T23:59:58.5Z") + np.arange(4.0)  # across a leap second
+    q = rng.normal(size=(4, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    omega = rng.normal(0.0, 0.1, (4, 3))
+    write_aem(tmp_path / "a.aem", times, q, omega, "SAT", "2000-001A", ref_frame="ICRF")
+    lines = (tmp_path / "a.aem").read_text().splitlines()
+    data = lines[lines.index("DATA_START") + 1 : lines.index("DATA_STOP")]
+    q = np.where(q[:, :1] < 0.0, -q, q)
+    expected = [
+        " ".join(
+            [stamp.rstrip("Z")]
+            + [f"{v:.12f}" for v in (*row[1:], row[0])]
+            + [f"{v:.10f}" for v in np.degrees(rate)]
+        )
+        for stamp, row, rate in zip(times.utc_iso(6), q, omega, strict=True)
+    ]
+    assert data == expected
+    assert data[2].startswith("2016-12-31T23:59:60.500000 ")
+    assert lines[-1] == "DATA_STOP" and (tmp_path / "a.aem").read_text().endswith("DATA_STOP\n")
 
 
 def test_aem_version_1_on_request(one_orbit, tmp_path):

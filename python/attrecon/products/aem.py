@@ -17,16 +17,19 @@ and B = the body; that is the attitude matrix of the CCSDS attitude standards.
 from __future__ import annotations
 
 import datetime
-import io
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pa_csv
 
 from attrecon import __version__, _core
 from attrecon.errors import AttreconError
 from attrecon.frames import eme2000_to_gcrs_matrix
-from attrecon.io import atomic_path
+from attrecon.io import atomic_path, table_from_columns
 from attrecon.rotations import compose
 from attrecon.times import Time
 
@@ -46,7 +49,33 @@ def _q_frame_gcrs(ref_frame: str) -> np.ndarray:
 
 
 def _aem_time(time: Time) -> np.ndarray:
-    return np.char.rstrip(time.utc_iso(6), "Z")
+    """Time labels as AEM data lines print them: ISO UTC without the ``Z``, as ASCII bytes."""
+    return time.utc_iso_bytes(6).astype("S26")  # the 27th byte is the Z
+
+
+def fixed_point(values: np.ndarray, decimals: int) -> pa.Array:
+    """``f"{v:.{decimals}f}"`` of every value as an Arrow string array, the same text as
+    Python's formatting (correctly rounded, exact ties to even), without a loop over the
+    values: a day of AEM lines took half a second through numpy.savetxt."""
+    values = np.asarray(values, dtype=float)
+    scale = 10**decimals
+    scaled = np.abs(values) * scale
+    if not np.all(scaled < 2.0**42):  # NaN, inf or huge: too rare to be worth a fast path
+        return pa.array([f"{v:.{decimals}f}" for v in values.tolist()], type=pa.string())
+    units = np.rint(scaled)
+    # The product is rounded once, by half an ulp (2**-12 below 2**42) at most: only where
+    # it lies that close to a half can the rounding go the wrong way; there the exact
+    # value decides.
+    unsure = np.flatnonzero(np.abs(np.abs(scaled - units) - 0.5) < 1e-3)
+    units[unsure] = [round(Fraction(abs(v)) * scale) for v in values[unsure].tolist()]
+    whole, fraction = np.divmod(units.astype(np.int64), scale)
+    # The sign as Python prints it: also for -0.0 and for what rounds to zero.
+    sign = pc.if_else(pa.array(np.signbit(values)), "-", "")
+    number = pc.binary_join_element_wise(sign, pc.cast(whole, pa.string()), "")
+    if decimals == 0:
+        return number
+    padded = pc.utf8_lpad(pc.cast(fraction, pa.string()), width=decimals, padding="0")
+    return pc.binary_join_element_wise(number, padded, ".")
 
 
 def write_aem(
@@ -75,7 +104,10 @@ def write_aem(
     q = compose(q_body_gcrs, q_gcrs_ref)
     q = np.where(q[:, :1] < 0.0, -q, q)
     rate_deg_s = np.degrees(omega_body_rad_s)
-    stamps = _aem_time(times) if stamps_utc is None else np.char.rstrip(stamps_utc.astype(str), "Z")
+    if stamps_utc is None:
+        stamps = _aem_time(times)
+    else:
+        stamps = np.char.rstrip(np.asarray(stamps_utc).astype("S"), b"Z")
     useable = useable or (times[0], times[-1])
     created = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%S")
     header = [
@@ -97,10 +129,10 @@ def write_aem(
         header.append("ATTITUDE_DIR = A2B")
     header += [
         "TIME_SYSTEM = UTC",
-        f"START_TIME = {stamps[0]}",
-        f"USEABLE_START_TIME = {_aem_time(Time(np.atleast_1d(useable[0].tai_ns)))[0]}",
-        f"USEABLE_STOP_TIME = {_aem_time(Time(np.atleast_1d(useable[1].tai_ns)))[0]}",
-        f"STOP_TIME = {stamps[-1]}",
+        f"START_TIME = {stamps[0].decode()}",
+        f"USEABLE_START_TIME = {_aem_time(Time(np.atleast_1d(useable[0].tai_ns)))[0].decode()}",
+        f"USEABLE_STOP_TIME = {_aem_time(Time(np.atleast_1d(useable[1].tai_ns)))[0].decode()}",
+        f"STOP_TIME = {stamps[-1].decode()}",
     ]
     if version == 2:
         header += ["ATTITUDE_TYPE = QUATERNION/ANGVEL", "ANGVEL_FRAME = SC_BODY_1"]
@@ -117,18 +149,17 @@ def write_aem(
         "",
         "DATA_START",
     ]
-    # One C-level formatting pass over the whole table (86 400 rows a day).
-    numbers = np.column_stack([q[:, 1], q[:, 2], q[:, 3], q[:, 0], rate_deg_s])
-    row_format = " ".join([f"%.{_QUATERNION_DIGITS}f"] * 4 + [f"%.{_RATE_DIGITS}f"] * 3)
-    buffer = io.StringIO()
-    np.savetxt(buffer, numbers, fmt=row_format)
-    rows = [
-        f"{stamp} {line}"
-        for stamp, line in zip(stamps, buffer.getvalue().splitlines(), strict=True)
-    ]
-    text = "\n".join([*header, *rows, "DATA_STOP", ""])
-    with atomic_path(path) as temporary:
-        temporary.write_text(text)
+    # The data lines are a space-separated table without a header, written by Arrow.
+    lines = {"epoch": stamps}
+    for name, column in (("q1", q[:, 1]), ("q2", q[:, 2]), ("q3", q[:, 3]), ("qc", q[:, 0])):
+        lines[name] = fixed_point(column, _QUATERNION_DIGITS)
+    for axis in range(3):
+        lines[f"rate_{axis}"] = fixed_point(rate_deg_s[:, axis], _RATE_DIGITS)
+    options = pa_csv.WriteOptions(include_header=False, delimiter=" ", quoting_style="none")
+    with atomic_path(path) as temporary, open(temporary, "wb") as out:
+        out.write("\n".join([*header, ""]).encode())
+        pa_csv.write_csv(table_from_columns(lines), out, options)
+        out.write(b"DATA_STOP\n")
 
 
 @dataclass(frozen=True)
