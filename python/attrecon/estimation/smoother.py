@@ -17,11 +17,15 @@ from attrecon.errors import AttreconError
 
 def smooth_run(run) -> dict:
     """Smoothed ``t_s``, ``x`` (K, 26), ``sigma`` (K, 22) and the consistency ratios of a
-    filter run made with ``keep_record=True``."""
+    filter run made with ``keep_record=True``. The record (the ``record_*`` arrays) leaves
+    ``run.filter_result`` here: it is the largest thing a run holds (about 200 MB a day) and
+    nothing after the smoother reads it."""
     try:
         smoothed = _core.estimator_smooth(run.filter_result)
     except ValueError as exc:
         raise AttreconError(f"the smoother cannot run on this filter record: {exc}") from exc
+    for key in [key for key in run.filter_result if key.startswith("record_")]:
+        del run.filter_result[key]
     names = _core.estimator_layout()["error_names"]
     rms = np.asarray(smoothed["consistency_rms"])
     run.summary["smoother_consistency_rms"] = {
