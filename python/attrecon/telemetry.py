@@ -180,22 +180,35 @@ def _read_table(path: Path, rejected: Counter) -> pa.Table:
         except (pa.ArrowInvalid, OSError) as exc:
             raise TelemetryError(f"{path} is not a readable Parquet file: {exc}") from exc
 
-    def skip(row) -> str:
-        rejected["unreadable row (wrong number of fields)"] += 1
-        return "skip"
+    def read(numbers: pa.DataType) -> tuple[pa.Table, Counter]:
+        skipped: Counter = Counter()
 
-    try:
-        return pa_csv.read_csv(
+        def skip(row) -> str:
+            skipped["unreadable row (wrong number of fields)"] += 1
+            return "skip"
+
+        types = {name: pa.string() for name in COLUMNS}
+        types.update({name: numbers for names in VALUE_COLUMNS.values() for name in names})
+        table = pa_csv.read_csv(
             path,
             read_options=pa_csv.ReadOptions(block_size=1 << 24),
             parse_options=pa_csv.ParseOptions(invalid_row_handler=skip),
-            convert_options=pa_csv.ConvertOptions(
-                column_types={name: pa.string() for name in COLUMNS},
-                strings_can_be_null=True,
-            ),
+            convert_options=pa_csv.ConvertOptions(column_types=types, strings_can_be_null=True),
         )
+        return table, skipped
+
+    try:
+        # The reader parses the numbers itself, twice as fast as text then a cast; one cell
+        # that is not a number fails that, and then the value columns are read as text and
+        # converted cell by cell (_fast_numbers).
+        try:
+            table, skipped = read(pa.float64())
+        except pa.ArrowInvalid:
+            table, skipped = read(pa.string())
     except pa.ArrowInvalid as exc:
         raise TelemetryError(f"{path} is not a readable telemetry CSV file: {exc}") from exc
+    rejected.update(skipped)
+    return table
 
 
 def _numbers(table: pa.Table, name: str) -> np.ndarray:
