@@ -6,15 +6,18 @@ import subprocess
 import sys
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pa_csv
 import pytest
 
 from attrecon.cli import main
 from attrecon.errors import AttreconError, ConfigError
 from attrecon.estimation.reconstitute import reconstitute
 from attrecon.products.evaluate import Truth, evaluate
-from attrecon.products.solution import Solution
+from attrecon.products.solution import Solution, read_table
 from attrecon.scenario import load_scenario
 from attrecon.simulation.run import simulate
+from attrecon.times import Time
 
 # The truth the filter models exactly: no inertia error, no unmodelled torque, no
 # misalignment, bias, field error or CO2 variation. The ground knows it (no model-error noise).
@@ -184,6 +187,41 @@ def test_bad_telemetry_rows_are_counted_and_the_run_goes_on(tmp_path):
     assert dropped["mag: duplicate time"] == 1
     assert sum(v for k, v in dropped.items() if k.startswith("mag: component")) == 1
     assert summary["telemetry_rows_reordered"] > 0
+
+
+def _time_text(path):
+    """The time_utc column as written (the CSV reader would make timestamps of it)."""
+    if path.suffix == ".parquet":
+        return read_table(path)["time_utc"]
+    options = pa_csv.ConvertOptions(column_types={"time_utc": pa.string()})
+    return pa_csv.read_csv(path, convert_options=options)["time_utc"].to_numpy(False)
+
+
+def test_the_products_agree_on_their_epochs_and_the_record_is_freed(tmp_path):
+    simulate(load_scenario("alexis"), tmp_path / "sim", duration_s=300.0, seed=6)
+    run = reconstitute(tmp_path / "sim" / "telemetry.csv", tmp_path / "sim" / "orbit.tle", tmp_path)
+    # The smoother's input, the largest thing a run holds, is gone once it is smoothed.
+    assert not [name for name in run.filter_result if name.startswith("record_")]
+    epoch = Time.from_utc(json.loads((tmp_path / "summary.json").read_text())["epoch_utc"])
+    t_s = read_table(tmp_path / "attitude.csv")["t_s"]
+    stamps = (epoch + t_s).utc_iso(6)
+    for name in ("attitude.csv", "attitude.parquet", "attitude_filter.csv", "parameters.csv"):
+        np.testing.assert_array_equal(_time_text(tmp_path / name), stamps)
+    aem = (tmp_path / "attitude.aem").read_text().split("DATA_START\n")[1].splitlines()[:-1]
+    assert [line.split()[0] for line in aem] == [s.rstrip("Z") for s in stamps]
+    residuals = read_table(tmp_path / "residuals.csv")
+    np.testing.assert_array_equal(
+        _time_text(tmp_path / "residuals.csv"), (epoch + residuals["t_s"]).utc_iso(6)
+    )
+    kinds = set(zip(residuals["sensor"], residuals["component"], residuals["unit"], strict=True))
+    assert {("sun", "alpha", "deg"), ("mag", "z", "nT"), ("horizon", "g", "deg")} <= kinds
+    assert kinds <= {
+        *(("sun", c, "deg") for c in ("alpha", "beta")),
+        *(("mag", c, "nT") for c in "xyz"),
+        ("horizon", "g", "deg"),
+    }
+    # An empty reason column reads back as nulls.
+    assert all(not reason for reason in residuals["reason"][residuals["used"]])
 
 
 def test_unusable_telemetry_is_a_clear_error_and_writes_nothing(tmp_path, capsys):

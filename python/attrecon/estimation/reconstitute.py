@@ -33,7 +33,7 @@ from attrecon.estimation.layout import (
 )
 from attrecon.estimation.start import Start, deterministic_start
 from attrecon.estimation.stream import KIND_NAMES, MeasurementStream, build_stream
-from attrecon.io import staged_folder, write_csv, write_parquet
+from attrecon.io import staged_folder, table_from_columns, write_csv, write_parquet
 from attrecon.orbit import load_orbit
 from attrecon.products.aem import write_aem
 from attrecon.products.solution import (
@@ -234,12 +234,15 @@ def _measurement_counts(stream: MeasurementStream, result: dict) -> dict:
     return counts
 
 
-_SENSOR_NAMES = np.array([KIND_NAMES[k] for k in sorted(KIND_NAMES)], dtype=object)
+# Text columns are built as numpy bytes (``S``), which the writer hands to Arrow without
+# making a Python string per row (a day has 370 000 residual rows).
+_SENSOR_NAMES = np.array([KIND_NAMES[k] for k in sorted(KIND_NAMES)], dtype="S")
 # Component names by (kind, component index).
 _COMPONENTS = np.array(
     [[*COMPONENT_NAMES[k], *[""] * (3 - len(COMPONENT_NAMES[k]))] for k in sorted(COMPONENT_NAMES)],
-    dtype=object,
+    dtype="S",
 )
+_REASONS = np.array(STATUS_REASONS, dtype="S")
 
 
 def residual_columns(epoch: Time, result: dict) -> dict[str, np.ndarray]:
@@ -250,17 +253,17 @@ def residual_columns(epoch: Time, result: dict) -> dict[str, np.ndarray]:
     # Angles are reported in degrees, the field in nT.
     scale = np.where(kind == 1, 1.0, np.degrees(1.0))
     return {
-        "time_utc": (epoch + t_s).utc_iso(6) if len(t_s) else np.zeros(0, dtype=str),
+        "time_utc": (epoch + t_s).utc_iso_bytes(6),
         "t_s": t_s,
         "sensor": _SENSOR_NAMES[kind],
         "component": _COMPONENTS[kind, component],
-        "unit": np.where(kind == 1, "nT", "deg").astype(object),
+        "unit": np.where(kind == 1, b"nT", b"deg"),
         "prefit": np.asarray(result["res_prefit"]) * scale,
         "postfit": np.asarray(result["res_postfit"]) * scale,
         "sigma": np.asarray(result["res_sigma"]) * scale,
         "whitened": np.asarray(result["res_prefit_whitened"]),
         "used": status == 0,
-        "reason": np.array(STATUS_REASONS, dtype=object)[status],
+        "reason": _REASONS[status],
     }
 
 
@@ -272,32 +275,35 @@ def write_solution(
     aem_version: int = 2,
 ) -> None:
     """Stage every product beside ``out_dir`` and move them in when all are complete. The
-    orbit and spacecraft files are copied in, so that the folder alone serves ``attitude-at``."""
+    orbit and spacecraft files are copied in, so that the folder alone serves ``attitude-at``.
+
+    Each table is made just before it is written and dropped after, so that a day's run
+    holds one at a time; the epochs' ISO strings are formatted once for all of them."""
     f = run.filter_result
+    main = smoothed if smoothed is not None else f
+    t_s = np.asarray(main["t_s"])
+    x = np.asarray(main["x"])
+    sigma = np.asarray(main["sigma"])
+    times = run.epoch + t_s
+    stamps = times.utc_iso_bytes(6)
     with staged_folder(out_dir) as staging:
-        main = smoothed if smoothed is not None else f
-        t_s = np.asarray(main["t_s"])
-        times = run.epoch + t_s
-        stamps = times.utc_iso(6)
-        columns = attitude_columns(stamps, t_s, np.asarray(main["x"]), np.asarray(main["sigma"]))
-        write_csv(staging / "attitude.csv", columns)
-        write_parquet(staging / "attitude.parquet", columns)
+        attitude = table_from_columns(attitude_columns(stamps, t_s, x, sigma))
+        write_csv(staging / "attitude.csv", attitude)
+        write_parquet(staging / "attitude.parquet", attitude)
+        del attitude
         if smoothed is not None:
             ft = np.asarray(f["t_s"])
+            # The filter's output epochs are the smoother's: their strings are the same.
+            filter_stamps = stamps if np.array_equal(ft, t_s) else (run.epoch + ft).utc_iso_bytes(6)
             write_csv(
                 staging / "attitude_filter.csv",
-                attitude_columns(
-                    (run.epoch + ft).utc_iso(6), ft, np.asarray(f["x"]), np.asarray(f["sigma"])
-                ),
+                attitude_columns(filter_stamps, ft, np.asarray(f["x"]), np.asarray(f["sigma"])),
             )
-        write_csv(
-            staging / "parameters.csv",
-            parameter_columns(stamps, t_s, np.asarray(main["x"]), np.asarray(main["sigma"])),
-        )
+        write_csv(staging / "parameters.csv", parameter_columns(stamps, t_s, x, sigma))
         write_csv(staging / "residuals.csv", residual_columns(run.epoch, f))
         summary = dict(run.summary)
         summary["kind"] = "smoother" if smoothed is not None else "filter"
-        summary["final"] = final_estimates(np.asarray(main["x"])[-1], np.asarray(main["sigma"])[-1])
+        summary["final"] = final_estimates(x[-1], sigma[-1])
         summary["filter_final"] = final_estimates(
             np.asarray(f["x"])[-1], np.asarray(f["sigma"])[-1]
         )
@@ -305,12 +311,12 @@ def write_solution(
         orbit = Path(inputs["orbit"])
         shutil.copyfile(orbit, staging / f"{ORBIT_COPY}{orbit.suffix or '.tle'}")
         shutil.copyfile(inputs["spacecraft"], staging / SPACECRAFT_COPY)
-        sigma_att_rad = np.asarray(main["sigma"])[:, DX_THETA]
+        sigma_att_rad = sigma[:, DX_THETA]
         write_aem(
             staging / "attitude.aem",
             times,
-            np.asarray(main["x"])[:, X_Q],
-            np.asarray(main["x"])[:, X_OMEGA],
+            x[:, X_Q],
+            x[:, X_OMEGA],
             object_name=run.summary["spacecraft"].upper(),
             object_id=run.summary.get("object_id", "UNKNOWN"),
             version=aem_version,
