@@ -19,12 +19,12 @@ ORBIT_RADIUS_KM = EARTH_RADIUS_KM + 740.0
 EARTH_RATE_RAD_S = 7.292115e-5
 INCLINATION_RAD = np.radians(69.8)
 NOMINAL_INERTIA = np.array([[9.0, 0.1, 0.1], [0.1, 10.0, 0.1], [0.1, 0.1, 14.0]])
-N_ERROR = 25
-N_STATE = 29
+N_ERROR = 31
+N_STATE = 35
 # Error-state offsets (docs/models/estimator.md).
-DX_OMEGA, DX_THETA, DX_N_D, DX_K_E, DX_B_ERR = 0, 3, 6, 9, 10
-DX_THETA_MAG, DX_B_MAG, DX_THETA_SUN, DX_THETA_HOR = 13, 16, 19, 22
-X_B_ERR, X_Q_MAG, X_B_MAG, X_Q_SUN, X_Q_HOR = 11, 14, 18, 21, 25
+DX_OMEGA, DX_THETA, DX_N_D, DX_K_E, DX_D_INERTIA, DX_B_ERR = 0, 3, 6, 9, 10, 16
+DX_THETA_MAG, DX_B_MAG, DX_THETA_SUN, DX_THETA_HOR = 19, 22, 25, 28
+X_D_INERTIA, X_B_ERR, X_Q_MAG, X_B_MAG, X_Q_SUN, X_Q_HOR = 11, 17, 20, 24, 27, 31
 # Reference-state offsets of the four quaternions and their error offsets.
 QUATERNION_BLOCKS = [
     (3, DX_THETA),
@@ -36,13 +36,22 @@ ADDITIVE_BLOCKS = [
     (0, DX_OMEGA, 3),
     (7, DX_N_D, 3),
     (10, DX_K_E, 1),
+    (X_D_INERTIA, DX_D_INERTIA, 6),
     (X_B_ERR, DX_B_ERR, 3),
     (X_B_MAG, DX_B_MAG, 3),
 ]
 # Typical error sizes: finite-difference steps and the common footing for comparing Jacobian
 # elements of different units.
 ERROR_SCALES = np.array(
-    [1e-3] * 3 + [1e-2] * 3 + [1e-6] * 3 + [1e4] + [5e1] * 3 + [1e-2] * 3 + [1e2] * 3 + [1e-2] * 6
+    [1e-3] * 3
+    + [1e-2] * 3
+    + [1e-6] * 3
+    + [1e4]
+    + [1e-2] * 6
+    + [5e1] * 3
+    + [1e-2] * 3
+    + [1e2] * 3
+    + [1e-2] * 6
 )
 FD_STEP_FRACTION = 1e-4
 # Analytic Jacobians against central differences, relative to the largest scaled element of
@@ -136,6 +145,7 @@ def state(
     q_sun=None,
     q_hor=None,
     b_err=(0, 0, 0),
+    d_inertia=(0, 0, 0, 0, 0, 0),
 ):
     ident = np.array([1.0, 0.0, 0.0, 0.0])
     return np.concatenate(
@@ -144,6 +154,7 @@ def state(
             q,
             n_d,
             [k_e],
+            d_inertia,
             b_err,
             ident if q_mag is None else q_mag,
             b_mag,
@@ -195,6 +206,7 @@ def random_state(rng):
         small_rotation(rng, 0.02),
         small_rotation(rng, 0.02),
         rng.normal(size=3) * 50.0,
+        rng.normal(size=6) * 0.05,
     )
 
 
@@ -578,7 +590,7 @@ def test_closed_loop_converges_and_reports_its_layout(scenario):
         {
             "record_t_start_s": (steps,),
             "record_t_end_s": (steps,),
-            "record_phi_top": (steps, 6, 10),
+            "record_phi_top": (steps, 6, 16),
             "record_phi_field": (steps,),
             "record_starred": (steps, 3, 3 + N_ERROR + 1),
             "record_dx_hat": (steps, N_ERROR),
@@ -734,7 +746,7 @@ def test_bad_measurements_and_states_raise_value_error(scenario):
         _core.sun_sensor_model(np.zeros(25), sun_gcrs(), config())
     x = truth_start()
     x[X_Q_MAG] = 2.0
-    with pytest.raises(ValueError, match=r"x\[14:18\].* has norm"):
+    with pytest.raises(ValueError, match=r"x\[20:24\].* has norm"):
         _core.sun_sensor_model(x, sun_gcrs(), config())
     with pytest.raises(ValueError, match="Sun is behind the sun sensor"):
         _core.sun_sensor_model(truth_start(), -sun_gcrs(), config())

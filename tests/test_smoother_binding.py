@@ -33,7 +33,8 @@ CONSISTENCY_MAX_STANDARD_ERROR = 0.06
 EARLY_ARC_S = 60.0
 EARLY_IMPROVEMENT = 2.0
 
-N_ERROR = 25
+N_ERROR = 31
+N_STATE = 35
 DX_THETA = 3
 SPIN_RAD_S = 2 * np.pi / 50.0
 MU_KM3_S2 = 398_600.4418
@@ -238,7 +239,8 @@ def truth_start():
             q,
             [4e-8, -2.5e-8, 1e-8],
             [2e4],
-            # The field-model error: none, the model field is the truth's here.
+            # No inertia error, and no field-model error: the model field is the truth's here.
+            [0.0] * 6,
             [0.0, 0.0, 0.0],
             from_rotvec(np.radians(0.5) * np.array([0.28, -0.96, 0.0])),
             [120.0, -80.0, 200.0],
@@ -312,7 +314,7 @@ def test_smoother_on_the_noisy_scenario(scenario):
     smoothed = _core.estimator_smooth(run)
     shapes = {
         "t_s": (len(t),),
-        "x": (len(t), 29),
+        "x": (len(t), N_STATE),
         "sigma": (len(t), N_ERROR),
         "consistency": (len(t), N_ERROR),
         "consistency_rms": (N_ERROR,),
@@ -349,7 +351,7 @@ def test_smoother_on_the_noisy_scenario(scenario):
     # The dynamic states always learn from later data, so their ratios exist.
     assert np.all(np.isfinite(smoothed["consistency_rms"][:10]))
     # Quaternions stay unit and canonical (w >= 0).
-    for offset in (3, 14, 21, 25):
+    for offset in (3, 20, 27, 31):
         q = smoothed["x"][:, offset : offset + 4]
         np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, rtol=0, atol=1e-12)
         assert np.all(q[:, 0] >= 0)
@@ -362,7 +364,7 @@ def test_smoother_on_the_noisy_scenario(scenario):
         (lambda r: r.update(record_t_start_s=r["record_t_start_s"][1:]), "record_t_start_s"),
         (lambda r: r.update(sigma=r["sigma"][:, :21]), r"run\['sigma'\] has shape"),
         (lambda r: r.update(t_s=r["t_s"][:-1]), r"run\['sigma'\] has shape"),
-        (lambda r: r.update(record_noise_indices=np.array([6, 7, 30])), "record_noise_indices"),
+        (lambda r: r.update(record_noise_indices=np.array([6, 7, 40])), "record_noise_indices"),
         (lambda r: r.pop("record_starred"), "run has no 'record_starred'"),
         (lambda r: r.update(final_r=np.zeros((N_ERROR, N_ERROR))), "no information"),
         (lambda r: r.update(t_s=r["t_s"] + 0.5), r"output_t_s\[0\] is 0.5 s"),

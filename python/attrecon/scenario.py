@@ -287,6 +287,8 @@ class GroundTuning:
     mag_misalignment_prior_deg: float
     sun_misalignment_prior_deg: float
     hor_misalignment_prior_deg: float
+    #: Each inertia element's 1-sigma as a fraction of its nominal value (0: not estimated).
+    inertia_prior_fraction: float
     disturbance_torque_random_walk_N_m_per_sqrt_s: float
     #: Body z, about the spin axis; the transverse walk's value when the file does not say.
     disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s: float
@@ -310,6 +312,7 @@ _GROUND_KEYS = {
     "mag_misalignment_prior_deg": ((1e-4, 30.0), 1.0),
     "sun_misalignment_prior_deg": ((1e-4, 30.0), 1.0),
     "hor_misalignment_prior_deg": ((1e-4, 30.0), 1.0),
+    "inertia_prior_fraction": ((0.0, 0.5), 0.0),
     "disturbance_torque_random_walk_N_m_per_sqrt_s": ((0.0, 1.0), 1e-9),
     "disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s": ((0.0, 1.0), None),
     "rate_random_walk_rad_s_per_sqrt_s": ((0.0, 1.0), 0.0),

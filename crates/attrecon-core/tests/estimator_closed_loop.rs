@@ -18,7 +18,7 @@ use attrecon_core::estimator::{
     run_filter, EstimatorError, FilterRun, HorizonEdge, Measurement, MeasurementData,
     MeasurementKind, MeasurementStatus,
 };
-use attrecon_core::nalgebra::Vector3;
+use attrecon_core::nalgebra::{Vector3, Vector6};
 use std::time::Instant;
 
 /// The acceptance bound on the attitude error (deg) of the noise-free closed loop.
@@ -48,6 +48,7 @@ fn priors_with(misalignment_deg: f64) -> SqrtInfo {
             sun_misalignment_rad: mis,
             hor_misalignment_rad: mis,
             field_error_nT: 0.0,
+            inertia_kg_m2: Vector6::zeros(),
         }
         .to_error_vector(),
     )

@@ -18,7 +18,7 @@ use attrecon_core::estimator::{
     run_filter, smooth_run, EstimatorConfig, FilterRun, Measurement, MeasurementData,
 };
 use attrecon_core::householder::covariance_from_sqrt_info;
-use attrecon_core::nalgebra::{DMatrix, Vector3};
+use attrecon_core::nalgebra::{DMatrix, Vector3, Vector6};
 use common::SplitMix64;
 
 /// The truth's field-model error: stationary 1-sigma per GCRS axis (nT) and correlation time.
@@ -57,6 +57,7 @@ fn priors(field_error_nT: f64) -> SqrtInfo {
             sun_misalignment_rad: mis,
             hor_misalignment_rad: mis,
             field_error_nT,
+            inertia_kg_m2: Vector6::zeros(),
         }
         .to_error_vector(),
     )

@@ -18,7 +18,7 @@ use attrecon_core::estimator::measurements::{
 use attrecon_core::estimator::state::*;
 use attrecon_core::estimator::FilterDynamics;
 use attrecon_core::integrator::Dop853Options;
-use attrecon_core::nalgebra::{DMatrix, Matrix3, Vector3};
+use attrecon_core::nalgebra::{DMatrix, Matrix3, Vector3, Vector6};
 use attrecon_core::quaternion::skew;
 use attrecon_core::Quaternion;
 use common::SplitMix64;
@@ -31,11 +31,12 @@ const JACOBIAN_REL_TOL: f64 = 1e-6;
 /// Jacobian elements of different units on one footing.
 fn error_scales() -> ErrorVector {
     let mut s = ErrorVector::zeros();
-    let groups: [(usize, usize, f64); 9] = [
+    let groups: [(usize, usize, f64); 10] = [
         (DX_OMEGA, 3, 1e-3),
         (DX_THETA, 3, 1e-2),
         (DX_N_D, 3, 1e-6),
         (DX_K_E, 1, 1e4),
+        (DX_D_INERTIA, 6, 1e-2),
         (DX_THETA_MAG, 3, 1e-2),
         (DX_B_MAG, 3, 1e2),
         (DX_THETA_SUN, 3, 1e-2),
@@ -64,6 +65,7 @@ fn random_state(rng: &mut SplitMix64) -> ReferenceState {
         q_body_gcrs: rng.unit_quaternion(),
         n_d_body_N_m: rng.vector3() * 1e-7,
         k_e_N_m_s_T2: 2e4 * (1.0 + 0.5 * rng.normal()),
+        d_inertia_body_kg_m2: Vector6::from_fn(|_, _| 0.05 * rng.normal()),
         q_mag: small_rotation(rng, 0.02),
         b_mag_nT: rng.vector3() * 100.0,
         q_sun: small_rotation(rng, 0.02),

@@ -19,7 +19,7 @@ use attrecon_core::estimator::{
 };
 use attrecon_core::integrator::Dop853Options;
 use attrecon_core::interp::UniformGrid;
-use attrecon_core::nalgebra::{Matrix3, Vector3};
+use attrecon_core::nalgebra::{Matrix3, Vector3, Vector6};
 use attrecon_core::Quaternion;
 use std::f64::consts::TAU;
 
@@ -164,6 +164,7 @@ pub fn truth_start() -> ReferenceState {
         q_body_gcrs: small_rotation([1.0, 0.4, 0.0], 1.5).multiply(&aligned),
         n_d_body_N_m: Vector3::new(4e-8, -2.5e-8, 1e-8),
         k_e_N_m_s_T2: 2.0e4,
+        d_inertia_body_kg_m2: Vector6::zeros(),
         q_mag: small_rotation([0.3, -1.0, 0.2], 0.5),
         b_mag_nT: Vector3::new(120.0, -80.0, 200.0),
         q_sun: small_rotation([1.0, 1.0, 0.1], 0.25),

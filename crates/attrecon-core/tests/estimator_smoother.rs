@@ -26,7 +26,7 @@ use attrecon_core::householder::{
     covariance_from_sqrt_info, solve_upper_triangular_in_place, srif_measurement_update,
     triangularize,
 };
-use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector6};
 use attrecon_core::quaternion::skew;
 use common::SplitMix64;
 use std::time::Instant;
@@ -389,6 +389,7 @@ fn priors() -> SqrtInfo {
             sun_misalignment_rad: mis,
             hor_misalignment_rad: mis,
             field_error_nT: 0.0,
+            inertia_kg_m2: Vector6::zeros(),
         }
         .to_error_vector(),
     )
@@ -571,7 +572,8 @@ fn smoother_on_the_noisy_scenario() {
         let learned = (f0 - s0) * (f0 + s0) > CONSISTENCY_MIN_VARIANCE_FRACTION * f0 * f0;
         assert_eq!(value.is_finite(), learned, "{}", ERROR_NAMES[i]);
     }
-    assert!(smoothed.consistency_rms[..DYNAMIC_LEN]
+    // (The inertia error, pinned at the nominal here, is the rest of the dynamic block.)
+    assert!(smoothed.consistency_rms[..DX_D_INERTIA]
         .iter()
         .all(|v| v.is_finite() && *v > 0.0));
 }

@@ -23,7 +23,7 @@ use attrecon_core::estimator::{
 use attrecon_core::householder::{self, LinalgError};
 use attrecon_core::integrator::{Dop853Options, DEFAULT_ATOL, DEFAULT_RTOL};
 use attrecon_core::interp::{EnvironmentColumns, EnvironmentGrid, UniformGrid};
-use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector6};
 use attrecon_core::quaternion::{
     is_rotation_matrix, ROTATION_MATRIX_TOLERANCE, UNIT_NORM_TOLERANCE,
 };
@@ -1635,7 +1635,7 @@ fn rate_from_fixes<'py>(
 
 /// Keys of the `sigmas` dict of a_priori_sqrt_info, in error-state order.
 /// Optional keys of the prior sigmas dict: the field-model error, default 0 (off).
-const PRIOR_OPTIONAL_KEYS: [&str; 1] = ["field_error_sigma_nT"];
+const PRIOR_OPTIONAL_KEYS: [&str; 2] = ["field_error_sigma_nT", "inertia_sigma_kg_m2"];
 
 const PRIOR_KEYS: [&str; 8] = [
     "omega_sigma_rad_s",
@@ -1648,13 +1648,14 @@ const PRIOR_KEYS: [&str; 8] = [
     "hor_misalignment_sigma_rad",
 ];
 
-/// The a-priori square-root information R0 (25, 25) = diag(1/sigma) from the 1-sigma of every
+/// The a-priori square-root information R0 (31, 31) = diag(1/sigma) from the 1-sigma of every
 /// error state. sigmas: a dict with exactly the keys omega_sigma_rad_s, attitude_sigma_rad,
 /// n_d_sigma_N_m, mag_misalignment_sigma_rad, mag_bias_sigma_nT, sun_misalignment_sigma_rad,
 /// hor_misalignment_sigma_rad (each a float or (3,)) and k_e_sigma_N_m_s_T2 (a float), and
 /// optionally field_error_sigma_nT (a float >= 0, default 0): the field-model error's prior,
 /// normally the config's field_error_sigma_nT; 0 (off) pins the three states with a 1e-6 nT
-/// prior.
+/// prior; and inertia_sigma_kg_m2 (a float or (6,), xx yy zz xy xz yz, each >= 0, default 0):
+/// the inertia error's prior, 0 pinning an element at the nominal with 1e-9 kg m^2.
 #[pyfunction]
 fn a_priori_sqrt_info<'py>(
     py: Python<'py>,
@@ -1711,6 +1712,30 @@ fn a_priori_sqrt_info<'py>(
              (0: the field-model error is off)"
         )));
     }
+    let inertia = match sigmas.get_item("inertia_sigma_kg_m2")? {
+        None => Vector6::zeros(),
+        Some(value) => match value.extract::<f64>() {
+            Ok(v) => Vector6::repeat(v),
+            Err(_) => {
+                let array = param_array("inertia_sigma_kg_m2", &value)?;
+                let view = array.as_array();
+                if view.shape() != [6] {
+                    return Err(value_error(format!(
+                        "sigmas['inertia_sigma_kg_m2'] has shape {:?}; expected (6,) (xx yy zz \
+                         xy xz yz) or a float",
+                        view.shape()
+                    )));
+                }
+                Vector6::from_iterator(view.iter().copied())
+            }
+        },
+    };
+    if let Some(v) = inertia.iter().find(|v| !(**v >= 0.0 && v.is_finite())) {
+        return Err(value_error(format!(
+            "sigmas['inertia_sigma_kg_m2'] holds {v}; expected finite numbers >= 0 (0: that \
+             element is not estimated)"
+        )));
+    }
     let priors = start::PriorSigmas {
         omega_rad_s: group("omega_sigma_rad_s")?,
         attitude_rad: group("attitude_sigma_rad")?,
@@ -1721,12 +1746,13 @@ fn a_priori_sqrt_info<'py>(
         sun_misalignment_rad: group("sun_misalignment_sigma_rad")?,
         hor_misalignment_rad: group("hor_misalignment_sigma_rad")?,
         field_error_nT: field_error,
+        inertia_kg_m2: inertia,
     };
     let r0 = start::a_priori_sqrt_info(&priors.to_error_vector()).map_err(estimator_error)?;
     Ok(Array2::from_shape_fn((ERROR_LEN, ERROR_LEN), |(i, j)| r0[(i, j)]).into_pyarray(py))
 }
 
-/// Names for the estimator's arrays: state_names (29), error_names (25), status_names (the
+/// Names for the estimator's arrays: state_names (35), error_names (31), status_names (the
 /// res_status codes in order) and kind_names (the meas_kind codes in order).
 #[pyfunction]
 fn estimator_layout(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {

@@ -1,4 +1,4 @@
-"""Where each quantity sits in the estimator's reference state (29) and error state (25).
+"""Where each quantity sits in the estimator's reference state (35) and error state (31).
 
 The Rust core owns the layout (``crates/attrecon-core/src/estimator/state.rs``); the slices
 here are found from the names it exports, so the two cannot disagree.
@@ -7,6 +7,9 @@ here are found from the names it exports, so the two cannot disagree.
 from __future__ import annotations
 
 from attrecon import _core
+
+#: The inertia error's elements, in the core's order.
+INERTIA_ELEMENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
 
 _LAYOUT = _core.estimator_layout()
 STATE_NAMES: tuple[str, ...] = tuple(_LAYOUT["state_names"])
@@ -32,6 +35,7 @@ X_OMEGA = _span(STATE_NAMES, _xyz("omega_{}_body_rad_s"))
 X_Q = _span(STATE_NAMES, _wxyz("q_{}_body_gcrs"))
 X_N_D = _span(STATE_NAMES, _xyz("n_d_{}_body_N_m"))
 X_K_E = STATE_NAMES.index("k_e_N_m_s_T2")
+X_D_INERTIA = _span(STATE_NAMES, [f"d_inertia_{e}_body_kg_m2" for e in INERTIA_ELEMENTS])
 X_B_ERR = _span(STATE_NAMES, _xyz("b_err_{}_gcrs_nT"))
 X_Q_MAG = _span(STATE_NAMES, _wxyz("q_{}_mag"))
 X_B_MAG = _span(STATE_NAMES, _xyz("b_mag_{}_nT"))
@@ -42,6 +46,7 @@ DX_OMEGA = _span(ERROR_NAMES, _xyz("omega_{}_body_rad_s"))
 DX_THETA = _span(ERROR_NAMES, _xyz("theta_{}_body_rad"))
 DX_N_D = _span(ERROR_NAMES, _xyz("n_d_{}_body_N_m"))
 DX_K_E = ERROR_NAMES.index("k_e_N_m_s_T2")
+DX_D_INERTIA = _span(ERROR_NAMES, [f"d_inertia_{e}_body_kg_m2" for e in INERTIA_ELEMENTS])
 DX_B_ERR = _span(ERROR_NAMES, _xyz("b_err_{}_gcrs_nT"))
 DX_THETA_MAG = _span(ERROR_NAMES, _xyz("theta_{}_mag_rad"))
 DX_B_MAG = _span(ERROR_NAMES, _xyz("b_mag_{}_nT"))

@@ -83,6 +83,13 @@ def filter_config(knowledge: Knowledge) -> dict:
     }
 
 
+def inertia_elements(inertia_kg_m2) -> np.ndarray:
+    """The six independent elements of an inertia tensor, in the core's order (xx yy zz xy xz
+    yz)."""
+    i = np.asarray(inertia_kg_m2, float)
+    return np.array([i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]])
+
+
 def prior(knowledge: Knowledge, start: Start) -> tuple[np.ndarray, np.ndarray]:
     """The reference state at the start (the prior mean) and its square-root information."""
     g = knowledge.ground
@@ -105,6 +112,8 @@ def prior(knowledge: Knowledge, start: Start) -> tuple[np.ndarray, np.ndarray]:
             "sun_misalignment_sigma_rad": np.radians(g.sun_misalignment_prior_deg),
             "hor_misalignment_sigma_rad": np.radians(g.hor_misalignment_prior_deg),
             "field_error_sigma_nT": max(g.field_model_error_nT, 1e-3),
+            "inertia_sigma_kg_m2": g.inertia_prior_fraction
+            * np.abs(inertia_elements(knowledge.spacecraft.inertia_kg_m2)),
         }
     )
     return x0, r0

@@ -18,9 +18,11 @@ from attrecon import _core
 from attrecon.environment.table import EnvironmentTable
 from attrecon.errors import AttreconError
 from attrecon.estimation.layout import (
+    INERTIA_ELEMENTS,
     STATE_NAMES,
     X_B_ERR,
     X_B_MAG,
+    X_D_INERTIA,
     X_K_E,
     X_N_D,
     X_OMEGA,
@@ -37,13 +39,14 @@ from attrecon.times import Time
 
 
 def solution_state(solution: Solution) -> np.ndarray:
-    """The 29-element state at every solution epoch, from the attitude and parameter tables."""
+    """The 35-element state at every solution epoch, from the attitude and parameter tables."""
     p = solution.parameters
     x = np.empty((len(solution.t_s), len(STATE_NAMES)))
     x[:, X_OMEGA] = solution.omega_body_rad_s
     x[:, X_Q] = solution.q_body_gcrs
     x[:, X_N_D] = np.column_stack([p[f"n_d_{a}_body_N_m"] for a in "xyz"])
     x[:, X_K_E] = p["k_e_N_m_s_T2"]
+    x[:, X_D_INERTIA] = np.column_stack([p[f"d_inertia_{e}_body_kg_m2"] for e in INERTIA_ELEMENTS])
     x[:, X_B_ERR] = np.column_stack([p[f"field_error_{a}_gcrs_nT"] for a in "xyz"])
     x[:, X_B_MAG] = np.column_stack([p[f"b_mag_{a}_nT"] for a in "xyz"])
     for sensor, block in (("mag", X_Q_MAG), ("sun", X_Q_SUN), ("hor", X_Q_HOR)):

@@ -19,6 +19,7 @@ from attrecon.errors import AttreconError
 from attrecon.estimation.layout import (
     DX_B_ERR,
     DX_B_MAG,
+    DX_D_INERTIA,
     DX_K_E,
     DX_N_D,
     DX_OMEGA,
@@ -27,8 +28,10 @@ from attrecon.estimation.layout import (
     DX_THETA_MAG,
     DX_THETA_SUN,
     ERROR_NAMES,
+    INERTIA_ELEMENTS,
     X_B_ERR,
     X_B_MAG,
+    X_D_INERTIA,
     X_K_E,
     X_N_D,
     X_OMEGA,
@@ -117,6 +120,9 @@ _ERROR_COLUMNS = {
     **{f"theta_{a}_body_rad": (f"att_{a}_body", "deg", np.degrees(1.0)) for a in AXES},
     **{f"n_d_{a}_body_N_m": (f"n_d_{a}_body", "N_m", 1.0) for a in AXES},
     "k_e_N_m_s_T2": ("k_e", "N_m_s_T2", 1.0),
+    **{
+        f"d_inertia_{e}_body_kg_m2": (f"d_inertia_{e}_body", "kg_m2", 1.0) for e in INERTIA_ELEMENTS
+    },
     **{f"b_err_{a}_gcrs_nT": (f"field_error_{a}_gcrs", "nT", 1.0) for a in AXES},
     **{f"theta_{a}_mag_rad": (f"mag_misalignment_{a}", "deg", np.degrees(1.0)) for a in AXES},
     **{f"b_mag_{a}_nT": (f"b_mag_{a}", "nT", 1.0) for a in AXES},
@@ -154,6 +160,8 @@ def parameter_columns(time_utc, t_s, x, sigma) -> dict[str, np.ndarray]:
     for i, a in enumerate(AXES):
         columns[f"n_d_{a}_body_N_m"] = x[:, X_N_D][:, i]
     columns["k_e_N_m_s_T2"] = x[:, X_K_E]
+    for i, e in enumerate(INERTIA_ELEMENTS):
+        columns[f"d_inertia_{e}_body_kg_m2"] = x[:, X_D_INERTIA][:, i]
     for sensor, block in (("mag", X_Q_MAG), ("sun", X_Q_SUN), ("hor", X_Q_HOR)):
         dq = x[:, block]
         for i, a in enumerate("wxyz"):
@@ -195,6 +203,9 @@ def final_estimates(x_last, sigma_last) -> dict:
             "sigma": float(sigma_last[DX_K_E]),
             "unit": "N m s/T^2",
         },
+        "d_inertia_body_kg_m2": entry(
+            x_last[X_D_INERTIA], sigma_last[DX_D_INERTIA], "kg m^2, xx yy zz xy xz yz"
+        ),
         "dq_mag": entry(x_last[X_Q_MAG], sigma_last[DX_THETA_MAG] * deg, "sigma in deg"),
         "b_mag_nT": entry(x_last[X_B_MAG], sigma_last[DX_B_MAG], "nT"),
         "dq_sun": entry(x_last[X_Q_SUN], sigma_last[DX_THETA_SUN] * deg, "sigma in deg"),

@@ -6,27 +6,30 @@
 //!
 //! * `I dω/dt = -ω x (I ω) + τ_gg + τ_eddy + τ_coil + n_d`, with
 //!   `τ_gg = 3 μ / |r|^3 n x (I n)`, `n = A r / |r|`; `τ_eddy = k_e (ω x b) x b`;
-//!   `τ_coil = m_cmd x b`, `b = A B_gcrs` in tesla; the nominal inertia from configuration;
+//!   `τ_coil = m_cmd x b`, `b = A B_gcrs` in tesla; `I` the nominal inertia from configuration
+//!   plus the state's inertia error `δI`;
 //! * `dq/dt = 1/2 Ω(ω) q`;
-//! * n_d and k_e constant between updates (their random walks enter as process noise);
+//! * n_d, k_e and δI constant between updates (random walks enter as process noise);
 //! * the field-model error `b_err` decays as `exp(-dt/τ)` (its mean under the Gauss-Markov
 //!   model); the torques keep using the model field from the grid, without `b_err`: the
 //!   eddy and coil torques change by ~1e-3 of themselves for a 50 nT error on ~30 000 nT,
 //!   far inside the disturbance walk, and leaving them out keeps the dynamic block
 //!   independent of the field error.
 //!
-//! Linearized about the reference, the dynamic error block `[δω, δθ, δn_d, δk_e]` obeys
+//! Linearized about the reference, the dynamic error block `[δω, δθ, δn_d, δk_e, δI]` obeys
 //!
 //! ```text
 //! I dδω/dt = (-[ω x] I + [(I ω) x] + k_e (b bᵀ - |b|² I)) δω
 //!          + (c ([n x] I - [(I n) x]) [n x] + k_e ((b·ω) I + b ωᵀ - 2 ω bᵀ) [b x] + [m x][b x]) δθ
-//!          + δn_d + ((ω x b) x b) δk_e,                     c = 3 μ / |r|^3
+//!          + δn_d + ((ω x b) x b) δk_e + Σ_k (c n x E_k n - ω x E_k ω - E_k dω/dt) δI_k,
+//!                                                              c = 3 μ / |r|^3
 //! dδθ/dt   = δω - ω x δθ
 //! ```
 //!
-//! (`∂n/∂δθ = [n x]`, `∂b/∂δθ = [b x]` because `A_true = (I - [δθ x]) A_ref`). The transition
-//! matrix Φ of this block has the form `[[Φ_ω], [Φ_θ], [0 0 I 0], [0 0 0 1]]`; only its top
-//! six rows are integrated, beside the reference, as one 67-element DOP853 system. The
+//! (`∂n/∂δθ = [n x]`, `∂b/∂δθ = [b x]` because `A_true = (I - [δθ x]) A_ref`; `E_k` the
+//! symmetric basis matrix of inertia element k). The transition matrix Φ of this block has
+//! the form `[[Φ_ω], [Φ_θ], [0 0 I 0 0], [0 0 0 1 0], [0 0 0 0 I]]`; only its top six rows are
+//! integrated, beside the reference, as one 103-element DOP853 system. The
 //! propagation stops at every coil switch and composes the pieces, so no integration step
 //! straddles a jump of the commanded dipole.
 
@@ -34,7 +37,9 @@
 #![allow(non_snake_case)]
 
 use super::config::FieldErrorModel;
-use super::state::{DynamicTransition, ReferenceState, DYNAMIC_LEN, KINEMATIC_LEN};
+use super::state::{
+    DynamicTransition, ReferenceState, DYNAMIC_LEN, INERTIA_ERROR_LEN, KINEMATIC_LEN,
+};
 use super::{EstimatorConfig, EstimatorError};
 use crate::integrator::{Dop853, Dop853Options, IntegrationStats, OdeSystem};
 use crate::interp::{HermiteColumn, InterpError, UniformGrid};
@@ -43,7 +48,7 @@ use crate::torques::{
     eddy_current_torque_body_N_m, gravity_gradient_torque_body_N_m,
     magnetic_dipole_torque_body_N_m, EARTH_MU_M3_S2, METRES_PER_KILOMETRE, TESLA_PER_NANOTESLA,
 };
-use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector6};
 
 /// The time-only inputs of the filter dynamics on a uniform grid: position (its rate is the
 /// velocity) and geomagnetic field (with its rate), both cubic Hermite as in
@@ -182,6 +187,39 @@ pub struct RateJacobian {
     pub d_theta: Matrix3<f64>,
     /// With respect to k_e (the n_d derivative is `I^-1` itself).
     pub d_k_e: Vector3<f64>,
+    /// With respect to the inertia error (xx, yy, zz, xy, xz, yz).
+    pub d_inertia: SMatrix<f64, 3, INERTIA_ERROR_LEN>,
+}
+
+/// The symmetric basis matrix `E_k` of inertia element `k` (xx, yy, zz, xy, xz, yz).
+fn inertia_basis(k: usize) -> Matrix3<f64> {
+    const PAIRS: [(usize, usize); INERTIA_ERROR_LEN] =
+        [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
+    let (i, j) = PAIRS[k];
+    let mut e = Matrix3::zeros();
+    e[(i, j)] = 1.0;
+    e[(j, i)] = 1.0;
+    e
+}
+
+/// The inertia the dynamics use, the nominal plus the estimated error, with its inverse.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodyInertia {
+    pub matrix_kg_m2: Matrix3<f64>,
+    pub inverse: Matrix3<f64>,
+}
+
+impl BodyInertia {
+    /// `None` if the sum is singular (an inertia error as large as the inertia).
+    pub fn with_error(nominal_kg_m2: &Matrix3<f64>, error_kg_m2: &Vector6<f64>) -> Option<Self> {
+        let matrix_kg_m2 = (0..INERTIA_ERROR_LEN)
+            .fold(*nominal_kg_m2, |m, k| m + inertia_basis(k) * error_kg_m2[k]);
+        let inverse = matrix_kg_m2.try_inverse()?;
+        Some(Self {
+            matrix_kg_m2,
+            inverse,
+        })
+    }
 }
 
 /// The filter's dynamics: the nominal rigid body and the environment it flies through.
@@ -189,8 +227,8 @@ pub struct RateJacobian {
 pub struct FilterDynamics<'a> {
     environment: &'a FilterEnvironment,
     coils: &'a CoilSchedule,
+    /// The nominal inertia; the estimated error adds to it ([`BodyInertia::with_error`]).
     inertia_body_kg_m2: Matrix3<f64>,
-    inverse_inertia_body: Matrix3<f64>,
     options: Dop853Options,
     field_error: FieldErrorModel,
 }
@@ -221,7 +259,7 @@ impl<'a> FilterDynamics<'a> {
     ) -> Result<Self, EstimatorError> {
         config.validate()?;
         let inertia = (config.inertia_body_kg_m2 + config.inertia_body_kg_m2.transpose()) * 0.5;
-        let inverse = inertia
+        inertia
             .try_inverse()
             .ok_or_else(|| EstimatorError::Config {
                 name: "inertia_body_kg_m2",
@@ -237,7 +275,6 @@ impl<'a> FilterDynamics<'a> {
             environment,
             coils,
             inertia_body_kg_m2: inertia,
-            inverse_inertia_body: inverse,
             options,
             field_error: config.field_error(),
         })
@@ -264,10 +301,11 @@ impl<'a> FilterDynamics<'a> {
 
     /// The total torque (N m) and `dω/dt` at `t_s` for attitude `q` (any non-zero norm:
     /// vectors are rotated with `A(q) / |q|^2`, an exact rotation inside a Runge-Kutta stage)
-    /// and, when asked, the rate Jacobian.
+    /// and, when asked, the rate Jacobian, for the body inertia `inertia`.
     #[allow(clippy::too_many_arguments)]
     pub fn angular_acceleration(
         &self,
+        inertia: &BodyInertia,
         t_s: f64,
         q_body_gcrs: &Quaternion,
         omega_body_rad_s: &Vector3<f64>,
@@ -280,14 +318,15 @@ impl<'a> FilterDynamics<'a> {
         let to_body = 1.0 / q_body_gcrs.to_vector4().norm_squared();
         let r_body_m = q_body_gcrs.rotate(&r_gcrs_km) * (to_body * METRES_PER_KILOMETRE);
         let b_body_T = q_body_gcrs.rotate(&b_gcrs_nT) * (to_body * TESLA_PER_NANOTESLA);
-        let inertia = &self.inertia_body_kg_m2;
+        let inv = &inertia.inverse;
+        let inertia = &inertia.matrix_kg_m2;
         let omega = omega_body_rad_s;
         let h_body = inertia * omega;
         let torque = gravity_gradient_torque_body_N_m(&r_body_m, inertia)
             + eddy_current_torque_body_N_m(omega, &b_body_T, k_e_N_m_s_T2)
             + magnetic_dipole_torque_body_N_m(coil_dipole_body_A_m2, &b_body_T)
             + n_d_body_N_m;
-        let omega_dot = self.inverse_inertia_body * (torque - omega.cross(&h_body));
+        let omega_dot = inv * (torque - omega.cross(&h_body));
         if !with_jacobian {
             return Ok((omega_dot, None));
         }
@@ -303,20 +342,32 @@ impl<'a> FilterDynamics<'a> {
             * skew_b
             * k_e_N_m_s_T2
             + skew(coil_dipole_body_A_m2) * skew_b;
-        if r_m > 0.0 {
+        let gravity = (r_m > 0.0).then(|| {
             let n = r_body_m / r_m;
+            (n, 3.0 * EARTH_MU_M3_S2 / (r_m * r_m * r_m))
+        });
+        if let Some((n, c)) = gravity {
             let skew_n = skew(&n);
-            let c = 3.0 * EARTH_MU_M3_S2 / (r_m * r_m * r_m);
             d_theta += (skew_n * inertia - skew(&(inertia * n))) * skew_n * c;
         }
         let d_k_e = omega.cross(b).cross(b);
-        let inv = &self.inverse_inertia_body;
+        // I ω̇ = τ(I) − ω × I ω: ∂ω̇/∂I_k = I⁻¹ (c n × E_k n − ω × E_k ω − E_k ω̇).
+        let mut d_inertia = SMatrix::<f64, 3, INERTIA_ERROR_LEN>::zeros();
+        for k in 0..INERTIA_ERROR_LEN {
+            let e = inertia_basis(k);
+            let mut column = -omega.cross(&(e * omega)) - e * omega_dot;
+            if let Some((n, c)) = gravity {
+                column += n.cross(&(e * n)) * c;
+            }
+            d_inertia.set_column(k, &(inv * column));
+        }
         Ok((
             omega_dot,
             Some(RateJacobian {
                 d_omega: inv * d_omega,
                 d_theta: inv * d_theta,
                 d_k_e: inv * d_k_e,
+                d_inertia,
             }),
         ))
     }
@@ -369,6 +420,14 @@ impl<'a> FilterDynamics<'a> {
         let mut state = *x;
         let mut phi = DynamicTransition::identity();
         let mut t_s = t0_s;
+        let inertia = BodyInertia::with_error(&self.inertia_body_kg_m2, &x.d_inertia_body_kg_m2)
+            .ok_or_else(|| {
+                EstimatorError::Input(format!(
+                    "the nominal inertia plus the estimated error {:?} kg m^2 is singular; \
+                     expected a small inertia error",
+                    x.d_inertia_body_kg_m2.as_slice()
+                ))
+            })?;
         while t_s < t1_s {
             // Stop at the next coil switch: the dipole jumps there.
             let piece_end_s = match self.coils.next_switch_after(t_s) {
@@ -377,6 +436,7 @@ impl<'a> FilterDynamics<'a> {
             };
             let system = PieceOde {
                 dynamics: self,
+                inertia,
                 n_d_body_N_m: state.n_d_body_N_m,
                 k_e_N_m_s_T2: state.k_e_N_m_s_T2,
                 coil_dipole_body_A_m2: self.coils.dipole_at(t_s),
@@ -410,10 +470,11 @@ impl<'a> FilterDynamics<'a> {
 pub const AUGMENTED_LEN: usize = 7 + KINEMATIC_LEN * DYNAMIC_LEN;
 
 /// The right-hand side between two coil switches, with n_d, k_e and the dipole held fixed.
-/// It is a 7-element system (reference only) and a 67-element one (with the variational
+/// It is a 7-element system (reference only) and a 103-element one (with the variational
 /// equations).
 struct PieceOde<'d, 'a> {
     dynamics: &'d FilterDynamics<'a>,
+    inertia: BodyInertia,
     n_d_body_N_m: Vector3<f64>,
     k_e_N_m_s_T2: f64,
     coil_dipole_body_A_m2: Vector3<f64>,
@@ -428,6 +489,7 @@ impl PieceOde<'_, '_> {
         with_jacobian: bool,
     ) -> Result<(Vector3<f64>, Option<RateJacobian>), InterpError> {
         self.dynamics.angular_acceleration(
+            &self.inertia,
             t_s,
             q,
             omega,
@@ -488,19 +550,21 @@ impl OdeSystem<AUGMENTED_LEN> for PieceOde<'_, '_> {
         let mut f = SVector::<f64, AUGMENTED_LEN>::zeros();
         f.fixed_rows_mut::<3>(0).copy_from(&omega_dot);
         f.fixed_rows_mut::<4>(3).copy_from(&q.derivative(&omega));
-        let inverse_inertia = &self.dynamics.inverse_inertia_body;
+        let inverse_inertia = &self.inertia.inverse;
         let (wx, wy, wz) = (omega.x, omega.y, omega.z);
         for col in 0..DYNAMIC_LEN {
             let base = 7 + KINEMATIC_LEN * col;
             let phi_omega = Vector3::new(y[base], y[base + 1], y[base + 2]);
             let phi_theta = Vector3::new(y[base + 3], y[base + 4], y[base + 5]);
-            // d/dt Φ_ω = J_ω Φ_ω + J_θ Φ_θ + I^-1 Φ_n + (dω̇/dk_e) Φ_k, with Φ_n, Φ_k the
-            // constant identity rows of δn_d and δk_e.
+            // d/dt Φ_ω = J_ω Φ_ω + J_θ Φ_θ + I^-1 Φ_n + (dω̇/dk_e) Φ_k + (dω̇/dI) Φ_I, with
+            // Φ_n, Φ_k, Φ_I the constant identity rows of δn_d, δk_e and δI.
             let mut d_omega = j.d_omega * phi_omega + j.d_theta * phi_theta;
             if (DX_N_D_LOCAL..DX_N_D_LOCAL + 3).contains(&col) {
                 d_omega += inverse_inertia.column(col - DX_N_D_LOCAL);
             } else if col == DX_K_E_LOCAL {
                 d_omega += j.d_k_e;
+            } else if (DX_D_INERTIA_LOCAL..DX_D_INERTIA_LOCAL + INERTIA_ERROR_LEN).contains(&col) {
+                d_omega += j.d_inertia.column(col - DX_D_INERTIA_LOCAL);
             }
             // d/dt Φ_θ = Φ_ω - ω x Φ_θ.
             let d_theta = Vector3::new(
@@ -522,6 +586,7 @@ impl OdeSystem<AUGMENTED_LEN> for PieceOde<'_, '_> {
 // Error-state offsets inside the dynamic block (the same as the global ones, which start at 0).
 const DX_N_D_LOCAL: usize = super::state::DX_N_D;
 const DX_K_E_LOCAL: usize = super::state::DX_K_E;
+const DX_D_INERTIA_LOCAL: usize = super::state::DX_D_INERTIA;
 
 /// How a propagation's state vector is laid out.
 trait Layout<const N: usize> {

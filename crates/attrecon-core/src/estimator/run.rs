@@ -156,7 +156,7 @@ pub struct ResidualRecord {
 ///   the error about the reference before that correction; the smoothed error at `t_end_s[k]`
 ///   about `x_ref[k]` maps back to it through `δx⁻ = J⁻¹ δx⁺ + dx_hat` (the reset Jacobian of
 ///   docs/models/estimator.md).
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SmootherRecord {
     pub noise_indices: Vec<usize>,
     pub t_start_s: Vec<f64>,
@@ -198,7 +198,7 @@ pub struct RunStats {
 }
 
 /// The filter's products.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct FilterRun {
     pub output_t_s: Vec<f64>,
     pub output_x: Vec<[f64; STATE_LEN]>,
@@ -210,6 +210,22 @@ pub struct FilterRun {
     pub final_x: [f64; STATE_LEN],
     pub final_r: Vec<f64>,
     pub stats: RunStats,
+}
+
+impl Default for FilterRun {
+    fn default() -> Self {
+        Self {
+            output_t_s: Vec::new(),
+            output_x: Vec::new(),
+            output_sigma: Vec::new(),
+            residuals: Vec::new(),
+            record: None,
+            final_t_s: 0.0,
+            final_x: [0.0; STATE_LEN],
+            final_r: Vec::new(),
+            stats: RunStats::default(),
+        }
+    }
 }
 
 type NoiseMatrix = OMatrix<f64, Const<ERROR_LEN>, Dyn>;

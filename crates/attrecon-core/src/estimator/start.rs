@@ -12,12 +12,12 @@
 
 use super::config::FIELD_ERROR_OFF_SIGMA_NT;
 use super::state::{
-    ErrorVector, SqrtInfo, DX_B_ERR, DX_B_MAG, DX_K_E, DX_N_D, DX_OMEGA, DX_THETA, DX_THETA_HOR,
-    DX_THETA_MAG, DX_THETA_SUN, ERROR_LEN, ERROR_NAMES,
+    ErrorVector, SqrtInfo, DX_B_ERR, DX_B_MAG, DX_D_INERTIA, DX_K_E, DX_N_D, DX_OMEGA, DX_THETA,
+    DX_THETA_HOR, DX_THETA_MAG, DX_THETA_SUN, ERROR_LEN, ERROR_NAMES, INERTIA_ERROR_LEN,
 };
 use super::EstimatorError;
 use crate::quaternion::{skew, Quaternion};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Vector3, Vector6};
 
 /// Smallest angle (rad) between the two vectors of each TRIAD pair: below 1 deg the rotation
 /// about the primary is known only to (secondary error) / sin(angle), more than 60 times the
@@ -160,10 +160,17 @@ pub struct PriorSigmas {
     /// `field_error_sigma_nT`; 0 means the field error is off and the states get
     /// [`FIELD_ERROR_OFF_SIGMA_NT`].
     pub field_error_nT: f64,
+    /// Inertia error (xx, yy, zz, xy, xz, yz), kg m²; a zero pins that element at the nominal
+    /// with [`INERTIA_ERROR_OFF_SIGMA_KG_M2`].
+    pub inertia_kg_m2: Vector6<f64>,
 }
 
+/// The prior 1-sigma of an inertia element that is not estimated: tiny against any torque's
+/// effect, while `R0` stays finite and invertible.
+pub const INERTIA_ERROR_OFF_SIGMA_KG_M2: f64 = 1e-9;
+
 impl PriorSigmas {
-    /// The 25 values in error-state order.
+    /// The 31 values in error-state order.
     pub fn to_error_vector(&self) -> ErrorVector {
         let mut s = ErrorVector::zeros();
         for (offset, v) in [
@@ -184,6 +191,14 @@ impl PriorSigmas {
             self.field_error_nT
         };
         s.fixed_rows_mut::<3>(DX_B_ERR).fill(field);
+        s.fixed_rows_mut::<INERTIA_ERROR_LEN>(DX_D_INERTIA)
+            .copy_from(&self.inertia_kg_m2.map(|v| {
+                if v == 0.0 {
+                    INERTIA_ERROR_OFF_SIGMA_KG_M2
+                } else {
+                    v
+                }
+            }));
         s
     }
 }

@@ -1,6 +1,6 @@
-//! The filter's state layout: the paper's 26-element reference state plus the 3-element
-//! field-model error (29 in all), and the 25-element error state the square-root information
-//! filter works on. Every index into either vector is one
+//! The filter's state layout: the paper's 26-element reference state plus the 6-element
+//! inertia error and the 3-element field-model error (35 in all), and the 31-element error
+//! state the square-root information filter works on. Every index into either vector is one
 //! of the constants below; nothing else in the estimator spells a number.
 //!
 //! Reference state `x` (29):
@@ -11,20 +11,21 @@
 //! | [`X_Q_BODY_GCRS`] | 4 | `q_body_gcrs`, scalar first | |
 //! | [`X_N_D`] | 3 | `n_d_body_N_m`, unmodelled disturbance torque, body axes | N m |
 //! | [`X_K_E`] | 1 | `k_e_N_m_s_T2`, eddy-current factor | N m s / T^2 |
+//! | [`X_D_INERTIA`] | 6 | `d_inertia_body_kg_m2`, inertia error xx yy zz xy xz yz, body axes | kg m^2 |
 //! | [`X_B_ERR`] | 3 | `b_err_gcrs_nT`, field-model error (truth field minus the model's), GCRS | nT |
 //! | [`X_Q_MAG`] | 4 | magnetometer misalignment `q_mag` | |
 //! | [`X_B_MAG`] | 3 | `b_mag_nT`, magnetometer bias, sensor axes | nT |
 //! | [`X_Q_SUN`] | 4 | fine sun sensor misalignment `q_sun` | |
 //! | [`X_Q_HOR`] | 4 | horizon crossing indicator misalignment `q_hor` | |
 //!
-//! Error state `δx` (25): the same order with each quaternion replaced by a rotation vector
+//! Error state `δx` (31): the same order with each quaternion replaced by a rotation vector
 //! (rad). The attitude error is in body axes, `q_true = δq(δθ) ⊗ q_ref`; each misalignment
 //! error is in its sensor's axes, `q_mis_true = δq(δθ_s) ⊗ q_mis_ref`, where the full sensor
 //! orientation is `q_sensor_body = q_mis ⊗ q_sensor_body_nominal` (so `q_mis` starts at the
 //! identity). The other elements are additive.
 //!
-//! Only the first [`DYNAMIC_LEN`] error states (δω, δθ, δn_d, δk_e) have dynamics. The
-//! field-model error after them is a first-order Gauss-Markov process (transition
+//! Only the first [`DYNAMIC_LEN`] error states (δω, δθ, δn_d, δk_e, δI) have dynamics (the
+//! last three are constant, but the rate depends on them). The field-model error after them is a first-order Gauss-Markov process (transition
 //! `exp(-dt/τ)` per axis; see [`super::config::FieldErrorModel`]); the calibration block after
 //! that is constant between updates (or a slow random walk). The field-model error sits in the
 //! paper's state between `k_e` and `q_mag` for that reason: a time update then reduces only
@@ -34,14 +35,14 @@
 #![allow(non_snake_case)]
 
 use crate::quaternion::{Quaternion, UNIT_NORM_TOLERANCE};
-use nalgebra::{SMatrix, SVector, Vector3};
+use nalgebra::{SMatrix, SVector, Vector3, Vector6};
 
 /// Length of the reference state.
-pub const STATE_LEN: usize = 29;
+pub const STATE_LEN: usize = 35;
 /// Length of the error state.
-pub const ERROR_LEN: usize = 25;
-/// Error states with dynamics: δω, δθ, δn_d, δk_e.
-pub const DYNAMIC_LEN: usize = 10;
+pub const ERROR_LEN: usize = 31;
+/// Error states with dynamics: δω, δθ, δn_d, δk_e, δI.
+pub const DYNAMIC_LEN: usize = 16;
 /// Rows of the transition matrix that are not trivial: δω and δθ (δn_d and δk_e are constant).
 pub const KINEMATIC_LEN: usize = 6;
 
@@ -49,24 +50,29 @@ pub const X_OMEGA: usize = 0;
 pub const X_Q_BODY_GCRS: usize = 3;
 pub const X_N_D: usize = 7;
 pub const X_K_E: usize = 10;
-pub const X_B_ERR: usize = 11;
-pub const X_Q_MAG: usize = 14;
-pub const X_B_MAG: usize = 18;
-pub const X_Q_SUN: usize = 21;
-pub const X_Q_HOR: usize = 25;
+pub const X_D_INERTIA: usize = 11;
+pub const X_B_ERR: usize = 17;
+pub const X_Q_MAG: usize = 20;
+pub const X_B_MAG: usize = 24;
+pub const X_Q_SUN: usize = 27;
+pub const X_Q_HOR: usize = 31;
 
 pub const DX_OMEGA: usize = 0;
 pub const DX_THETA: usize = 3;
 pub const DX_N_D: usize = 6;
 pub const DX_K_E: usize = 9;
+/// The inertia error `δI` (xx, yy, zz, xy, xz, yz): the true inertia is the nominal plus it.
+pub const DX_D_INERTIA: usize = 10;
+/// Length of the inertia-error block.
+pub const INERTIA_ERROR_LEN: usize = 6;
 /// The field-model error block, right after the dynamic block: its Gauss-Markov decay and
-/// noise then touch only the first 13 rows of `R` in a time update, and the calibration
+/// noise then touch only the first 19 rows of `R` in a time update, and the calibration
 /// block after it is left alone (see [`super::srif::srif_time_update_with_decay`]).
-pub const DX_B_ERR: usize = 10;
-pub const DX_THETA_MAG: usize = 13;
-pub const DX_B_MAG: usize = 16;
-pub const DX_THETA_SUN: usize = 19;
-pub const DX_THETA_HOR: usize = 22;
+pub const DX_B_ERR: usize = 16;
+pub const DX_THETA_MAG: usize = 19;
+pub const DX_B_MAG: usize = 22;
+pub const DX_THETA_SUN: usize = 25;
+pub const DX_THETA_HOR: usize = 28;
 /// Length of the field-model error block.
 pub const FIELD_ERROR_LEN: usize = 3;
 
@@ -79,10 +85,11 @@ pub const MULTIPLICATIVE_BLOCKS: [(usize, usize); 4] = [
 ];
 
 /// `(reference offset, error offset, length)` of the additive parts.
-pub const ADDITIVE_BLOCKS: [(usize, usize, usize); 5] = [
+pub const ADDITIVE_BLOCKS: [(usize, usize, usize); 6] = [
     (X_OMEGA, DX_OMEGA, 3),
     (X_N_D, DX_N_D, 3),
     (X_K_E, DX_K_E, 1),
+    (X_D_INERTIA, DX_D_INERTIA, INERTIA_ERROR_LEN),
     (X_B_MAG, DX_B_MAG, 3),
     (X_B_ERR, DX_B_ERR, FIELD_ERROR_LEN),
 ];
@@ -100,6 +107,12 @@ pub const STATE_NAMES: [&str; STATE_LEN] = [
     "n_d_y_body_N_m",
     "n_d_z_body_N_m",
     "k_e_N_m_s_T2",
+    "d_inertia_xx_body_kg_m2",
+    "d_inertia_yy_body_kg_m2",
+    "d_inertia_zz_body_kg_m2",
+    "d_inertia_xy_body_kg_m2",
+    "d_inertia_xz_body_kg_m2",
+    "d_inertia_yz_body_kg_m2",
     "b_err_x_gcrs_nT",
     "b_err_y_gcrs_nT",
     "b_err_z_gcrs_nT",
@@ -132,6 +145,12 @@ pub const ERROR_NAMES: [&str; ERROR_LEN] = [
     "n_d_y_body_N_m",
     "n_d_z_body_N_m",
     "k_e_N_m_s_T2",
+    "d_inertia_xx_body_kg_m2",
+    "d_inertia_yy_body_kg_m2",
+    "d_inertia_zz_body_kg_m2",
+    "d_inertia_xy_body_kg_m2",
+    "d_inertia_xz_body_kg_m2",
+    "d_inertia_yz_body_kg_m2",
     "b_err_x_gcrs_nT",
     "b_err_y_gcrs_nT",
     "b_err_z_gcrs_nT",
@@ -163,6 +182,9 @@ pub struct ReferenceState {
     pub q_body_gcrs: Quaternion,
     pub n_d_body_N_m: Vector3<f64>,
     pub k_e_N_m_s_T2: f64,
+    /// Inertia error (xx, yy, zz, xy, xz, yz), body axes: the inertia the dynamics use is the
+    /// nominal plus it.
+    pub d_inertia_body_kg_m2: Vector6<f64>,
     /// Magnetometer misalignment; `q_mag_body = q_mag ⊗ q_mag_body_nominal`.
     pub q_mag: Quaternion,
     /// Magnetometer bias in its own axes.
@@ -204,6 +226,7 @@ impl ReferenceState {
             q_body_gcrs,
             n_d_body_N_m: Vector3::zeros(),
             k_e_N_m_s_T2: 0.0,
+            d_inertia_body_kg_m2: Vector6::zeros(),
             q_mag: Quaternion::IDENTITY,
             b_mag_nT: Vector3::zeros(),
             q_sun: Quaternion::IDENTITY,
@@ -212,7 +235,7 @@ impl ReferenceState {
         }
     }
 
-    /// From the 29 numbers in the order of the module table. Every number must be finite and
+    /// From the 35 numbers in the order of the module table. Every number must be finite and
     /// each quaternion unit to [`UNIT_NORM_TOLERANCE`]; the quaternions are then normalized
     /// exactly. `name` is used in the error sentence.
     pub fn from_array(name: &str, x: &[f64; STATE_LEN]) -> Result<Self, StateError> {
@@ -227,6 +250,9 @@ impl ReferenceState {
             q_body_gcrs: quaternion_at(x, X_Q_BODY_GCRS),
             n_d_body_N_m: vector3_at(x, X_N_D),
             k_e_N_m_s_T2: x[X_K_E],
+            d_inertia_body_kg_m2: Vector6::from_column_slice(
+                &x[X_D_INERTIA..X_D_INERTIA + INERTIA_ERROR_LEN],
+            ),
             q_mag: quaternion_at(x, X_Q_MAG),
             b_mag_nT: vector3_at(x, X_B_MAG),
             q_sun: quaternion_at(x, X_Q_SUN),
@@ -249,12 +275,14 @@ impl ReferenceState {
         Ok(state)
     }
 
-    /// The 29 numbers, quaternions in the canonical sign `w >= 0`.
+    /// The 35 numbers, quaternions in the canonical sign `w >= 0`.
     pub fn to_array(&self) -> [f64; STATE_LEN] {
         let mut x = [0.0; STATE_LEN];
         x[X_OMEGA..X_OMEGA + 3].copy_from_slice(self.omega_body_rad_s.as_slice());
         x[X_N_D..X_N_D + 3].copy_from_slice(self.n_d_body_N_m.as_slice());
         x[X_K_E] = self.k_e_N_m_s_T2;
+        x[X_D_INERTIA..X_D_INERTIA + INERTIA_ERROR_LEN]
+            .copy_from_slice(self.d_inertia_body_kg_m2.as_slice());
         x[X_B_MAG..X_B_MAG + 3].copy_from_slice(self.b_mag_nT.as_slice());
         x[X_B_ERR..X_B_ERR + 3].copy_from_slice(self.b_err_gcrs_nT.as_slice());
         for (offset, _) in MULTIPLICATIVE_BLOCKS {
@@ -290,6 +318,8 @@ impl ReferenceState {
             q_body_gcrs: self.q_body_gcrs.apply_error(&block(DX_THETA)),
             n_d_body_N_m: self.n_d_body_N_m + block(DX_N_D),
             k_e_N_m_s_T2: self.k_e_N_m_s_T2 + dx[DX_K_E],
+            d_inertia_body_kg_m2: self.d_inertia_body_kg_m2
+                + dx.fixed_rows::<INERTIA_ERROR_LEN>(DX_D_INERTIA),
             q_mag: self.q_mag.apply_error(&block(DX_THETA_MAG)),
             b_mag_nT: self.b_mag_nT + block(DX_B_MAG),
             q_sun: self.q_sun.apply_error(&block(DX_THETA_SUN)),
@@ -314,6 +344,8 @@ impl ReferenceState {
             put(error_offset, dq.rotation_vector());
         }
         dx[DX_K_E] = self.k_e_N_m_s_T2 - reference.k_e_N_m_s_T2;
+        dx.fixed_rows_mut::<INERTIA_ERROR_LEN>(DX_D_INERTIA)
+            .copy_from(&(self.d_inertia_body_kg_m2 - reference.d_inertia_body_kg_m2));
         dx
     }
 }
