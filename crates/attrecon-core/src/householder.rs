@@ -107,30 +107,36 @@ where
     }
     // Column-major storage: each column is a contiguous slice, so the loops below run over
     // slices without bounds checks (the time update spends most of its time here).
+    // Rows past a column's last non-zero take no part in its reflection: the structured
+    // arrays of the time update (noise columns reaching only part-way down) skip them.
     let data = a.as_mut_slice();
     for j in 0..n_state.min(m) {
         let (left, right) = data.split_at_mut((j + 1) * m);
         let column_j = &mut left[j * m..];
+        let end = column_j[j + 1..]
+            .iter()
+            .rposition(|v| *v != 0.0)
+            .map_or(j + 1, |i| j + 2 + i);
         let mut tail_sq = 0.0;
-        for v in &column_j[j + 1..] {
+        for v in &column_j[j + 1..end] {
             tail_sq += v * v;
         }
         if let Some(refl) = Reflector::new(column_j[j], tail_sq) {
-            let u_tail = &column_j[j + 1..];
+            let u_tail = &column_j[j + 1..end];
             for column_c in right.chunks_exact_mut(m) {
                 let mut dot = refl.u0 * column_c[j];
-                for (u_i, c_i) in u_tail.iter().zip(&column_c[j + 1..]) {
+                for (u_i, c_i) in u_tail.iter().zip(&column_c[j + 1..end]) {
                     dot += u_i * c_i;
                 }
                 let s = dot / refl.denom;
                 column_c[j] += s * refl.u0;
-                for (c_i, u_i) in column_c[j + 1..].iter_mut().zip(u_tail) {
+                for (c_i, u_i) in column_c[j + 1..end].iter_mut().zip(u_tail) {
                     *c_i += s * u_i;
                 }
             }
             column_j[j] = refl.sigma;
         }
-        column_j[j + 1..].fill(0.0);
+        column_j[j + 1..end].fill(0.0);
     }
     Ok(())
 }

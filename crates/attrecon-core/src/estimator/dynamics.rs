@@ -191,15 +191,26 @@ pub struct RateJacobian {
     pub d_inertia: SMatrix<f64, 3, INERTIA_ERROR_LEN>,
 }
 
-/// The symmetric basis matrix `E_k` of inertia element `k` (xx, yy, zz, xy, xz, yz).
+/// The (row, column) of inertia element `k` (xx, yy, zz, xy, xz, yz).
+const INERTIA_PAIRS: [(usize, usize); INERTIA_ERROR_LEN] =
+    [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
+
+/// The symmetric basis matrix `E_k` of inertia element `k`.
 fn inertia_basis(k: usize) -> Matrix3<f64> {
-    const PAIRS: [(usize, usize); INERTIA_ERROR_LEN] =
-        [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
-    let (i, j) = PAIRS[k];
+    let (i, j) = INERTIA_PAIRS[k];
     let mut e = Matrix3::zeros();
     e[(i, j)] = 1.0;
     e[(j, i)] = 1.0;
     e
+}
+
+/// `E_k v` without forming `E_k`: `v_j` at row `i` and `v_i` at row `j`.
+fn inertia_basis_times(k: usize, v: &Vector3<f64>) -> Vector3<f64> {
+    let (i, j) = INERTIA_PAIRS[k];
+    let mut out = Vector3::zeros();
+    out[i] = v[j];
+    out[j] = v[i];
+    out
 }
 
 /// The inertia the dynamics use, the nominal plus the estimated error, with its inverse.
@@ -354,13 +365,14 @@ impl<'a> FilterDynamics<'a> {
         // I ω̇ = τ(I) − ω × I ω: ∂ω̇/∂I_k = I⁻¹ (c n × E_k n − ω × E_k ω − E_k ω̇).
         let mut d_inertia = SMatrix::<f64, 3, INERTIA_ERROR_LEN>::zeros();
         for k in 0..INERTIA_ERROR_LEN {
-            let e = inertia_basis(k);
-            let mut column = -omega.cross(&(e * omega)) - e * omega_dot;
+            let mut column =
+                -omega.cross(&inertia_basis_times(k, omega)) - inertia_basis_times(k, &omega_dot);
             if let Some((n, c)) = gravity {
-                column += n.cross(&(e * n)) * c;
+                column += n.cross(&inertia_basis_times(k, &n)) * c;
             }
-            d_inertia.set_column(k, &(inv * column));
+            d_inertia.set_column(k, &column);
         }
+        let d_inertia = inv * d_inertia;
         Ok((
             omega_dot,
             Some(RateJacobian {

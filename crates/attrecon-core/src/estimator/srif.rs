@@ -29,6 +29,8 @@ pub struct TimeUpdateWork {
     array: DMatrix<f64>,
     noise_len: usize,
     state_len: usize,
+    /// `(state, noise input, value)` of the non-zeros of `Φ⁻¹ G`.
+    noise_entries: Vec<(usize, usize, f64)>,
 }
 
 impl TimeUpdateWork {
@@ -176,15 +178,27 @@ where
         }
         a[(i, nw + n)] = z_w[i];
     }
+    // The non-zeros of Φ^-1 G by column: for the filter's noise (a selection) one each.
+    work.noise_entries.clear();
+    for j in 0..nw {
+        for k in 0..n {
+            let value = phi_inv_g[(k, j)];
+            if value != 0.0 {
+                work.noise_entries.push((k, j, value));
+            }
+        }
+    }
     // [-R Φ^-1 G, R Φ^-1, z] for the active rows; R is upper triangular, so row i starts at i.
+    let a = &mut work.array;
     for i in 0..active {
         let row = nw + i;
         for j in 0..nw {
-            let mut sum = 0.0;
-            for k in i..n {
-                sum += r[(i, k)] * phi_inv_g[(k, j)];
+            a[(row, j)] = 0.0;
+        }
+        for &(k, j, value) in &work.noise_entries {
+            if k >= i {
+                a[(row, j)] -= r[(i, k)] * value;
             }
-            a[(row, j)] = -sum;
         }
         for j in 0..d {
             let mut sum = 0.0;
