@@ -167,11 +167,33 @@ def residuals_figure(residuals: dict[str, np.ndarray]):
     return fig
 
 
+_XYZ = ("x", "y", "z")
+#: (title, value column, sigma column, scale, components filling the ``{}``).
 PARAMETER_PANELS = (
-    ("disturbance torque [N m]", "n_d_{}_body_N_m", "sigma_n_d_{}_body_N_m", 1.0),
-    ("eddy-current factor [N m s/T²]", "k_e_N_m_s_T2", "sigma_k_e_N_m_s_T2", 1.0),
-    ("magnetometer bias [nT]", "b_mag_{}_nT", "sigma_b_mag_{}_nT", 1.0),
-    ("field model error [nT]", "field_error_{}_gcrs_nT", "sigma_field_error_{}_gcrs_nT", 1.0),
+    ("disturbance torque [N m]", "n_d_{}_body_N_m", "sigma_n_d_{}_body_N_m", 1.0, _XYZ),
+    ("eddy-current factor [N m s/T²]", "k_e_N_m_s_T2", "sigma_k_e_N_m_s_T2", 1.0, (None,)),
+    (
+        "inertia error, diagonal [kg m²]",
+        "d_inertia_{}_body_kg_m2",
+        "sigma_d_inertia_{}_body_kg_m2",
+        1.0,
+        ("xx", "yy", "zz"),
+    ),
+    (
+        "inertia error, products [kg m²]",
+        "d_inertia_{}_body_kg_m2",
+        "sigma_d_inertia_{}_body_kg_m2",
+        1.0,
+        ("xy", "xz", "yz"),
+    ),
+    ("magnetometer bias [nT]", "b_mag_{}_nT", "sigma_b_mag_{}_nT", 1.0, _XYZ),
+    (
+        "field model error [nT]",
+        "field_error_{}_gcrs_nT",
+        "sigma_field_error_{}_gcrs_nT",
+        1.0,
+        _XYZ,
+    ),
 )
 
 
@@ -187,13 +209,14 @@ def parameters_figure(solution: Solution, truth_parameters: dict | None = None):
             f"{key}_misalignment_{{}}_deg",
             f"sigma_{key}_misalignment_{{}}_deg",
             1.0,
+            _XYZ,
         )
         for name, key in (("magnetometer", "mag"), ("sun sensor", "sun"), ("horizon sensor", "hor"))
     ]
     panels += misalignments
     fig, axes = _figure(len(panels), 2.0)
-    for ax, (title, value_key, sigma_key, scale) in zip(axes, panels, strict=True):
-        components = ["x", "y", "z"] if "{}" in value_key else [None]
+    nominal = _nominal_inertia(solution)
+    for ax, (title, value_key, sigma_key, scale, components) in zip(axes, panels, strict=True):
         for i, c in enumerate(components):
             value = p[value_key.format(c)] * scale if c else p[value_key] * scale
             sigma = p[sigma_key.format(c)] * scale if c else p[sigma_key] * scale
@@ -201,7 +224,7 @@ def parameters_figure(solution: Solution, truth_parameters: dict | None = None):
             ax.plot(t, value, color=colour, lw=0.9, label=c or "estimate")
             ax.fill_between(t, value - sigma, value + sigma, color=colour, alpha=0.15, lw=0)
         if truth_parameters:
-            for i, level in enumerate(_truth_levels(title, truth_parameters)):
+            for i, level in enumerate(_truth_levels(title, truth_parameters, nominal)):
                 ax.axhline(level, color=_AXIS_COLOURS[i % 3], ls="--", lw=0.8)
         ax.set_ylabel(title, fontsize=8)
         ax.legend(loc="upper right", fontsize=7, ncol=3)
@@ -212,7 +235,20 @@ def parameters_figure(solution: Solution, truth_parameters: dict | None = None):
     return fig
 
 
-def _truth_levels(title: str, truth: dict) -> list[float]:
+def _nominal_inertia(solution: Solution) -> np.ndarray | None:
+    """The nominal inertia of the spacecraft file the solution was made with, if it is there."""
+    from attrecon.products.solution import SPACECRAFT_COPY
+    from attrecon.scenario import load_knowledge
+
+    path = solution.folder / SPACECRAFT_COPY
+    return load_knowledge(path).spacecraft.inertia_kg_m2 if path.is_file() else None
+
+
+def _truth_levels(title: str, truth: dict, nominal_inertia=None) -> list[float]:
+    if title.startswith("inertia error") and nominal_inertia is not None:
+        error = np.asarray(truth["inertia_kg_m2"]) - nominal_inertia
+        pairs = ((0, 0), (1, 1), (2, 2)) if "diagonal" in title else ((0, 1), (0, 2), (1, 2))
+        return [float(error[i, j]) for i, j in pairs]
     if title.startswith("eddy"):
         return [truth["eddy_factor_N_m_s_T2"]]
     if title.startswith("magnetometer bias"):
