@@ -5,7 +5,8 @@ import pyarrow as pa
 import pytest
 
 from attrecon.errors import AttreconError
-from attrecon.io import atomic_path, staged_folder, string_array, table_from_columns, write_csv
+from attrecon.io import atomic_path, staged_folder, string_array, write_csv
+from attrecon.products.solution import read_table
 
 
 def test_a_failed_block_leaves_the_folder_as_it_was(tmp_path):
@@ -46,23 +47,51 @@ def test_byte_strings_become_the_same_arrow_strings_as_text():
         assert array.equals(pa.array(text.tolist(), type=pa.string()))
 
 
-def test_csv_of_byte_strings_and_of_a_table_is_the_csv_of_text(tmp_path):
-    # The writers take S bytes, numpy text or an Arrow table; the file is the same.
+def test_csv_of_byte_strings_is_the_csv_of_text(tmp_path):
+    # The writer takes S bytes, numpy text or Python strings; the file is the same.
     columns = {
         "time_utc": np.array(["1993-07-15T00:00:00Z", "1993-07-15T00:00:01Z"]),
         "t_s": np.array([-0.0, 1e-7]),
         "reason": np.array(["", "gate"], dtype=object),
         "used": np.array([True, False]),
+        "count": np.array([3, -12]),
     }
     write_csv(tmp_path / "text.csv", columns)
     as_bytes = {**columns, "time_utc": columns["time_utc"].astype("S")}
     as_bytes["reason"] = columns["reason"].astype("S")
     write_csv(tmp_path / "bytes.csv", as_bytes)
-    write_csv(tmp_path / "table.csv", table_from_columns(as_bytes))
     text = (tmp_path / "text.csv").read_text()
     assert text.splitlines() == [
-        "time_utc,t_s,reason,used",
-        "1993-07-15T00:00:00Z,-0,,true",
-        "1993-07-15T00:00:01Z,1e-7,gate,false",
+        "time_utc,t_s,reason,used,count",
+        "1993-07-15T00:00:00Z,-0.0,,true,3",
+        "1993-07-15T00:00:01Z,1e-7,gate,false,-12",
     ]
-    assert (tmp_path / "bytes.csv").read_text() == text == (tmp_path / "table.csv").read_text()
+    assert (tmp_path / "bytes.csv").read_text() == text
+
+
+def test_csv_floats_read_back_to_the_same_numbers(tmp_path):
+    # Shortest round-trip digits: every float comes back bit for bit (Python's parser and the
+    # table reader), the non-finite ones as nan / inf.
+    rng = np.random.default_rng(7)
+    values = np.concatenate(
+        [
+            rng.normal(size=2000) * 10.0 ** rng.integers(-300, 300, size=2000),
+            [0.0, -0.0, 5e-324, 1.7976931348623157e308, 0.1, 1 / 3, np.nan, np.inf, -np.inf],
+        ]
+    )
+    path = tmp_path / "floats.csv"
+    write_csv(path, {"value": values, "column_strided": np.column_stack([values, values])[:, 1]})
+    lines = path.read_text().splitlines()
+    assert lines[0] == "value,column_strided"
+    back = np.array([float(line.split(",")[0]) for line in lines[1:]])
+    finite = np.isfinite(values)
+    assert np.array_equal(back[finite].view(np.int64), values[finite].view(np.int64))
+    assert [line.split(",")[0] for line in lines[-3:]] == ["nan", "inf", "-inf"]
+    table = read_table(path)
+    np.testing.assert_array_equal(table["column_strided"][finite], values[finite])
+
+
+def test_csv_refuses_a_value_that_would_break_the_format(tmp_path):
+    with pytest.raises(ValueError, match="comma"):
+        write_csv(tmp_path / "bad.csv", {"reason": np.array(["a,b"], dtype="S")})
+    assert not (tmp_path / "bad.csv").exists()

@@ -19,6 +19,7 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pa_parquet
 
+from attrecon import _core
 from attrecon.errors import AttreconError
 
 
@@ -112,12 +113,33 @@ def table_from_columns(columns: dict[str, np.ndarray]) -> pa.Table:
     return pa.table({name: _arrow_column(values) for name, values in columns.items()})
 
 
-def write_csv(path: str | Path, columns: dict[str, np.ndarray] | pa.Table) -> None:
-    """Write named columns (or a table made by :func:`table_from_columns`) as CSV: header
-    line, full float precision."""
-    table = columns if isinstance(columns, pa.Table) else table_from_columns(columns)
+def _csv_column(values) -> np.ndarray:
+    """A column as the core's CSV writer takes it: contiguous float64, int64 or bool, or
+    fixed-width ASCII bytes viewed as a (rows, width) uint8 array."""
+    values = np.asarray(values)
+    kind = values.dtype.kind
+    if kind == "f":
+        return np.ascontiguousarray(values, dtype=np.float64)
+    if kind in "iu":
+        return np.ascontiguousarray(values, dtype=np.int64)
+    if kind == "b":
+        return np.ascontiguousarray(values)
+    if kind != "S":
+        values = values.astype("S")
+    values = np.ascontiguousarray(values)
+    if values.size == 0:
+        return np.zeros((0, 1), np.uint8)
+    return values.view(np.uint8).reshape(len(values), values.dtype.itemsize)
+
+
+def write_csv(path: str | Path, columns: dict[str, np.ndarray]) -> None:
+    """Write named columns as CSV: a header line, floats in their shortest round-trip digits
+    (the core's writer, which formats a day's ten million numbers about three times faster
+    than Arrow's)."""
+    names = list(columns)
+    arrays = [_csv_column(columns[name]) for name in names]
     with atomic_path(path) as temporary:
-        pa_csv.write_csv(table, temporary, csv_write_options())
+        _core.write_csv_columns(str(temporary), names, arrays)
 
 
 def write_parquet(path: str | Path, columns: dict[str, np.ndarray] | pa.Table) -> None:

@@ -12,9 +12,11 @@
 //! * [`integrator`]: the adaptive Dormand-Prince 8(5,3) Runge-Kutta integrator with dense
 //!   output, over fixed-size states.
 //! * [`truth`]: the truth rigid-body attitude dynamics and their propagation to output times.
+//! * [`csv`]: named columns written as CSV text, floats in their shortest round-trip digits.
 //! * [`estimator`]: the square-root information filter over the 26-element state, with its
 //!   own dynamics and sensor models, the deterministic start and the sequential driver.
 
+pub mod csv;
 pub mod estimator;
 pub mod householder;
 pub mod integrator;

@@ -33,7 +33,7 @@ from attrecon.estimation.layout import (
 )
 from attrecon.estimation.start import Start, deterministic_start
 from attrecon.estimation.stream import KIND_NAMES, MeasurementStream, build_stream
-from attrecon.io import staged_folder, table_from_columns, write_csv, write_parquet
+from attrecon.io import staged_folder, write_csv, write_parquet
 from attrecon.orbit import load_orbit
 from attrecon.products.aem import write_aem
 from attrecon.products.solution import (
@@ -296,7 +296,7 @@ def write_solution(
     times = run.epoch + t_s
     stamps = times.utc_iso_bytes(6)
     with staged_folder(out_dir) as staging:
-        attitude = table_from_columns(attitude_columns(stamps, t_s, x, sigma))
+        attitude = attitude_columns(stamps, t_s, x, sigma)
         write_csv(staging / "attitude.csv", attitude)
         write_parquet(staging / "attitude.parquet", attitude)
         del attitude
