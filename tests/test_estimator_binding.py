@@ -594,9 +594,7 @@ def test_closed_loop_converges_and_reports_its_layout(scenario):
             "record_phi_field": (steps,),
             "record_starred": (steps, 3, 3 + N_ERROR + 1),
             "record_dx_hat": (steps, N_ERROR),
-            "record_x_ref": (steps, N_STATE),
             "record_initial_dx_hat": (N_ERROR,),
-            "record_initial_x_ref": (N_STATE,),
             "record_noise_indices": (3,),
         }
     )

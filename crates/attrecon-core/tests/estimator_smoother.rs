@@ -648,8 +648,9 @@ fn refused_input_names_the_problem() {
     let record = run.record.as_ref().unwrap();
     let final_r = SqrtInfo::from_row_slice(&run.final_r);
     let sigma = run.output_sigma.as_flattened();
+    let states = run.output_x.as_flattened();
     let good = record.view();
-    assert!(smooth_record(&good, &final_r, &run.output_t_s, Some(sigma)).is_ok());
+    assert!(smooth_record(&good, &final_r, &run.output_t_s, states, Some(sigma), true).is_ok());
     let dx_hat_short = &good.dx_hat[..good.dx_hat.len() - ERROR_LEN];
     let message = first_error(smooth_record(
         &attrecon_core::estimator::RecordView {
@@ -658,7 +659,9 @@ fn refused_input_names_the_problem() {
         },
         &final_r,
         &run.output_t_s,
+        states,
         Some(sigma),
+        true,
     ));
     assert!(message.contains("record_dx_hat holds"), "{message}");
     let message = first_error(smooth_record(
@@ -668,18 +671,38 @@ fn refused_input_names_the_problem() {
         },
         &final_r,
         &run.output_t_s,
+        states,
         Some(sigma),
+        true,
     ));
     assert!(message.contains("record_t_start_s"), "{message}");
-    let message = first_error(smooth_record(&good, &final_r, &[0.0, 3.5], None));
+    let message = first_error(smooth_record(
+        &good,
+        &final_r,
+        &[0.0, 3.5],
+        &states[..2 * STATE_LEN],
+        None,
+        false,
+    ));
     assert!(message.contains("output_t_s[1] is 3.5 s"), "{message}");
     let message = first_error(smooth_record(
         &good,
         &final_r,
         &run.output_t_s,
+        states,
         Some(&sigma[1..]),
+        true,
     ));
     assert!(message.contains("filter sigmas hold"), "{message}");
+    let message = first_error(smooth_record(
+        &good,
+        &final_r,
+        &run.output_t_s,
+        &states[1..],
+        Some(sigma),
+        true,
+    ));
+    assert!(message.contains("filter states hold"), "{message}");
     let bad_noise = [DX_N_D, ERROR_LEN];
     let message = first_error(smooth_record(
         &attrecon_core::estimator::RecordView {
@@ -688,7 +711,9 @@ fn refused_input_names_the_problem() {
         },
         &final_r,
         &run.output_t_s,
+        states,
         None,
+        false,
     ));
     assert!(
         message.contains(&format!("record_noise_indices[1] is {ERROR_LEN}")),

@@ -19,7 +19,7 @@ use attrecon_core::estimator::state::{
 use attrecon_core::estimator::{
     propagate_states, run_filter, smooth_record, CoilCommand, CoilSchedule, EstimatorConfig,
     EstimatorError, FilterEnvironment, FilterRun, HorizonEdge, Measurement, MeasurementData,
-    ProcessNoise, RecordView, ResidualRecord, SmoothedRun,
+    ProcessNoise, RecordView, SmoothedRun,
 };
 use attrecon_core::householder::{self, LinalgError};
 use attrecon_core::integrator::{Dop853Options, DEFAULT_ATOL, DEFAULT_RTOL};
@@ -1227,43 +1227,62 @@ fn estimator_run<'py>(
     out.set_item("t_s", Array1::from(output_t_s).into_pyarray(py))?;
     out.set_item("x", owned_rows(output_x)?.into_pyarray(py))?;
     out.set_item("sigma", owned_rows(output_sigma)?.into_pyarray(py))?;
-    let res = &residuals;
-    let float_column = |f: fn(&ResidualRecord) -> f64| Array1::from_iter(res.iter().map(f));
-    let int_column = |f: fn(&ResidualRecord) -> i64| Array1::from_iter(res.iter().map(f));
-    out.set_item(
-        "res_index",
-        int_column(|r| r.measurement_index as i64).into_pyarray(py),
-    )?;
-    out.set_item("res_t_s", float_column(|r| r.t_s).into_pyarray(py))?;
-    out.set_item("res_kind", int_column(|r| r.kind as i64).into_pyarray(py))?;
-    out.set_item(
-        "res_component",
-        int_column(|r| i64::from(r.component)).into_pyarray(py),
-    )?;
-    out.set_item("res_sigma", float_column(|r| r.sigma).into_pyarray(py))?;
-    out.set_item("res_prefit", float_column(|r| r.prefit).into_pyarray(py))?;
-    out.set_item("res_postfit", float_column(|r| r.postfit).into_pyarray(py))?;
-    out.set_item(
-        "res_prefit_whitened",
-        float_column(|r| r.prefit_whitened).into_pyarray(py),
-    )?;
-    out.set_item(
-        "res_innovation_sigma",
-        float_column(|r| r.innovation_sigma).into_pyarray(py),
-    )?;
-    out.set_item(
-        "res_chi_square",
-        float_column(|r| r.chi_square).into_pyarray(py),
-    )?;
-    out.set_item(
-        "res_status",
-        int_column(|r| r.status as i64).into_pyarray(py),
-    )?;
-    out.set_item(
-        "res_horizon_rate_rad_s",
-        float_column(|r| r.horizon_rate_rad_s).into_pyarray(py),
-    )?;
-    drop(residuals);
+    // The residual columns fill from the end while the records are released a chunk at a
+    // time (zeroed vectors take memory only as they are written), so a day's ~40 MB of
+    // residuals is not held twice.
+    let rows = residuals.len();
+    let mut residuals = residuals;
+    let mut index = vec![0_i64; rows];
+    let mut kind = vec![0_i64; rows];
+    let mut component = vec![0_i64; rows];
+    let mut status = vec![0_i64; rows];
+    let mut floats: [Vec<f64>; 8] = std::array::from_fn(|_| vec![0.0; rows]);
+    const CHUNK: usize = 1 << 15;
+    while !residuals.is_empty() {
+        let start = residuals.len().saturating_sub(CHUNK);
+        for (i, r) in residuals.iter().enumerate().skip(start) {
+            index[i] = r.measurement_index as i64;
+            kind[i] = r.kind as i64;
+            component[i] = i64::from(r.component);
+            status[i] = r.status as i64;
+            let values = [
+                r.t_s,
+                r.sigma,
+                r.prefit,
+                r.postfit,
+                r.prefit_whitened,
+                r.innovation_sigma,
+                r.chi_square,
+                r.horizon_rate_rad_s,
+            ];
+            for (column, value) in floats.iter_mut().zip(values) {
+                column[i] = value;
+            }
+        }
+        residuals.truncate(start);
+        residuals.shrink_to_fit();
+    }
+    for (name, column) in [
+        ("res_index", index),
+        ("res_kind", kind),
+        ("res_component", component),
+        ("res_status", status),
+    ] {
+        out.set_item(name, Array1::from(column).into_pyarray(py))?;
+    }
+    let [t_s, sigma, prefit, postfit, whitened, innovation, chi_square, horizon_rate] = floats;
+    for (name, column) in [
+        ("res_t_s", t_s),
+        ("res_sigma", sigma),
+        ("res_prefit", prefit),
+        ("res_postfit", postfit),
+        ("res_prefit_whitened", whitened),
+        ("res_innovation_sigma", innovation),
+        ("res_chi_square", chi_square),
+        ("res_horizon_rate_rad_s", horizon_rate),
+    ] {
+        out.set_item(name, Array1::from(column).into_pyarray(py))?;
+    }
     out.set_item("final_t_s", final_t_s)?;
     out.set_item("final_x", Array1::from(final_x.to_vec()).into_pyarray(py))?;
     let final_r = Array2::from_shape_vec((ERROR_LEN, ERROR_LEN), final_r)
@@ -1311,14 +1330,9 @@ fn estimator_run<'py>(
             array3(record.starred, (steps, nw, nw + ERROR_LEN + 1))?.into_pyarray(py),
         )?;
         out.set_item("record_dx_hat", owned_rows(record.dx_hat)?.into_pyarray(py))?;
-        out.set_item("record_x_ref", owned_rows(record.x_ref)?.into_pyarray(py))?;
         out.set_item(
             "record_initial_dx_hat",
             Array1::from(record.initial_dx_hat.to_vec()).into_pyarray(py),
-        )?;
-        out.set_item(
-            "record_initial_x_ref",
-            Array1::from(record.initial_x_ref.to_vec()).into_pyarray(py),
         )?;
     }
     Ok(out)
@@ -1880,25 +1894,28 @@ fn row_major<'a>(view: &'a ArrayViewD<'a, f64>) -> std::borrow::Cow<'a, [f64]> {
 /// The fixed-interval smoother (Bierman's square-root information smoother) over a filter
 /// run's record, at the filter's output times.
 ///
-/// run: the dict estimator_run(..., keep_record=True) returns; read are t_s (K,), sigma
-/// (K, 25), final_r (25, 25) and the record_* arrays (record_noise_indices, record_t_start_s,
-/// record_t_end_s, record_phi_top, record_phi_field, record_starred, record_dx_hat,
-/// record_x_ref, record_initial_x_ref).
+/// run: the dict estimator_run(..., keep_record=True) returns; read are t_s (K,), x (K, 35),
+/// sigma (K, 31), final_r (31, 31) and the record_* arrays (record_noise_indices,
+/// record_t_start_s, record_t_end_s, record_phi_top, record_phi_field, record_starred,
+/// record_dx_hat).
 ///
-/// Returns a dict: t_s (K,); x (K, 29), the smoothed reference state (the filter's reference
-/// at each output, with the smoothed error folded in); sigma (K, 25), the smoothed 1-sigma of
-/// the error states; consistency (K, 25), (x_smoothed - x_filter) / sqrt(sigma_filter^2 -
+/// Returns a dict: t_s (K,); x (K, 35), the smoothed reference state (the filter's reference
+/// at each output, with the smoothed error folded in); sigma (K, 31), the smoothed 1-sigma of
+/// the error states; consistency (K, 31), (x_smoothed - x_filter) / sqrt(sigma_filter^2 -
 /// sigma_smoothed^2) per output and error state, about N(0, 1) for a right model (NaN where
 /// the two sigmas agree to 1e-8 in variance, as at the last output); consistency_rms (25,),
-/// its RMS over the outputs (NaN for a state with no ratio). Raises ValueError for a missing
-/// key or arrays that do not fit together.
+/// its RMS over the outputs (NaN for a state with no ratio); with consistency=False the
+/// per-output ratios are left out (only their RMS is kept: K x 31 numbers less). Raises
+/// ValueError for a missing key or arrays that do not fit together.
 ///
 /// The GIL is released while smoothing. The record arrays are read in place, without a copy:
 /// do not modify them from another thread during the call.
 #[pyfunction]
+#[pyo3(signature = (run, consistency = true))]
 fn estimator_smooth<'py>(
     py: Python<'py>,
     run: &Bound<'py, PyDict>,
+    consistency: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let t_s = run_array(run, "t_s")?;
     let sigma = run_array(run, "sigma")?;
@@ -1910,8 +1927,7 @@ fn estimator_smooth<'py>(
     let phi_field = run_array(run, "record_phi_field")?;
     let starred = run_array(run, "record_starred")?;
     let dx_hat = run_array(run, "record_dx_hat")?;
-    let x_ref = run_array(run, "record_x_ref")?;
-    let initial_x_ref = run_array(run, "record_initial_x_ref")?;
+    let filter_x = run_array(run, "x")?;
 
     let noise_view = noise.as_array();
     check_run_shape(
@@ -1960,15 +1976,6 @@ fn estimator_smooth<'py>(
     )?;
     let dx_view = dx_hat.as_array();
     check_run_shape("record_dx_hat", &dx_view, &[steps, ERROR_LEN], per_step)?;
-    let x_ref_view = x_ref.as_array();
-    check_run_shape("record_x_ref", &x_ref_view, &[steps, STATE_LEN], per_step)?;
-    let initial_view = initial_x_ref.as_array();
-    check_run_shape(
-        "record_initial_x_ref",
-        &initial_view,
-        &[STATE_LEN],
-        "the reference at the start",
-    )?;
     let final_r_view = final_r.as_array();
     check_run_shape(
         "final_r",
@@ -1986,6 +1993,13 @@ fn estimator_smooth<'py>(
         &[outputs, ERROR_LEN],
         "one row per output time",
     )?;
+    let x_view = filter_x.as_array();
+    check_run_shape(
+        "x",
+        &x_view,
+        &[outputs, STATE_LEN],
+        "one row per output time",
+    )?;
 
     let t_start_s = row_major(&t_start_view);
     let t_end_s = row_major(&t_end_view);
@@ -1993,10 +2007,9 @@ fn estimator_smooth<'py>(
     let phi_field_flat = row_major(&phi_field_view);
     let starred_flat = row_major(&starred_view);
     let dx_flat = row_major(&dx_view);
-    let x_ref_flat = row_major(&x_ref_view);
+    let x_flat = row_major(&x_view);
     let output_t_s = row_major(&t_view);
     let sigma_flat = row_major(&sigma_view);
-    let initial: [f64; STATE_LEN] = std::array::from_fn(|i| initial_view[[i]]);
     let final_r = SqrtInfo::from_fn(|i, j| final_r_view[[i, j]]);
     let record = RecordView {
         noise_indices: &noise_indices,
@@ -2006,25 +2019,34 @@ fn estimator_smooth<'py>(
         phi_field: &phi_field_flat,
         starred: &starred_flat,
         dx_hat: &dx_flat,
-        x_ref: &x_ref_flat,
-        initial_x_ref: &initial,
     };
     let smoothed = py
-        .detach(|| smooth_record(&record, &final_r, &output_t_s, Some(&sigma_flat)))
+        .detach(|| {
+            smooth_record(
+                &record,
+                &final_r,
+                &output_t_s,
+                &x_flat,
+                Some(&sigma_flat),
+                consistency,
+            )
+        })
         .map_err(estimator_error)?;
 
     let SmoothedRun {
         t_s,
         x,
         sigma,
-        consistency,
+        consistency: ratios,
         consistency_rms,
     } = smoothed;
     let out = PyDict::new(py);
     out.set_item("t_s", Array1::from(t_s).into_pyarray(py))?;
     out.set_item("x", owned_rows(x)?.into_pyarray(py))?;
     out.set_item("sigma", owned_rows(sigma)?.into_pyarray(py))?;
-    out.set_item("consistency", owned_rows(consistency)?.into_pyarray(py))?;
+    if consistency {
+        out.set_item("consistency", owned_rows(ratios)?.into_pyarray(py))?;
+    }
     out.set_item(
         "consistency_rms",
         Array1::from(consistency_rms.to_vec()).into_pyarray(py),

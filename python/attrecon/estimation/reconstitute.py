@@ -276,15 +276,24 @@ def residual_columns(epoch: Time, result: dict) -> dict[str, np.ndarray]:
     }
 
 
+def write_residuals(staging: Path, run: Reconstitution) -> None:
+    """``residuals.csv``; the residual arrays then leave ``run.filter_result`` (about 40 MB a
+    day, which the smoother's peak then does not hold beside its record)."""
+    write_csv(staging / "residuals.csv", residual_columns(run.epoch, run.filter_result))
+    for key in [key for key in run.filter_result if key.startswith("res_")]:
+        del run.filter_result[key]
+
+
 def write_solution(
-    out_dir: Path,
+    staging: Path,
     run: Reconstitution,
     smoothed: dict | None,
     inputs: dict[str, Path],
     aem_version: int = 2,
 ) -> None:
-    """Stage every product beside ``out_dir`` and move them in when all are complete. The
-    orbit and spacecraft files are copied in, so that the folder alone serves ``attitude-at``.
+    """Every product but the residuals into the staging folder (see :func:`reconstitute`).
+    The orbit and spacecraft files are copied in, so that the folder alone serves
+    ``attitude-at``.
 
     Each table is made just before it is written and dropped after, so that a day's run
     holds one at a time; the epochs' ISO strings are formatted once for all of them."""
@@ -295,48 +304,44 @@ def write_solution(
     sigma = np.asarray(main["sigma"])
     times = run.epoch + t_s
     stamps = times.utc_iso_bytes(6)
-    with staged_folder(out_dir) as staging:
-        attitude = attitude_columns(stamps, t_s, x, sigma)
-        write_csv(staging / "attitude.csv", attitude)
-        write_parquet(staging / "attitude.parquet", attitude)
-        del attitude
-        if smoothed is not None:
-            ft = np.asarray(f["t_s"])
-            # The filter's output epochs are the smoother's: their strings are the same.
-            filter_stamps = stamps if np.array_equal(ft, t_s) else (run.epoch + ft).utc_iso_bytes(6)
-            write_csv(
-                staging / "attitude_filter.csv",
-                attitude_columns(filter_stamps, ft, np.asarray(f["x"]), np.asarray(f["sigma"])),
-            )
-        write_csv(staging / "parameters.csv", parameter_columns(stamps, t_s, x, sigma))
-        write_csv(staging / "residuals.csv", residual_columns(run.epoch, f))
-        summary = dict(run.summary)
-        summary["kind"] = "smoother" if smoothed is not None else "filter"
-        summary["final"] = final_estimates(x[-1], sigma[-1])
-        summary["filter_final"] = final_estimates(
-            np.asarray(f["x"])[-1], np.asarray(f["sigma"])[-1]
+    attitude = attitude_columns(stamps, t_s, x, sigma)
+    write_csv(staging / "attitude.csv", attitude)
+    write_parquet(staging / "attitude.parquet", attitude)
+    del attitude
+    if smoothed is not None:
+        ft = np.asarray(f["t_s"])
+        # The filter's output epochs are the smoother's: their strings are the same.
+        filter_stamps = stamps if np.array_equal(ft, t_s) else (run.epoch + ft).utc_iso_bytes(6)
+        write_csv(
+            staging / "attitude_filter.csv",
+            attitude_columns(filter_stamps, ft, np.asarray(f["x"]), np.asarray(f["sigma"])),
         )
-        (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-        orbit = Path(inputs["orbit"])
-        shutil.copyfile(orbit, staging / f"{ORBIT_COPY}{orbit.suffix or '.tle'}")
-        shutil.copyfile(inputs["spacecraft"], staging / SPACECRAFT_COPY)
-        sigma_att_rad = sigma[:, DX_THETA]
-        write_aem(
-            staging / "attitude.aem",
-            times,
-            x[:, X_Q],
-            x[:, X_OMEGA],
-            object_name=run.summary["spacecraft"].upper(),
-            object_id=run.summary.get("object_id", "UNKNOWN"),
-            version=aem_version,
-            stamps_utc=stamps,
-            comments=(
-                f"{summary['kind']} solution; median 1-sigma attitude "
-                f"{np.median(np.degrees(sigma_att_rad).max(axis=1)):.3f} deg",
-                "Attitude between epochs: propagate with attrecon attitude-at (the body spins",
-                "about 7 deg/s; interpolation over long steps is inaccurate).",
-            ),
-        )
+    write_csv(staging / "parameters.csv", parameter_columns(stamps, t_s, x, sigma))
+    summary = dict(run.summary)
+    summary["kind"] = "smoother" if smoothed is not None else "filter"
+    summary["final"] = final_estimates(x[-1], sigma[-1])
+    summary["filter_final"] = final_estimates(np.asarray(f["x"])[-1], np.asarray(f["sigma"])[-1])
+    (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    orbit = Path(inputs["orbit"])
+    shutil.copyfile(orbit, staging / f"{ORBIT_COPY}{orbit.suffix or '.tle'}")
+    shutil.copyfile(inputs["spacecraft"], staging / SPACECRAFT_COPY)
+    sigma_att_rad = sigma[:, DX_THETA]
+    write_aem(
+        staging / "attitude.aem",
+        times,
+        x[:, X_Q],
+        x[:, X_OMEGA],
+        object_name=run.summary["spacecraft"].upper(),
+        object_id=run.summary.get("object_id", "UNKNOWN"),
+        version=aem_version,
+        stamps_utc=stamps,
+        comments=(
+            f"{summary['kind']} solution; median 1-sigma attitude "
+            f"{np.median(np.degrees(sigma_att_rad).max(axis=1)):.3f} deg",
+            "Attitude between epochs: propagate with attrecon attitude-at (the body spins",
+            "about 7 deg/s; interpolation over long steps is inaccurate).",
+        ),
+    )
 
 
 def reconstitute(
@@ -371,18 +376,22 @@ def reconstitute(
         if len(designator) >= 5 and designator[:2].isdigit():
             century = "19" if int(designator[:2]) >= 57 else "20"
             run.summary["object_id"] = f"{century}{designator[:2]}-{designator[2:]}"
-    smoothed = None
-    if smooth:
-        from attrecon.estimation.smoother import smooth_run
+    # The products are staged beside the folder and moved in when all are complete; the
+    # residuals go first, so the smoother runs without them in memory.
+    with staged_folder(Path(out_dir)) as staging:
+        write_residuals(staging, run)
+        smoothed = None
+        if smooth:
+            from attrecon.estimation.smoother import smooth_run
 
-        smoothed = smooth_run(run)
-        progress.stage("smoothed")
-    write_solution(
-        Path(out_dir),
-        run,
-        smoothed,
-        {"orbit": Path(orbit_path), "spacecraft": Path(spacecraft_path)},
-        aem_version=aem_version,
-    )
+            smoothed = smooth_run(run)
+            progress.stage("smoothed")
+        write_solution(
+            staging,
+            run,
+            smoothed,
+            {"orbit": Path(orbit_path), "spacecraft": Path(spacecraft_path)},
+            aem_version=aem_version,
+        )
     progress.stage(f"solution written to {out_dir}")
     return run

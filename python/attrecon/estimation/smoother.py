@@ -16,12 +16,13 @@ from attrecon.errors import AttreconError
 
 
 def smooth_run(run) -> dict:
-    """Smoothed ``t_s``, ``x`` (K, 26), ``sigma`` (K, 22) and the consistency ratios of a
-    filter run made with ``keep_record=True``. The record (the ``record_*`` arrays) leaves
+    """Smoothed ``t_s``, ``x`` (K, 35), ``sigma`` (K, 31) and the consistency ratios' RMS per
+    state of a filter run made with ``keep_record=True``. The record (the ``record_*`` arrays) leaves
     ``run.filter_result`` here: it is the largest thing a run holds (about 200 MB a day) and
     nothing after the smoother reads it."""
     try:
-        smoothed = _core.estimator_smooth(run.filter_result)
+        # Only the ratios' RMS per state is reported, so the per-epoch ratios are not kept.
+        smoothed = _core.estimator_smooth(run.filter_result, consistency=False)
     except ValueError as exc:
         raise AttreconError(f"the smoother cannot run on this filter record: {exc}") from exc
     for key in [key for key in run.filter_result if key.startswith("record_")]:

@@ -151,11 +151,12 @@ pub struct ResidualRecord {
 /// * `starred[k]`: the rows `[R_w* | R_wx* | z_w*]`, row-major, `nw x (nw + 25 + 1)`. The
 ///   field-model error's noise inputs are scaled so that `E` stays a selection:
 ///   `w = Φ⁻¹ G w_true`, variance `σ² (1 − φ²) / φ²`;
-/// * `dx_hat[k]`, `x_ref[k]`: the correction folded into the reference at `t_end_s[k]` (zero
-///   when there was no measurement) and the reference after it. The starred rows refer to
-///   the error about the reference before that correction; the smoothed error at `t_end_s[k]`
-///   about `x_ref[k]` maps back to it through `δx⁻ = J⁻¹ δx⁺ + dx_hat` (the reset Jacobian of
-///   docs/models/estimator.md).
+/// * `dx_hat[k]`: the correction folded into the reference at `t_end_s[k]` (zero when there
+///   was no measurement). The starred rows refer to the error about the reference before that
+///   correction; the smoothed error at `t_end_s[k]` about the reference after it maps back
+///   through `δx⁻ = J⁻¹ δx⁺ + dx_hat` (the reset Jacobian of docs/models/estimator.md). The
+///   reference itself is not kept: at an output epoch it is the filter's output state, which
+///   is all the smoother reads it for.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SmootherRecord {
     pub noise_indices: Vec<usize>,
@@ -165,10 +166,8 @@ pub struct SmootherRecord {
     pub phi_field: Vec<f64>,
     pub starred: Vec<f64>,
     pub dx_hat: Vec<[f64; ERROR_LEN]>,
-    pub x_ref: Vec<[f64; STATE_LEN]>,
-    /// The correction at the start time (measurements at `t0_s`) and the reference after it.
+    /// The correction at the start time (measurements at `t0_s`).
     pub initial_dx_hat: [f64; ERROR_LEN],
-    pub initial_x_ref: [f64; STATE_LEN],
 }
 
 impl SmootherRecord {
@@ -183,7 +182,7 @@ impl SmootherRecord {
     /// Bytes held per time update (for memory budgets).
     pub fn bytes_per_step(&self) -> usize {
         let nw = self.noise_indices.len();
-        8 * (3 + KINEMATIC_LEN * DYNAMIC_LEN + nw * (nw + ERROR_LEN + 1) + ERROR_LEN + STATE_LEN)
+        8 * (3 + KINEMATIC_LEN * DYNAMIC_LEN + nw * (nw + ERROR_LEN + 1) + ERROR_LEN)
     }
 }
 
@@ -445,7 +444,6 @@ impl<'a> Filter<'a> {
                 record.starred.extend(starred.row(i).iter());
             }
             record.dx_hat.push([0.0; ERROR_LEN]);
-            record.x_ref.push(self.x.to_array());
         }
         Ok(())
     }
@@ -632,9 +630,7 @@ pub fn run_filter(
             phi_field: Vec::with_capacity(steps),
             starred: Vec::with_capacity(steps * starred_len),
             dx_hat: Vec::with_capacity(steps),
-            x_ref: Vec::with_capacity(steps),
             initial_dx_hat: [0.0; ERROR_LEN],
-            initial_x_ref: x0.to_array(),
         }
     });
     let mut filter = Filter {
@@ -722,19 +718,14 @@ pub fn run_filter(
             }
             if any_used {
                 let dx_hat = fold_and_reset(&mut filter.x, &mut filter.r, &mut filter.z)?;
-                let x_ref = filter.x.to_array();
                 if let Some(record) = filter.record.as_mut() {
                     let dx: [f64; ERROR_LEN] = std::array::from_fn(|i| dx_hat[i]);
                     if updated_in_time {
                         if let Some(last) = record.dx_hat.last_mut() {
                             *last = dx;
                         }
-                        if let Some(last) = record.x_ref.last_mut() {
-                            *last = x_ref;
-                        }
                     } else {
                         record.initial_dx_hat = dx;
-                        record.initial_x_ref = x_ref;
                     }
                 }
             }

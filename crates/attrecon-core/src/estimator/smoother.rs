@@ -692,9 +692,8 @@ fn triangularize_info(r: &mut DMatrix<f64>, z: &mut DVector<f64>) -> Result<(), 
 
 /// The forward record as borrowed slices (row-major, time-major: what
 /// `estimator_run(..., keep_record=True)` returns as `record_*` arrays), so the smoother can
-/// read numpy's buffers without a copy. Layout per time update `k`: `phi_top` 6 x 10,
-/// `phi_field` 1, `starred` `nw x (nw + 25 + 1)`, `dx_hat` 25, `x_ref` 29 (see
-/// [`SmootherRecord`]).
+/// read numpy's buffers without a copy. Layout per time update `k`: `phi_top` 6 x 16,
+/// `phi_field` 1, `starred` `nw x (nw + 31 + 1)`, `dx_hat` 31 (see [`SmootherRecord`]).
 #[derive(Clone, Copy, Debug)]
 pub struct RecordView<'a> {
     pub noise_indices: &'a [usize],
@@ -704,8 +703,6 @@ pub struct RecordView<'a> {
     pub phi_field: &'a [f64],
     pub starred: &'a [f64],
     pub dx_hat: &'a [f64],
-    pub x_ref: &'a [f64],
-    pub initial_x_ref: &'a [f64; STATE_LEN],
 }
 
 impl SmootherRecord {
@@ -719,8 +716,6 @@ impl SmootherRecord {
             phi_field: &self.phi_field,
             starred: &self.starred,
             dx_hat: self.dx_hat.as_flattened(),
-            x_ref: self.x_ref.as_flattened(),
-            initial_x_ref: &self.initial_x_ref,
         }
     }
 }
@@ -804,7 +799,7 @@ impl Steps for EstimatorSteps<'_> {
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SmoothedRun {
     pub t_s: Vec<f64>,
-    /// Smoothed reference state `x_ref ⊕ δx̂_s` (quaternions with `w >= 0`).
+    /// Smoothed state `x_f ⊕ δx̂_s`, `x_f` the filter's (quaternions with `w >= 0`).
     pub x: Vec<[f64; STATE_LEN]>,
     /// 1-sigma of the 25 error states, `sqrt(diag(R_s⁻¹ R_s⁻ᵀ))`.
     pub sigma: Vec<[f64; ERROR_LEN]>,
@@ -824,6 +819,7 @@ fn check_record(
     record: &RecordView<'_>,
     final_r: &SqrtInfo,
     output_t_s: &[f64],
+    filter_x: &[f64],
     filter_sigma: Option<&[f64]>,
 ) -> Result<Vec<usize>, EstimatorError> {
     let steps = record.t_end_s.len();
@@ -851,7 +847,6 @@ fn check_record(
             nw * (nw + ERROR_LEN + 1),
         ),
         ("record_dx_hat", record.dx_hat.len(), ERROR_LEN),
-        ("record_x_ref", record.x_ref.len(), STATE_LEN),
     ];
     for (name, len, per_step) in lengths {
         if len != steps * per_step {
@@ -895,11 +890,18 @@ fn check_record(
             record.phi_field[k]
         )));
     }
-    ReferenceState::from_array("record_initial_x_ref", record.initial_x_ref)?;
-    for (k, row) in record.x_ref.as_chunks::<STATE_LEN>().0.iter().enumerate() {
+    if filter_x.len() != output_t_s.len() * STATE_LEN {
+        return Err(input(format!(
+            "the filter states hold {} numbers; expected {} x {STATE_LEN} (one row per output \
+             time)",
+            filter_x.len(),
+            output_t_s.len()
+        )));
+    }
+    for (k, row) in filter_x.as_chunks::<STATE_LEN>().0.iter().enumerate() {
         // The row's name is only spelled out for the error sentence.
         if ReferenceState::from_array("", row).is_err() {
-            ReferenceState::from_array(&format!("record_x_ref[{k}]"), row)?;
+            ReferenceState::from_array(&format!("x[{k}]"), row)?;
         }
     }
     if final_r.iter().any(|v| !v.is_finite()) {
@@ -959,20 +961,23 @@ fn check_record(
 
 /// Smooths the filter's record and reports at `output_t_s`, which must be epochs of the record
 /// (the filter's own output times are). `final_r` is the filter's final square-root
-/// information (its z is zero). With `filter_sigma` (the filter's 1-sigma at the same outputs,
-/// row-major K x 25) also the consistency ratios; the filter's estimate at an epoch is the
-/// record's reference there (z = 0 after every fold), so `x_s − x_f` is the smoothed error
-/// `δx̂_s` itself.
+/// information (its z is zero). `filter_x` is the filter's state at the same outputs
+/// (row-major K x 35): the reference at each output epoch (z = 0 after every fold), about
+/// which the smoothed error is read, so `x_s = x_f ⊕ δx̂_s`. With `filter_sigma` (the filter's
+/// 1-sigma there, K x 31) also the consistency ratios.
 ///
 /// The record is checked as a whole first; the sweep then reads it in place and needs `O(1)`
-/// memory besides the outputs.
+/// memory besides the outputs. `per_epoch_consistency` keeps the ratios of every output
+/// (`K x 31` numbers); without it only their RMS per state is kept.
 pub fn smooth_record(
     record: &RecordView<'_>,
     final_r: &SqrtInfo,
     output_t_s: &[f64],
+    filter_x: &[f64],
     filter_sigma: Option<&[f64]>,
+    per_epoch_consistency: bool,
 ) -> Result<SmoothedRun, EstimatorError> {
-    let epoch_of = check_record(record, final_r, output_t_s, filter_sigma)?;
+    let epoch_of = check_record(record, final_r, output_t_s, filter_x, filter_sigma)?;
     let mut r = DMatrix::from_column_slice(ERROR_LEN, ERROR_LEN, final_r.as_slice());
     let mut z = DVector::zeros(ERROR_LEN);
     triangularize_info(&mut r, &mut z)?;
@@ -981,7 +986,7 @@ pub fn smooth_record(
         t_s: output_t_s.to_vec(),
         x: vec![[0.0; STATE_LEN]; count],
         sigma: vec![[0.0; ERROR_LEN]; count],
-        consistency: if filter_sigma.is_some() {
+        consistency: if filter_sigma.is_some() && per_epoch_consistency {
             vec![[f64::NAN; ERROR_LEN]; count]
         } else {
             Vec::new()
@@ -993,7 +998,7 @@ pub fn smooth_record(
         record: *record,
         starred_len: record.noise_indices.len() * (record.noise_indices.len() + ERROR_LEN + 1),
     };
-    let x_rows = record.x_ref.as_chunks::<STATE_LEN>().0;
+    let x_rows = filter_x.as_chunks::<STATE_LEN>().0;
     // Outputs are filled from the back as the sweep passes their epochs.
     let mut pending = count;
     sweep(&steps, &r, &z, |epoch, info| {
@@ -1004,28 +1009,24 @@ pub fn smooth_record(
         let mut dx = ErrorVector::from_fn(|i, _| info.z(i));
         householder::solve_upper_triangular_in_place(&r_fixed, &mut dx)?;
         let sigma = sigmas_from_sqrt_info(&r_fixed)?;
-        let x_ref = match epoch.checked_sub(1) {
-            None => record.initial_x_ref,
-            Some(k) => &x_rows[k],
-        };
-        // x ⊕ 0 is x itself, bit for bit (⊕ would renormalize the quaternions).
-        let x = if dx.iter().all(|v| *v == 0.0) {
-            *x_ref
-        } else {
-            ReferenceState::from_array("record_x_ref", x_ref)?
-                .plus(&dx)
-                .to_array()
-        };
         while pending > 0 && epoch_of[pending - 1] == epoch {
             let i = pending - 1;
-            out.x[i] = x;
+            let x_ref = &x_rows[i];
+            // x ⊕ 0 is x itself, bit for bit (⊕ would renormalize the quaternions).
+            out.x[i] = if dx.iter().all(|v| *v == 0.0) {
+                *x_ref
+            } else {
+                ReferenceState::from_array("x", x_ref)?.plus(&dx).to_array()
+            };
             out.sigma[i] = std::array::from_fn(|s| sigma[s]);
             if let Some(filter) = filter_sigma {
                 let row = &filter[i * ERROR_LEN..(i + 1) * ERROR_LEN];
                 let ratios: [f64; ERROR_LEN] =
                     std::array::from_fn(|s| consistency_ratio(dx[s], row[s], sigma[s]));
                 rms.add(&ratios);
-                out.consistency[i] = ratios;
+                if let Some(slot) = out.consistency.get_mut(i) {
+                    *slot = ratios;
+                }
             }
             pending -= 1;
         }
@@ -1058,6 +1059,8 @@ pub fn smooth_run(run: &FilterRun) -> Result<SmoothedRun, EstimatorError> {
         &record.view(),
         &final_r,
         &run.output_t_s,
+        run.output_x.as_flattened(),
         Some(run.output_sigma.as_flattened()),
+        true,
     )
 }
