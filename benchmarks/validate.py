@@ -65,7 +65,7 @@ def main() -> None:
     print(
         "| seed | filter rms | smoother rms | filter rms without horizon | smoother rms without "
         "horizon | ratio | filter outside 3σ | smoother outside 3σ | filter p99 | filter rate "
-        "rel | phase floor |"
+        "rel | prior-only phase |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for seed, f, m in gaps:
