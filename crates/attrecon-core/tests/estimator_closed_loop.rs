@@ -12,13 +12,12 @@ mod common;
 #[path = "estimator_scenario.rs"]
 mod scenario;
 
-use attrecon_core::estimator::start::{a_priori_sqrt_info, PriorSigmas};
 use attrecon_core::estimator::state::*;
 use attrecon_core::estimator::{
     run_filter, EstimatorError, FilterRun, HorizonEdge, Measurement, MeasurementData,
     MeasurementKind, MeasurementStatus,
 };
-use attrecon_core::nalgebra::{Vector3, Vector6};
+use attrecon_core::nalgebra::Vector3;
 use std::time::Instant;
 
 /// The acceptance bound on the attitude error (deg) of the noise-free closed loop.
@@ -34,29 +33,12 @@ const MISALIGNMENT_PRIOR_DEG: f64 = 1.0;
 /// filter starts at the true calibration, so these priors are truthful.
 const GAUGE_PRIOR_DEG: f64 = 0.01;
 
-fn priors_with(misalignment_deg: f64) -> SqrtInfo {
-    let v = |s: f64| Vector3::repeat(s);
-    let mis = v(misalignment_deg.to_radians());
-    a_priori_sqrt_info(
-        &PriorSigmas {
-            omega_rad_s: v(3e-4),
-            attitude_rad: v(2f64.to_radians()),
-            n_d_N_m: v(1e-6),
-            k_e_N_m_s_T2: 1e4,
-            mag_misalignment_rad: mis,
-            mag_bias_nT: v(300.0),
-            sun_misalignment_rad: mis,
-            hor_misalignment_rad: mis,
-            field_error_nT: 0.0,
-            inertia_kg_m2: Vector6::zeros(),
-        }
-        .to_error_vector(),
-    )
-    .unwrap()
+fn priors() -> SqrtInfo {
+    scenario::priors(MISALIGNMENT_PRIOR_DEG, 0.0)
 }
 
-fn priors() -> SqrtInfo {
-    priors_with(MISALIGNMENT_PRIOR_DEG)
+fn priors_with(misalignment_deg: f64) -> SqrtInfo {
+    scenario::priors(misalignment_deg, 0.0)
 }
 
 /// The truth start moved by 1 deg in attitude and 1e-4 rad/s in rate.

@@ -12,13 +12,12 @@ mod common;
 mod scenario;
 
 use attrecon_core::estimator::measurements::magnetometer_model;
-use attrecon_core::estimator::start::{a_priori_sqrt_info, PriorSigmas};
 use attrecon_core::estimator::state::*;
 use attrecon_core::estimator::{
     run_filter, smooth_run, EstimatorConfig, FilterRun, Measurement, MeasurementData,
 };
 use attrecon_core::householder::covariance_from_sqrt_info;
-use attrecon_core::nalgebra::{DMatrix, Vector3, Vector6};
+use attrecon_core::nalgebra::{DMatrix, Vector3};
 use common::SplitMix64;
 
 /// The truth's field-model error: stationary 1-sigma per GCRS axis (nT) and correlation time.
@@ -42,27 +41,6 @@ const CONSISTENT_FACTOR: f64 = 1.8;
 /// out at ~0.54, the model's linearization and the weakly observable field error along the
 /// spin axis leaving the filter somewhat cautious there.
 const CONSERVATIVE_LOWER: f64 = 0.4;
-
-fn priors(field_error_nT: f64) -> SqrtInfo {
-    let v = |s: f64| Vector3::repeat(s);
-    let mis = v(GAUGE_PRIOR_DEG.to_radians());
-    a_priori_sqrt_info(
-        &PriorSigmas {
-            omega_rad_s: v(3e-4),
-            attitude_rad: v(2f64.to_radians()),
-            n_d_N_m: v(1e-6),
-            k_e_N_m_s_T2: 1e4,
-            mag_misalignment_rad: mis,
-            mag_bias_nT: v(300.0),
-            sun_misalignment_rad: mis,
-            hor_misalignment_rad: mis,
-            field_error_nT,
-            inertia_kg_m2: Vector6::zeros(),
-        }
-        .to_error_vector(),
-    )
-    .unwrap()
-}
 
 /// The filter that lumps the field error into the magnetometer's white noise, and the one
 /// that estimates it.
@@ -230,7 +208,7 @@ fn estimating_the_field_error_makes_the_magnetometer_states_consistent() {
             &white,
             &measurements,
             &start,
-            &priors(0.0),
+            &scenario::priors(GAUGE_PRIOR_DEG, 0.0),
             0.0,
             &outputs,
             false,
@@ -243,7 +221,7 @@ fn estimating_the_field_error_makes_the_magnetometer_states_consistent() {
             &estimated,
             &measurements,
             &start,
-            &priors(FIELD_ERROR_SIGMA_NT),
+            &scenario::priors(GAUGE_PRIOR_DEG, FIELD_ERROR_SIGMA_NT),
             0.0,
             &outputs,
             true,

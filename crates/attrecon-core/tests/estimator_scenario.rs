@@ -12,7 +12,8 @@ use attrecon_core::estimator::dynamics::PropagationStats;
 use attrecon_core::estimator::measurements::{
     horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry,
 };
-use attrecon_core::estimator::state::ReferenceState;
+use attrecon_core::estimator::start::{a_priori_sqrt_info, PriorSigmas};
+use attrecon_core::estimator::state::{ReferenceState, SqrtInfo};
 use attrecon_core::estimator::{
     CoilCommand, CoilSchedule, EstimatorConfig, FilterDynamics, FilterEnvironment, HorizonEdge,
     Measurement, MeasurementData,
@@ -286,4 +287,28 @@ pub fn fly(
         truth.x.push(x);
     }
     truth
+}
+
+/// The tests' priors: 3e-4 rad/s, 2 deg, 1e-6 N m, 1e4 N m s/T², 300 nT, the inertia pinned at
+/// the nominal, `misalignment_deg` on every misalignment and `field_error_nT` (0: off) on the
+/// field-model error.
+pub fn priors(misalignment_deg: f64, field_error_nT: f64) -> SqrtInfo {
+    let v = |s: f64| Vector3::repeat(s);
+    let mis = v(misalignment_deg.to_radians());
+    a_priori_sqrt_info(
+        &PriorSigmas {
+            omega_rad_s: v(3e-4),
+            attitude_rad: v(2f64.to_radians()),
+            n_d_N_m: v(1e-6),
+            k_e_N_m_s_T2: 1e4,
+            mag_misalignment_rad: mis,
+            mag_bias_nT: v(300.0),
+            sun_misalignment_rad: mis,
+            hor_misalignment_rad: mis,
+            field_error_nT,
+            inertia_kg_m2: Vector6::zeros(),
+        }
+        .to_error_vector(),
+    )
+    .expect("the tests' priors are positive")
 }

@@ -17,7 +17,6 @@ use attrecon_core::estimator::smoother::{
     undo_reset, ConsistencyRms, LinearRecord, SmoothedRun, CONSISTENCY_MIN_VARIANCE_FRACTION,
 };
 use attrecon_core::estimator::srif::{fold_and_reset, srif_time_update, TimeUpdateWork};
-use attrecon_core::estimator::start::{a_priori_sqrt_info, PriorSigmas};
 use attrecon_core::estimator::state::*;
 use attrecon_core::estimator::{
     run_filter, EstimatorError, FilterRun, Measurement, MeasurementData, ProcessNoise,
@@ -26,7 +25,7 @@ use attrecon_core::householder::{
     covariance_from_sqrt_info, solve_upper_triangular_in_place, srif_measurement_update,
     triangularize,
 };
-use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector6};
+use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use attrecon_core::quaternion::skew;
 use common::SplitMix64;
 use std::time::Instant;
@@ -376,24 +375,7 @@ fn undo_reset_inverts_the_filters_fold_and_reset() {
 // --- the estimator's scenario ----------------------------------------------------------------
 
 fn priors() -> SqrtInfo {
-    let v = |s: f64| Vector3::repeat(s);
-    let mis = v(GAUGE_PRIOR_DEG.to_radians());
-    a_priori_sqrt_info(
-        &PriorSigmas {
-            omega_rad_s: v(3e-4),
-            attitude_rad: v(2f64.to_radians()),
-            n_d_N_m: v(1e-6),
-            k_e_N_m_s_T2: 1e4,
-            mag_misalignment_rad: mis,
-            mag_bias_nT: v(300.0),
-            sun_misalignment_rad: mis,
-            hor_misalignment_rad: mis,
-            field_error_nT: 0.0,
-            inertia_kg_m2: Vector6::zeros(),
-        }
-        .to_error_vector(),
-    )
-    .unwrap()
+    scenario::priors(GAUGE_PRIOR_DEG, 0.0)
 }
 
 /// The truth start moved by 1 deg in attitude and 1e-4 rad/s in rate.
