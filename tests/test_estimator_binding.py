@@ -511,6 +511,37 @@ def priors(misalignment_deg):
     )
 
 
+# An inertia element that is not estimated is pinned with this prior (the core's
+# INERTIA_ERROR_OFF_SIGMA_KG_M2): tiny against any torque, and R0 stays finite.
+INERTIA_OFF_SIGMA_KG_M2 = 1e-9
+
+
+def test_inertia_error_prior():
+    sigmas = [0.09, 0.1, 0.14, 0.001, 0.0, 0.001]
+    base = {
+        "omega_sigma_rad_s": 3e-4,
+        "attitude_sigma_rad": 0.03,
+        "n_d_sigma_N_m": 1e-6,
+        "k_e_sigma_N_m_s_T2": 1e4,
+        "mag_misalignment_sigma_rad": 0.01,
+        "mag_bias_sigma_nT": 300.0,
+        "sun_misalignment_sigma_rad": 0.01,
+        "hor_misalignment_sigma_rad": 0.01,
+    }
+    r0 = _core.a_priori_sqrt_info({**base, "inertia_sigma_kg_m2": sigmas})
+    expected = [1.0 / s if s else 1.0 / INERTIA_OFF_SIGMA_KG_M2 for s in sigmas]
+    block = slice(DX_D_INERTIA, DX_D_INERTIA + 6)
+    np.testing.assert_allclose(np.diag(r0)[block], expected, rtol=1e-15)
+    # Left out: every element pinned at the nominal, the rest of R0 unchanged.
+    default = _core.a_priori_sqrt_info(base)
+    np.testing.assert_allclose(np.diag(default)[block], 1.0 / INERTIA_OFF_SIGMA_KG_M2)
+    np.testing.assert_array_equal(np.delete(np.diag(default), block), np.delete(np.diag(r0), block))
+    with pytest.raises(ValueError, match=r"inertia_sigma_kg_m2'\] holds -0.1"):
+        _core.a_priori_sqrt_info({**base, "inertia_sigma_kg_m2": [0.1, -0.1, 0, 0, 0, 0]})
+    with pytest.raises(ValueError, match=r"inertia_sigma_kg_m2'\] has shape \[3\]"):
+        _core.a_priori_sqrt_info({**base, "inertia_sigma_kg_m2": [0.1, 0.1, 0.1]})
+
+
 def perturbed(x):
     x = np.array(x)
     dx = np.zeros(N_ERROR)

@@ -55,7 +55,10 @@ impl Column<'_> {
                 };
                 line.extend_from_slice(text.as_bytes());
             }
-            Column::I64(v) => line.extend_from_slice(v[row].to_string().as_bytes()),
+            Column::I64(v) => {
+                // Writing into a Vec cannot fail.
+                let _ = write!(line, "{}", v[row]);
+            }
             Column::Bool(v) => line.extend_from_slice(if v[row] { b"true" } else { b"false" }),
             Column::Bytes { data, width } => {
                 let cell = &data[row * width..(row + 1) * width];
