@@ -65,9 +65,10 @@ def main() -> None:
     print(
         "| seed | filter rms | smoother rms | filter rms without horizon | smoother rms without "
         "horizon | ratio | filter outside 3σ | smoother outside 3σ | filter p99 | filter rate "
-        "rel | prior-only phase |"
+        "rel | spin rate rel rms / max (filter) | spin rate rel rms / max (smoother) | "
+        "prior-only phase |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for seed, f, m in gaps:
         fg = f["attitude_error_deg_without_horizon"]["rms"]
         mg = m["attitude_error_deg_without_horizon"]["rms"]
@@ -79,7 +80,12 @@ def main() -> None:
             f"| {gap_figures} | {f['fraction_outside_3sigma']:.3f} | "
             f"{m['fraction_outside_3sigma']:.3f} | {f['attitude_error_deg']['p99']:.3f} | "
             f"{f['rate_error_rel_max_after_560s']:.1e} | "
-            f"{m['common_misalignment_deg']['spin_phase_deg']:.3f} |"
+            + " | ".join(
+                f"{e['spin_rate_error_rel_after_560s']['rms']:.1e} / "
+                f"{e['spin_rate_error_rel_after_560s']['max']:.1e}"
+                for e in (f, m)
+            )
+            + f" | {m['common_misalignment_deg']['spin_phase_deg']:.3f} |"
         )
 
 

@@ -14,7 +14,7 @@ from attrecon.cli import main
 from attrecon.estimation.reconstitute import reconstitute
 from attrecon.products.aem import fixed_point, read_aem, write_aem
 from attrecon.products.attitude_at import attitude_at
-from attrecon.products.evaluate import Truth
+from attrecon.products.evaluate import Truth, rate_errors
 from attrecon.products.solution import Solution
 from attrecon.rotations import error_rotation_vector
 from attrecon.scenario import load_scenario
@@ -37,6 +37,19 @@ def one_orbit(tmp_path_factory):
     simulate(scenario, folder / "sim", duration_s=scenario.period_s, seed=1)
     reconstitute(folder / "sim" / "telemetry.csv", folder / "sim" / "orbit.tle", folder / "rec")
     return folder
+
+
+def test_rate_error_splits_into_spin_rate_and_direction():
+    # A spin of 0.126 rad/s about a tilted axis: 1e-4 of it along the rate, 3e-4 across.
+    omega_true = np.array([[0.002, -0.001, 0.126], [0.0, 0.0, -0.126]])
+    rate = np.linalg.norm(omega_true, axis=1, keepdims=True)
+    along = omega_true / rate
+    across = np.cross(along, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    across /= np.linalg.norm(across, axis=1, keepdims=True)
+    omega_est = omega_true + rate * (1e-4 * along - 3e-4 * across)
+    total, spin = rate_errors(omega_est, omega_true)
+    np.testing.assert_allclose(total, np.hypot(1e-4, 3e-4), rtol=1e-9)
+    np.testing.assert_allclose(spin, 1e-4, rtol=1e-9)
 
 
 def test_aem_parses_with_an_independent_reader(one_orbit):

@@ -117,6 +117,18 @@ def horizon_gap_mask(solution: Solution, t_s: np.ndarray) -> np.ndarray:
     return nearest > NO_HORIZON_S
 
 
+def rate_errors(omega_est: np.ndarray, omega_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per epoch (rows of body rates, rad/s): ``|ω_est − ω_true| / |ω_true|`` and its part along
+    the true rate vector, the spin rate's relative error (what a spin-phase drift integrates).
+    The rest lies across the rate vector: the error of its direction in the body (the spin
+    axis within the body, the nutation)."""
+    delta = omega_est - omega_true
+    rate_sq = np.sum(omega_true**2, axis=1)
+    total = np.linalg.norm(delta, axis=1) / np.sqrt(rate_sq)
+    along = np.abs(np.sum(delta * omega_true, axis=1)) / rate_sq
+    return total, along
+
+
 def common_misalignment_deg(solution: Solution, truth: Truth) -> dict | None:
     """The body rotation that the three misalignment priors alone would leave.
 
@@ -168,8 +180,7 @@ def evaluate(
     sigma_rad = np.radians(solution.sigma_att_body_deg[ia])
     nees = np.sum((dtheta / sigma_rad) ** 2, axis=1)
 
-    omega_error = np.linalg.norm(solution.omega_body_rad_s[ia] - truth.omega_body_rad_s[ib], axis=1)
-    rate_rel = omega_error / np.linalg.norm(truth.omega_body_rad_s[ib], axis=1)
+    rate_rel, spin_rate_rel = rate_errors(solution.omega_body_rad_s[ia], truth.omega_body_rad_s[ib])
     settled = t_s >= start_s + RATE_SETTLING_S
 
     start = solution.summary["start"]
@@ -201,6 +212,10 @@ def evaluate(
         "spin_axis_error_deg": _statistics(spin_axis[late]),
         "spin_phase_error_deg": _statistics(phase[late]),
         "rate_error_rel_max_after_560s": float(rate_rel[settled].max()) if settled.any() else None,
+        "rate_error_rel_after_560s": _statistics(rate_rel[settled]) if settled.any() else None,
+        "spin_rate_error_rel_after_560s": _statistics(spin_rate_rel[settled])
+        if settled.any()
+        else None,
         "mag_bias_error_nT": bias_error.tolist(),
         "mag_bias_error_sigmas": (bias_error / bias_sigma).tolist(),
         "eddy_factor_rel_error": float(eddy_error / eddy_true) if eddy_true else None,
