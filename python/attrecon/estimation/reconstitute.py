@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import shutil
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -276,12 +277,24 @@ def residual_columns(epoch: Time, result: dict) -> dict[str, np.ndarray]:
     }
 
 
-def write_residuals(staging: Path, run: Reconstitution) -> None:
-    """``residuals.csv``; the residual arrays then leave ``run.filter_result`` (about 40 MB a
-    day, which the smoother's peak then does not hold beside its record)."""
-    write_csv(staging / "residuals.csv", residual_columns(run.epoch, run.filter_result))
-    for key in [key for key in run.filter_result if key.startswith("res_")]:
-        del run.filter_result[key]
+def write_filter_products(staging: Path, run: Reconstitution, smoothed: bool) -> None:
+    """``residuals.csv`` and, for a smoothed run, ``attitude_filter.csv``: what the filter
+    alone gives, written while the smoother runs. The residual arrays then leave
+    ``run.filter_result`` (about 40 MB a day, gone long before the smoother's peak at the end
+    of its sweep)."""
+    f = run.filter_result
+    write_csv(staging / "residuals.csv", residual_columns(run.epoch, f))
+    # list() takes the keys at once: the smoother's thread drops its own keys meanwhile.
+    for key in [key for key in list(f) if key.startswith("res_")]:
+        del f[key]
+    if smoothed:
+        t_s = np.asarray(f["t_s"])
+        write_csv(
+            staging / "attitude_filter.csv",
+            attitude_columns(
+                (run.epoch + t_s).utc_iso_bytes(6), t_s, np.asarray(f["x"]), np.asarray(f["sigma"])
+            ),
+        )
 
 
 def write_solution(
@@ -296,7 +309,9 @@ def write_solution(
     ``attitude-at``.
 
     Each table is made just before it is written and dropped after, so that a day's run
-    holds one at a time; the epochs' ISO strings are formatted once for all of them."""
+    holds few at a time; the epochs' ISO strings are formatted once for all of them. The
+    parameter table is written on a second thread (the core's CSV writer releases the GIL)
+    while this one writes the attitude tables and the AEM."""
     f = run.filter_result
     main = smoothed if smoothed is not None else f
     t_s = np.asarray(main["t_s"])
@@ -304,19 +319,16 @@ def write_solution(
     sigma = np.asarray(main["sigma"])
     times = run.epoch + t_s
     stamps = times.utc_iso_bytes(6)
-    attitude = attitude_columns(stamps, t_s, x, sigma)
-    write_csv(staging / "attitude.csv", attitude)
-    write_parquet(staging / "attitude.parquet", attitude)
-    del attitude
-    if smoothed is not None:
-        ft = np.asarray(f["t_s"])
-        # The filter's output epochs are the smoother's: their strings are the same.
-        filter_stamps = stamps if np.array_equal(ft, t_s) else (run.epoch + ft).utc_iso_bytes(6)
-        write_csv(
-            staging / "attitude_filter.csv",
-            attitude_columns(filter_stamps, ft, np.asarray(f["x"]), np.asarray(f["sigma"])),
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        parameters = pool.submit(
+            lambda: write_csv(staging / "parameters.csv", parameter_columns(stamps, t_s, x, sigma))
         )
-    write_csv(staging / "parameters.csv", parameter_columns(stamps, t_s, x, sigma))
+        attitude = attitude_columns(stamps, t_s, x, sigma)
+        write_csv(staging / "attitude.csv", attitude)
+        write_parquet(staging / "attitude.parquet", attitude)
+        del attitude
+        _write_aem(staging, run, times, x, sigma, stamps, smoothed is not None, aem_version)
+        parameters.result()
     summary = dict(run.summary)
     summary["kind"] = "smoother" if smoothed is not None else "filter"
     summary["final"] = final_estimates(x[-1], sigma[-1])
@@ -325,6 +337,9 @@ def write_solution(
     orbit = Path(inputs["orbit"])
     shutil.copyfile(orbit, staging / f"{ORBIT_COPY}{orbit.suffix or '.tle'}")
     shutil.copyfile(inputs["spacecraft"], staging / SPACECRAFT_COPY)
+
+
+def _write_aem(staging, run, times, x, sigma, stamps, smoothed: bool, aem_version: int) -> None:
     sigma_att_rad = sigma[:, DX_THETA]
     write_aem(
         staging / "attitude.aem",
@@ -336,7 +351,7 @@ def write_solution(
         version=aem_version,
         stamps_utc=stamps,
         comments=(
-            f"{summary['kind']} solution; median 1-sigma attitude "
+            f"{'smoother' if smoothed else 'filter'} solution; median 1-sigma attitude "
             f"{np.median(np.degrees(sigma_att_rad).max(axis=1)):.3f} deg",
             "Attitude between epochs: propagate with attrecon attitude-at (the body spins",
             "about 7 deg/s; interpolation over long steps is inaccurate).",
@@ -376,16 +391,21 @@ def reconstitute(
         if len(designator) >= 5 and designator[:2].isdigit():
             century = "19" if int(designator[:2]) >= 57 else "20"
             run.summary["object_id"] = f"{century}{designator[:2]}-{designator[2:]}"
-    # The products are staged beside the folder and moved in when all are complete; the
-    # residuals go first, so the smoother runs without them in memory.
+    # The products are staged beside the folder and moved in when all are complete. The
+    # smoother runs on a second thread (the core releases the GIL) while the filter's
+    # products are written.
     with staged_folder(Path(out_dir)) as staging:
-        write_residuals(staging, run)
         smoothed = None
         if smooth:
             from attrecon.estimation.smoother import smooth_run
 
-            smoothed = smooth_run(run)
+            with ThreadPoolExecutor(max_workers=1) as pool:
+                smoothing = pool.submit(smooth_run, run)
+                write_filter_products(staging, run, smoothed=True)
+                smoothed = smoothing.result()
             progress.stage("smoothed")
+        else:
+            write_filter_products(staging, run, smoothed=False)
         write_solution(
             staging,
             run,

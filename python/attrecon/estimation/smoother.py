@@ -25,7 +25,8 @@ def smooth_run(run) -> dict:
         smoothed = _core.estimator_smooth(run.filter_result, consistency=False)
     except ValueError as exc:
         raise AttreconError(f"the smoother cannot run on this filter record: {exc}") from exc
-    for key in [key for key in run.filter_result if key.startswith("record_")]:
+    # list() takes the keys at once: the filter products may be written meanwhile.
+    for key in [key for key in list(run.filter_result) if key.startswith("record_")]:
         del run.filter_result[key]
     names = _core.estimator_layout()["error_names"]
     rms = np.asarray(smoothed["consistency_rms"])
