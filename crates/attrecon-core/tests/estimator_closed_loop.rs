@@ -392,14 +392,15 @@ fn one_day_timing() {
         println!(
             "one day (record {keep_record}, misalignment priors {misalignment_deg} deg): \
              {elapsed_s:.3} s, {} epochs, {:.2} us per epoch; \
-             {} time updates, {} integrator steps ({} rejected), {} evaluations; final \
-             attitude error {:.2e} deg",
+             {} time updates, {} integrator steps ({} rejected), {} evaluations, {} \
+             Jacobians; final attitude error {:.2e} deg",
             stats.epochs,
             elapsed_s / stats.epochs as f64 * 1e6,
             stats.time_updates,
             stats.propagation.steps_accepted,
             stats.propagation.steps_rejected,
             stats.propagation.derivative_evaluations,
+            stats.propagation.jacobian_evaluations,
             final_error_deg
         );
         // Even with the gauge fixed only by the dynamics, a day of data gets there.

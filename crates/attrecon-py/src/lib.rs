@@ -1139,9 +1139,9 @@ fn array3(values: Vec<f64>, shape: (usize, usize, usize)) -> PyResult<Array3<f64
 /// measurement component (rows R): res_index, res_t_s, res_kind, res_component, res_sigma,
 /// res_prefit, res_postfit, res_prefit_whitened, res_innovation_sigma, res_chi_square,
 /// res_status (0 used, 1 rejected by the gate, 2 geometry, 3 edge, 4 before start),
-/// res_horizon_rate_rad_s; final_t_s, final_x (29,), final_r (25, 25); counts epochs,
+/// res_horizon_rate_rad_s; final_t_s, final_x (35,), final_r (31, 31); counts epochs,
 /// time_updates, measurements_used, measurements_rejected, steps_accepted, steps_rejected,
-/// derivative_evaluations; with keep_record the record_* arrays. Raises ValueError for bad
+/// derivative_evaluations, jacobian_evaluations; with keep_record the record_* arrays. Raises ValueError for bad
 /// input. The GIL is released while the filter runs.
 #[pyfunction]
 #[pyo3(signature = (
@@ -1297,6 +1297,10 @@ fn estimator_run<'py>(
     out.set_item(
         "derivative_evaluations",
         stats.propagation.derivative_evaluations,
+    )?;
+    out.set_item(
+        "jacobian_evaluations",
+        stats.propagation.jacobian_evaluations,
     )?;
     if let Some(record) = record {
         let steps = record.len();

@@ -29,7 +29,11 @@
 //! (`∂n/∂δθ = [n x]`, `∂b/∂δθ = [b x]` because `A_true = (I - [δθ x]) A_ref`; `E_k` the
 //! symmetric basis matrix of inertia element k). The transition matrix Φ of this block has
 //! the form `[[Φ_ω], [Φ_θ], [0 0 I 0 0], [0 0 0 1 0], [0 0 0 0 I]]`; only its top six rows are
-//! integrated, beside the reference, as one 103-element DOP853 system. The
+//! integrated. The reference takes adaptive DOP853 steps (7 numbers, tolerances from the
+//! configuration); over each step the top rows follow the linear variational equation by
+//! classical Runge-Kutta in substeps of at most [`TRANSITION_SUBSTEP_S`], with the rate
+//! Jacobian evaluated on the step's dense output (5 Jacobians a second instead of the 13
+//! that integrating the 103 numbers together with DOP853 took). The
 //! propagation stops at every coil switch and composes the pieces, so no integration step
 //! straddles a jump of the commanded dipole.
 
@@ -41,7 +45,7 @@ use super::state::{
     DynamicTransition, ReferenceState, DYNAMIC_LEN, INERTIA_ERROR_LEN, KINEMATIC_LEN,
 };
 use super::{EstimatorConfig, EstimatorError};
-use crate::integrator::{Dop853, Dop853Options, IntegrationStats, OdeSystem};
+use crate::integrator::{DenseOutput, Dop853, Dop853Options, IntegrationStats, OdeSystem};
 use crate::interp::{HermiteColumn, InterpError, UniformGrid};
 use crate::quaternion::{skew, Quaternion};
 use crate::torques::{
@@ -250,7 +254,10 @@ pub struct PropagationStats {
     pub propagations: usize,
     pub steps_accepted: usize,
     pub steps_rejected: usize,
+    /// Evaluations of the reference's right-hand side (the integrator's stages).
     pub derivative_evaluations: usize,
+    /// Evaluations of the rate Jacobian for the transition matrix.
+    pub jacobian_evaluations: usize,
 }
 
 impl PropagationStats {
@@ -394,7 +401,7 @@ impl<'a> FilterDynamics<'a> {
         stats: &mut PropagationStats,
     ) -> Result<ReferenceState, EstimatorError> {
         let mut hint = None;
-        self.propagate_pieces::<7, Plain>(x, t0_s, t1_s, &mut hint, stats)
+        self.propagate_pieces(x, t0_s, t1_s, &mut hint, stats, false)
             .map(|(x, _)| x)
     }
 
@@ -409,20 +416,18 @@ impl<'a> FilterDynamics<'a> {
         step_hint_s: &mut Option<f64>,
         stats: &mut PropagationStats,
     ) -> Result<(ReferenceState, DynamicTransition), EstimatorError> {
-        self.propagate_pieces::<AUGMENTED_LEN, Augmented>(x, t0_s, t1_s, step_hint_s, stats)
+        self.propagate_pieces(x, t0_s, t1_s, step_hint_s, stats, true)
     }
 
-    fn propagate_pieces<const N: usize, L: Layout<N>>(
+    fn propagate_pieces(
         &self,
         x: &ReferenceState,
         t0_s: f64,
         t1_s: f64,
         step_hint_s: &mut Option<f64>,
         stats: &mut PropagationStats,
-    ) -> Result<(ReferenceState, DynamicTransition), EstimatorError>
-    where
-        for<'d> PieceOde<'d, 'a>: OdeSystem<N, Error = InterpError>,
-    {
+        with_transition: bool,
+    ) -> Result<(ReferenceState, DynamicTransition), EstimatorError> {
         if !(t1_s >= t0_s && t0_s.is_finite() && t1_s.is_finite()) {
             return Err(EstimatorError::Input(format!(
                 "cannot propagate from {t0_s} s to {t1_s} s; expected finite times, the end \
@@ -430,7 +435,7 @@ impl<'a> FilterDynamics<'a> {
             )));
         }
         let mut state = *x;
-        let mut phi = DynamicTransition::identity();
+        let mut top = TransitionTop::identity();
         let mut t_s = t0_s;
         let inertia = BodyInertia::with_error(&self.inertia_body_kg_m2, &x.d_inertia_body_kg_m2)
             .ok_or_else(|| {
@@ -457,33 +462,39 @@ impl<'a> FilterDynamics<'a> {
                 initial_step_s: *step_hint_s,
                 ..self.options
             };
-            let mut stepper = Dop853::new(&system, t_s, L::initial(&state), options)?;
+            let mut stepper = Dop853::new(&system, t_s, initial_reference(&state), options)?;
             while stepper.t_s() < piece_end_s {
                 stepper.step(&system, piece_end_s)?;
+                if with_transition {
+                    let dense = stepper.dense_output(&system)?;
+                    top = system.transition_over_step(&dense, &top, stats)?;
+                }
             }
             *step_hint_s = stepper.next_step_s();
             stats.propagations += 1;
             stats.add(&stepper.stats());
-            let (next, piece_phi) = L::finish(&state, stepper.y());
-            state = next;
-            if let Some(p) = piece_phi {
-                phi = p * phi;
-            }
+            state = finish_reference(&state, stepper.y());
             t_s = piece_end_s;
         }
         // One decay for the whole span: exp composes exactly across the pieces.
         state.b_err_gcrs_nT *= self.field_error.transition(t1_s - t0_s);
+        let mut phi = DynamicTransition::identity();
+        phi.fixed_view_mut::<KINEMATIC_LEN, DYNAMIC_LEN>(0, 0)
+            .copy_from(&top);
         Ok((state, phi))
     }
 }
 
-/// `[ω (3), q (4), Φ_top column-major (6 x 10)]`: the reference and the non-trivial rows of
-/// the transition matrix.
-pub const AUGMENTED_LEN: usize = 7 + KINEMATIC_LEN * DYNAMIC_LEN;
+/// Longest classical Runge-Kutta substep of the variational equation (s). Its local error is
+/// about `(|ω| h)⁵ / 120` of the transition: 8e-9 at 0.126 rad/s, far below the
+/// linearization error and the 1e-6 to which the tests compare it with finite differences.
+pub const TRANSITION_SUBSTEP_S: f64 = 0.5;
 
-/// The right-hand side between two coil switches, with n_d, k_e and the dipole held fixed.
-/// It is a 7-element system (reference only) and a 103-element one (with the variational
-/// equations).
+/// The non-trivial rows `[Φ_ω; Φ_θ]` of the dynamic block's transition.
+type TransitionTop = SMatrix<f64, KINEMATIC_LEN, DYNAMIC_LEN>;
+
+/// The right-hand side between two coil switches, with n_d, k_e and the dipole held fixed:
+/// the 7-element reference `[ω, q]`, and the variational equation along it.
 struct PieceOde<'d, 'a> {
     dynamics: &'d FilterDynamics<'a>,
     inertia: BodyInertia,
@@ -546,30 +557,22 @@ impl OdeSystem<7> for PieceOde<'_, '_> {
     }
 }
 
-impl OdeSystem<AUGMENTED_LEN> for PieceOde<'_, '_> {
-    type Error = InterpError;
-
-    fn derivative(
+impl PieceOde<'_, '_> {
+    /// `d/dt [Φ_ω; Φ_θ]` at one point of the reference, for the rows `top`:
+    /// `Φ_ω' = J_ω Φ_ω + J_θ Φ_θ + I⁻¹ Φ_n + (dω̇/dk_e) Φ_k + (dω̇/dI) Φ_I` (Φ_n, Φ_k, Φ_I the
+    /// constant identity rows of δn_d, δk_e and δI) and `Φ_θ' = Φ_ω − ω × Φ_θ`.
+    fn variational_rate(
         &self,
-        t_s: f64,
-        y: &SVector<f64, AUGMENTED_LEN>,
-    ) -> Result<SVector<f64, AUGMENTED_LEN>, InterpError> {
-        let (q, omega) = (quaternion_of(y), omega_of(y));
-        let (omega_dot, jacobian) = self.rates(t_s, &q, &omega, true)?;
-        let Some(j) = jacobian else {
-            unreachable!("angular_acceleration returns the Jacobian when asked for it")
-        };
-        let mut f = SVector::<f64, AUGMENTED_LEN>::zeros();
-        f.fixed_rows_mut::<3>(0).copy_from(&omega_dot);
-        f.fixed_rows_mut::<4>(3).copy_from(&q.derivative(&omega));
+        j: &RateJacobian,
+        omega: &Vector3<f64>,
+        top: &TransitionTop,
+    ) -> TransitionTop {
         let inverse_inertia = &self.inertia.inverse;
         let (wx, wy, wz) = (omega.x, omega.y, omega.z);
+        let mut rate = TransitionTop::zeros();
         for col in 0..DYNAMIC_LEN {
-            let base = 7 + KINEMATIC_LEN * col;
-            let phi_omega = Vector3::new(y[base], y[base + 1], y[base + 2]);
-            let phi_theta = Vector3::new(y[base + 3], y[base + 4], y[base + 5]);
-            // d/dt Φ_ω = J_ω Φ_ω + J_θ Φ_θ + I^-1 Φ_n + (dω̇/dk_e) Φ_k + (dω̇/dI) Φ_I, with
-            // Φ_n, Φ_k, Φ_I the constant identity rows of δn_d, δk_e and δI.
+            let phi_omega = top.fixed_view::<3, 1>(0, col).into_owned();
+            let phi_theta = top.fixed_view::<3, 1>(3, col).into_owned();
             let mut d_omega = j.d_omega * phi_omega + j.d_theta * phi_theta;
             if (DX_N_D_LOCAL..DX_N_D_LOCAL + 3).contains(&col) {
                 d_omega += inverse_inertia.column(col - DX_N_D_LOCAL);
@@ -578,20 +581,61 @@ impl OdeSystem<AUGMENTED_LEN> for PieceOde<'_, '_> {
             } else if (DX_D_INERTIA_LOCAL..DX_D_INERTIA_LOCAL + INERTIA_ERROR_LEN).contains(&col) {
                 d_omega += j.d_inertia.column(col - DX_D_INERTIA_LOCAL);
             }
-            // d/dt Φ_θ = Φ_ω - ω x Φ_θ.
             let d_theta = Vector3::new(
                 phi_omega.x - (wy * phi_theta.z - wz * phi_theta.y),
                 phi_omega.y - (wz * phi_theta.x - wx * phi_theta.z),
                 phi_omega.z - (wx * phi_theta.y - wy * phi_theta.x),
             );
-            f.fixed_rows_mut::<3>(base).copy_from(&d_omega);
-            f.fixed_rows_mut::<3>(base + 3).copy_from(&d_theta);
+            rate.fixed_view_mut::<3, 1>(0, col).copy_from(&d_omega);
+            rate.fixed_view_mut::<3, 1>(3, col).copy_from(&d_theta);
         }
-        Ok(f)
+        rate
     }
 
-    fn project(&self, y: &mut SVector<f64, AUGMENTED_LEN>) {
-        normalize_quaternion(y);
+    /// The rate Jacobian and the rate at time `t_s` of the step's dense output.
+    fn jacobian_on(
+        &self,
+        dense: &DenseOutput<7>,
+        t_s: f64,
+        stats: &mut PropagationStats,
+    ) -> Result<(RateJacobian, Vector3<f64>), InterpError> {
+        let y = dense.eval(t_s);
+        let (q, omega) = (quaternion_of(&y), omega_of(&y));
+        let (_, jacobian) = self.rates(t_s, &q, &omega, true)?;
+        stats.jacobian_evaluations += 1;
+        let Some(j) = jacobian else {
+            unreachable!("angular_acceleration returns the Jacobian when asked for it")
+        };
+        Ok((j, omega))
+    }
+
+    /// `top` carried over one accepted reference step (the span of `dense`) by classical
+    /// Runge-Kutta on the linear variational equation: equal substeps of at most
+    /// [`TRANSITION_SUBSTEP_S`], the Jacobian at each substep's ends and middle.
+    fn transition_over_step(
+        &self,
+        dense: &DenseOutput<7>,
+        top: &TransitionTop,
+        stats: &mut PropagationStats,
+    ) -> Result<TransitionTop, InterpError> {
+        let (t_a, t_b) = (dense.t_start_s(), dense.t_end_s());
+        let substeps = ((t_b - t_a) / TRANSITION_SUBSTEP_S).ceil().max(1.0) as usize;
+        let h = (t_b - t_a) / substeps as f64;
+        let mut phi = *top;
+        let mut start = self.jacobian_on(dense, t_a, stats)?;
+        for k in 0..substeps {
+            let t_s = t_a + h * k as f64;
+            let middle = self.jacobian_on(dense, t_s + 0.5 * h, stats)?;
+            let end_t_s = if k + 1 == substeps { t_b } else { t_s + h };
+            let end = self.jacobian_on(dense, end_t_s, stats)?;
+            let k1 = self.variational_rate(&start.0, &start.1, &phi);
+            let k2 = self.variational_rate(&middle.0, &middle.1, &(phi + k1 * (0.5 * h)));
+            let k3 = self.variational_rate(&middle.0, &middle.1, &(phi + k2 * (0.5 * h)));
+            let k4 = self.variational_rate(&end.0, &end.1, &(phi + k3 * h));
+            phi += (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+            start = end;
+        }
+        Ok(phi)
     }
 }
 
@@ -600,69 +644,20 @@ const DX_N_D_LOCAL: usize = super::state::DX_N_D;
 const DX_K_E_LOCAL: usize = super::state::DX_K_E;
 const DX_D_INERTIA_LOCAL: usize = super::state::DX_D_INERTIA;
 
-/// How a propagation's state vector is laid out.
-trait Layout<const N: usize> {
-    fn initial(x: &ReferenceState) -> SVector<f64, N>;
-    /// The reference at the end and, for the augmented layout, the transition matrix.
-    fn finish(
-        x: &ReferenceState,
-        y: &SVector<f64, N>,
-    ) -> (ReferenceState, Option<DynamicTransition>);
-}
-
-struct Plain;
-struct Augmented;
-
-fn initial_reference<const N: usize>(x: &ReferenceState) -> SVector<f64, N> {
-    let mut y = SVector::<f64, N>::zeros();
+fn initial_reference(x: &ReferenceState) -> SVector<f64, 7> {
+    let mut y = SVector::<f64, 7>::zeros();
     y.fixed_rows_mut::<3>(0).copy_from(&x.omega_body_rad_s);
     y.fixed_rows_mut::<4>(3)
         .copy_from(&x.q_body_gcrs.to_vector4());
     y
 }
 
-fn finish_reference<const N: usize>(x: &ReferenceState, y: &SVector<f64, N>) -> ReferenceState {
+fn finish_reference(x: &ReferenceState, y: &SVector<f64, 7>) -> ReferenceState {
     let q = quaternion_of(y);
     ReferenceState {
         omega_body_rad_s: omega_of(y),
         q_body_gcrs: q.normalize().unwrap_or(q),
         ..*x
-    }
-}
-
-impl Layout<7> for Plain {
-    fn initial(x: &ReferenceState) -> SVector<f64, 7> {
-        initial_reference(x)
-    }
-
-    fn finish(
-        x: &ReferenceState,
-        y: &SVector<f64, 7>,
-    ) -> (ReferenceState, Option<DynamicTransition>) {
-        (finish_reference(x, y), None)
-    }
-}
-
-impl Layout<AUGMENTED_LEN> for Augmented {
-    fn initial(x: &ReferenceState) -> SVector<f64, AUGMENTED_LEN> {
-        let mut y = initial_reference(x);
-        for i in 0..KINEMATIC_LEN {
-            y[7 + KINEMATIC_LEN * i + i] = 1.0;
-        }
-        y
-    }
-
-    fn finish(
-        x: &ReferenceState,
-        y: &SVector<f64, AUGMENTED_LEN>,
-    ) -> (ReferenceState, Option<DynamicTransition>) {
-        let mut phi = DynamicTransition::identity();
-        for col in 0..DYNAMIC_LEN {
-            for row in 0..KINEMATIC_LEN {
-                phi[(row, col)] = y[7 + KINEMATIC_LEN * col + row];
-            }
-        }
-        (finish_reference(x, y), Some(phi))
     }
 }
 
