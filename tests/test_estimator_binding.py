@@ -19,12 +19,12 @@ ORBIT_RADIUS_KM = EARTH_RADIUS_KM + 740.0
 EARTH_RATE_RAD_S = 7.292115e-5
 INCLINATION_RAD = np.radians(69.8)
 NOMINAL_INERTIA = np.array([[9.0, 0.1, 0.1], [0.1, 10.0, 0.1], [0.1, 0.1, 14.0]])
-N_ERROR = 31
-N_STATE = 35
+N_ERROR = 33
+N_STATE = 37
 # Error-state offsets (docs/models/estimator.md).
 DX_OMEGA, DX_THETA, DX_N_D, DX_K_E, DX_D_INERTIA, DX_B_ERR = 0, 3, 6, 9, 10, 16
-DX_THETA_MAG, DX_B_MAG, DX_THETA_SUN, DX_THETA_HOR = 19, 22, 25, 28
-X_D_INERTIA, X_B_ERR, X_Q_MAG, X_B_MAG, X_Q_SUN, X_Q_HOR = 11, 17, 20, 24, 27, 31
+DX_THETA_MAG, DX_B_MAG, DX_THETA_SUN, DX_THETA_HOR, DX_CO2_HEIGHT = 19, 22, 25, 28, 31
+X_D_INERTIA, X_B_ERR, X_Q_MAG, X_B_MAG, X_Q_SUN, X_Q_HOR, X_CO2_HEIGHT = 11, 17, 20, 24, 27, 31, 35
 # Reference-state offsets of the four quaternions and their error offsets.
 QUATERNION_BLOCKS = [
     (3, DX_THETA),
@@ -39,6 +39,7 @@ ADDITIVE_BLOCKS = [
     (X_D_INERTIA, DX_D_INERTIA, 6),
     (X_B_ERR, DX_B_ERR, 3),
     (X_B_MAG, DX_B_MAG, 3),
+    (X_CO2_HEIGHT, DX_CO2_HEIGHT, 2),
 ]
 # Typical error sizes: finite-difference steps and the common footing for comparing Jacobian
 # elements of different units.
@@ -52,6 +53,7 @@ ERROR_SCALES = np.array(
     + [1e-2] * 3
     + [1e2] * 3
     + [1e-2] * 6
+    + [3.0] * 2
 )
 FD_STEP_FRACTION = 1e-4
 # Analytic Jacobians against central differences, relative to the largest scaled element of
@@ -146,6 +148,7 @@ def state(
     q_hor=None,
     b_err=(0, 0, 0),
     d_inertia=(0, 0, 0, 0, 0, 0),
+    co2_height=(0, 0),
 ):
     ident = np.array([1.0, 0.0, 0.0, 0.0])
     return np.concatenate(
@@ -160,6 +163,7 @@ def state(
             b_mag,
             ident if q_sun is None else q_sun,
             ident if q_hor is None else q_hor,
+            co2_height,
         ]
     ).astype(float)
 
@@ -207,6 +211,7 @@ def random_state(rng):
         small_rotation(rng, 0.02),
         rng.normal(size=3) * 50.0,
         rng.normal(size=6) * 0.05,
+        rng.normal(size=2) * 3.0,
     )
 
 
@@ -279,6 +284,15 @@ def horizon_g(r_itrs, u_itrs, h_km):
     return angle - np.arcsin(1 / rho)
 
 
+def co2_height_km(x, r_itrs, u_itrs, nominal_km=40.0):
+    """The horizon's height for the state's profile: nominal + bias + latitude cos 2φ, φ the
+    geocentric latitude of the line of sight's closest point to the Earth's centre."""
+    closest = r_itrs - (r_itrs @ u_itrs) * u_itrs
+    latitude = np.arctan2(closest[2], np.hypot(closest[0], closest[1]))
+    bias, amplitude = x[X_CO2_HEIGHT : X_CO2_HEIGHT + 2]
+    return nominal_km + bias + amplitude * np.cos(2 * latitude)
+
+
 def test_horizon_model_and_jacobian():
     rng = np.random.default_rng(20_260_703)
     c = config()
@@ -297,9 +311,12 @@ def test_horizon_model_and_jacobian():
         q_hor = x[X_Q_HOR : X_Q_HOR + 4]
         a_sensor_gcrs = dcm(quat_mul(quat_mul(q_hor, c["q_hor_body_nominal"]), x[3:7]))
         u_itrs = m @ (a_sensor_gcrs.T @ [0.0, 0.0, 1.0])
-        assert abs(y[0] - horizon_g(r_itrs, u_itrs, 40.0)) < MODEL_TOL
+        h_km = co2_height_km(x, r_itrs, u_itrs)
+        assert abs(y[0] - horizon_g(r_itrs, u_itrs, h_km)) < MODEL_TOL
         # sigma_g = sqrt((|dg/dt| σ_t)^2 + (∂g/∂h σ_h)^2) with ∂g/∂h from numpy here.
-        dg_dh = (horizon_g(r_itrs, u_itrs, 40.001) - horizon_g(r_itrs, u_itrs, 39.999)) / 0.002
+        dg_dh = (
+            horizon_g(r_itrs, u_itrs, h_km + 0.001) - horizon_g(r_itrs, u_itrs, h_km - 0.001)
+        ) / 0.002
         assert sigma == pytest.approx(np.hypot(rate * 0.005, dg_dh * 3.0), rel=1e-6)
         fd = finite_differences(x, lambda x, r=r_itrs, m=m: _core.horizon_model(x, r, m, c)[0])
         worst = max(worst, row_relative_error(h, fd))
@@ -423,7 +440,7 @@ def test_transition_matrix_matches_finite_differences(t0_s, dt_s, field_error_co
     x_field = slice(X_B_ERR, X_B_ERR + 3)
     np.testing.assert_allclose(phi[field, field], decay * np.eye(3), rtol=1e-15, atol=0)
     np.testing.assert_allclose(result["x"][0][x_field], decay * x0[x_field], rtol=1e-14)
-    np.testing.assert_array_equal(phi[calibration, calibration], np.eye(12))
+    np.testing.assert_array_equal(phi[calibration, calibration], np.eye(N_ERROR - DX_B_ERR - 3))
     assert not phi[field, :DX_B_ERR].any() and not phi[field, calibration].any()
     assert not phi[:DX_B_ERR, field].any() and not phi[calibration, : DX_B_ERR + 3].any()
 
@@ -516,18 +533,22 @@ def priors(misalignment_deg):
 INERTIA_OFF_SIGMA_KG_M2 = 1e-9
 
 
+# Priors of the paper's states, beside which the optional ones are tested.
+PRIOR_BASE = {
+    "omega_sigma_rad_s": 3e-4,
+    "attitude_sigma_rad": 0.03,
+    "n_d_sigma_N_m": 1e-6,
+    "k_e_sigma_N_m_s_T2": 1e4,
+    "mag_misalignment_sigma_rad": 0.01,
+    "mag_bias_sigma_nT": 300.0,
+    "sun_misalignment_sigma_rad": 0.01,
+    "hor_misalignment_sigma_rad": 0.01,
+}
+
+
 def test_inertia_error_prior():
     sigmas = [0.09, 0.1, 0.14, 0.001, 0.0, 0.001]
-    base = {
-        "omega_sigma_rad_s": 3e-4,
-        "attitude_sigma_rad": 0.03,
-        "n_d_sigma_N_m": 1e-6,
-        "k_e_sigma_N_m_s_T2": 1e4,
-        "mag_misalignment_sigma_rad": 0.01,
-        "mag_bias_sigma_nT": 300.0,
-        "sun_misalignment_sigma_rad": 0.01,
-        "hor_misalignment_sigma_rad": 0.01,
-    }
+    base = PRIOR_BASE
     r0 = _core.a_priori_sqrt_info({**base, "inertia_sigma_kg_m2": sigmas})
     expected = [1.0 / s if s else 1.0 / INERTIA_OFF_SIGMA_KG_M2 for s in sigmas]
     block = slice(DX_D_INERTIA, DX_D_INERTIA + 6)
@@ -540,6 +561,29 @@ def test_inertia_error_prior():
         _core.a_priori_sqrt_info({**base, "inertia_sigma_kg_m2": [0.1, -0.1, 0, 0, 0, 0]})
     with pytest.raises(ValueError, match=r"inertia_sigma_kg_m2'\] has shape \[3\]"):
         _core.a_priori_sqrt_info({**base, "inertia_sigma_kg_m2": [0.1, 0.1, 0.1]})
+
+
+# A CO2 height term that is not estimated is pinned with this prior (the core's
+# CO2_HEIGHT_OFF_SIGMA_KM): a millimetre.
+CO2_HEIGHT_OFF_SIGMA_KM = 1e-6
+
+
+def test_co2_height_profile_prior():
+    block = slice(DX_CO2_HEIGHT, DX_CO2_HEIGHT + 2)
+    r0 = _core.a_priori_sqrt_info(
+        {**PRIOR_BASE, "co2_height_bias_sigma_km": 3.0, "co2_height_latitude_sigma_km": 5.0}
+    )
+    np.testing.assert_allclose(np.diag(r0)[block], [1 / 3.0, 1 / 5.0], rtol=1e-15)
+    # Left out or zero: pinned at zero, the rest of R0 unchanged.
+    default = _core.a_priori_sqrt_info(PRIOR_BASE)
+    half = _core.a_priori_sqrt_info({**PRIOR_BASE, "co2_height_bias_sigma_km": 3.0})
+    np.testing.assert_allclose(np.diag(default)[block], 1.0 / CO2_HEIGHT_OFF_SIGMA_KM)
+    np.testing.assert_allclose(np.diag(half)[block], [1 / 3.0, 1.0 / CO2_HEIGHT_OFF_SIGMA_KM])
+    np.testing.assert_array_equal(np.delete(np.diag(default), block), np.delete(np.diag(r0), block))
+    with pytest.raises(ValueError, match=r"co2_height_latitude_sigma_km'\] is -1"):
+        _core.a_priori_sqrt_info({**PRIOR_BASE, "co2_height_latitude_sigma_km": -1.0})
+    with pytest.raises(ValueError, match=r"co2_height_bias_sigma_km'\] is not a number"):
+        _core.a_priori_sqrt_info({**PRIOR_BASE, "co2_height_bias_sigma_km": "3 km"})
 
 
 def perturbed(x):

@@ -33,8 +33,8 @@ CONSISTENCY_MAX_STANDARD_ERROR = 0.06
 EARLY_ARC_S = 60.0
 EARLY_IMPROVEMENT = 2.0
 
-N_ERROR = 31
-N_STATE = 35
+N_ERROR = 33
+N_STATE = 37
 DX_THETA = 3
 SPIN_RAD_S = 2 * np.pi / 50.0
 MU_KM3_S2 = 398_600.4418
@@ -246,6 +246,8 @@ def truth_start():
             [120.0, -80.0, 200.0],
             from_rotvec(np.radians(0.25) * np.array([0.6, 0.8, 0.0])),
             [1.0, 0.0, 0.0, 0.0],
+            # The CO2 horizon at its nominal height (no horizon data here).
+            [0.0, 0.0],
         ]
     )
 

@@ -296,6 +296,10 @@ class GroundTuning:
     field_model_error_nT: float
     field_model_error_correlation_s: float
     co2_height_error_km: float
+    #: 1-sigma of the CO2 horizon height's constant error and of its latitude term's amplitude
+    #: (`cos 2φ` at the tangent point), both estimated; 0: not estimated.
+    co2_height_bias_prior_km: float
+    co2_height_latitude_prior_km: float
     gate_probability: float
     start_fix_separation_s: float
     output_step_s: float
@@ -319,6 +323,8 @@ _GROUND_KEYS = {
     "field_model_error_nT": ((0.0, 1e4), 50.0),
     "field_model_error_correlation_s": ((1.0, 1e6), 600.0),
     "co2_height_error_km": ((0.0, 100.0), 3.0),
+    "co2_height_bias_prior_km": ((0.0, 100.0), 0.0),
+    "co2_height_latitude_prior_km": ((0.0, 100.0), 0.0),
     "gate_probability": ((0.5, 1.0 - 1e-15), 1.0 - 1e-6),
     "start_fix_separation_s": ((0.1, 600.0), 5.0),
     "output_step_s": ((0.01, 3600.0), 1.0),

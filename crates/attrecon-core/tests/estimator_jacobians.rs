@@ -31,7 +31,7 @@ const JACOBIAN_REL_TOL: f64 = 1e-6;
 /// Jacobian elements of different units on one footing.
 fn error_scales() -> ErrorVector {
     let mut s = ErrorVector::zeros();
-    let groups: [(usize, usize, f64); 10] = [
+    let groups: [(usize, usize, f64); 11] = [
         (DX_OMEGA, 3, 1e-3),
         (DX_THETA, 3, 1e-2),
         (DX_N_D, 3, 1e-6),
@@ -42,6 +42,7 @@ fn error_scales() -> ErrorVector {
         (DX_THETA_SUN, 3, 1e-2),
         (DX_THETA_HOR, 3, 1e-2),
         (DX_B_ERR, 3, 5e1),
+        (DX_CO2_HEIGHT, 2, 3.0),
     ];
     for (first, len, scale) in groups {
         for i in first..first + len {
@@ -71,6 +72,8 @@ fn random_state(rng: &mut SplitMix64) -> ReferenceState {
         q_sun: small_rotation(rng, 0.02),
         q_hor: small_rotation(rng, 0.02),
         b_err_gcrs_nT: rng.vector3() * 50.0,
+        co2_height_bias_km: 3.0 * rng.normal(),
+        co2_height_latitude_km: 3.0 * rng.normal(),
     }
 }
 

@@ -20,7 +20,7 @@ use attrecon_core::estimator::{
 };
 use attrecon_core::integrator::Dop853Options;
 use attrecon_core::interp::UniformGrid;
-use attrecon_core::nalgebra::{Matrix3, Vector3, Vector6};
+use attrecon_core::nalgebra::{Matrix3, Vector2, Vector3, Vector6};
 use attrecon_core::Quaternion;
 use std::f64::consts::TAU;
 
@@ -171,6 +171,8 @@ pub fn truth_start() -> ReferenceState {
         q_sun: small_rotation([1.0, 1.0, 0.1], 0.25),
         q_hor: small_rotation([-0.2, 0.5, 1.0], 0.3),
         b_err_gcrs_nT: Vector3::zeros(),
+        co2_height_bias_km: 0.0,
+        co2_height_latitude_km: 0.0,
     }
 }
 
@@ -307,6 +309,7 @@ pub fn priors(misalignment_deg: f64, field_error_nT: f64) -> SqrtInfo {
             hor_misalignment_rad: mis,
             field_error_nT,
             inertia_kg_m2: Vector6::zeros(),
+            co2_height_km: Vector2::zeros(),
         }
         .to_error_vector(),
     )

@@ -24,7 +24,7 @@ use attrecon_core::estimator::{
 use attrecon_core::householder::{self, LinalgError};
 use attrecon_core::integrator::{Dop853Options, DEFAULT_ATOL, DEFAULT_RTOL};
 use attrecon_core::interp::{EnvironmentColumns, EnvironmentGrid, UniformGrid};
-use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, Vector3, Vector6};
+use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3, Vector6};
 use attrecon_core::quaternion::{
     is_rotation_matrix, ROTATION_MATRIX_TOLERANCE, UNIT_NORM_TOLERANCE,
 };
@@ -1102,9 +1102,9 @@ fn array3(values: Vec<f64>, shape: (usize, usize, usize)) -> PyResult<Array3<f64
         .map_err(|e| value_error(format!("internal shape error building the result: {e}")))
 }
 
-/// Runs the attitude filter (square-root information EKF over the 29-element state: the
-/// paper's 26 and the 3-element field-model error) from a start state to the end of the
-/// data and returns its products.
+/// Runs the attitude filter (square-root information EKF over the 37-element state: the
+/// paper's 26, the inertia error, the field-model error and the CO2 horizon height profile)
+/// from a start state to the end of the data and returns its products.
 ///
 /// Environment grid t_k = grid_t0_s + k grid_step_s: r_gcrs_km (M, 3) with its rate
 /// v_gcrs_km_s, b_gcrs_nT (M, 3) with b_rate_gcrs_nT_s (cubic Hermite).
@@ -1130,16 +1130,16 @@ fn array3(values: Vec<f64>, shape: (usize, usize, usize)) -> PyResult<Array3<f64
 /// 0..3, or for a horizon crossing r_itrs_km in 0..3 and the GCRS->ITRS matrix row-major in
 /// 3..12. Measurements with the same time are one epoch.
 ///
-/// x0 (29,) reference state at t0_s (the prior mean), r0 (25, 25) its square-root
+/// x0 (37,) reference state at t0_s (the prior mean), r0 (33, 33) its square-root
 /// information (any square root of the information; triangularized). output_t_s (K,)
 /// non-decreasing, none before t0_s. Coil schedule as in truth_propagate. keep_record: also
 /// return what the smoother needs (about 1.5 kB per time update).
 ///
-/// Returns a dict: t_s (K,), x (K, 29), sigma (K, 25) (1-sigma of the error state); per
+/// Returns a dict: t_s (K,), x (K, 37), sigma (K, 33) (1-sigma of the error state); per
 /// measurement component (rows R): res_index, res_t_s, res_kind, res_component, res_sigma,
 /// res_prefit, res_postfit, res_prefit_whitened, res_innovation_sigma, res_chi_square,
 /// res_status (0 used, 1 rejected by the gate, 2 geometry, 3 edge, 4 before start),
-/// res_horizon_rate_rad_s; final_t_s, final_x (35,), final_r (31, 31); counts epochs,
+/// res_horizon_rate_rad_s; final_t_s, final_x (37,), final_r (33, 33); counts epochs,
 /// time_updates, measurements_used, measurements_rejected, steps_accepted, steps_rejected,
 /// derivative_evaluations, jacobian_evaluations; with keep_record the record_* arrays. Raises ValueError for bad
 /// input. The GIL is released while the filter runs.
@@ -1182,7 +1182,7 @@ fn estimator_run<'py>(
     let config = estimator_config(config)?;
     let measurements = measurement_stream(&meas_t_s, &meas_kind, &meas_value, &meas_env)?;
     let x0 = reference_state("x0", &x0)?;
-    let r0_view = matrix_2d("r0", r0.as_array(), "(25, 25)")?;
+    let r0_view = matrix_2d("r0", r0.as_array(), &format!("({ERROR_LEN}, {ERROR_LEN})"))?;
     if r0_view.shape() != [ERROR_LEN, ERROR_LEN] {
         return Err(value_error(format!(
             "r0 has shape {}; expected ({ERROR_LEN}, {ERROR_LEN}), the square-root \
@@ -1345,8 +1345,8 @@ fn estimator_run<'py>(
 /// Propagates a reference state with the filter's dynamics (not the truth's) and returns the
 /// state and the error-state transition matrix from t0_s at each output time.
 ///
-/// Grid, config and coil schedule as in estimator_run; x0 (29,) at t0_s; output_t_s (K,)
-/// non-decreasing, none before t0_s. Returns a dict: x (K, 29) and phi (K, 25, 25) (the
+/// Grid, config and coil schedule as in estimator_run; x0 (37,) at t0_s; output_t_s (K,)
+/// non-decreasing, none before t0_s. Returns a dict: x (K, 37) and phi (K, 33, 33) (the
 /// calibration block is the identity, the field-model error's exp(-(t - t0_s)/tau) I, or I
 /// when it is off).
 #[pyfunction]
@@ -1415,7 +1415,7 @@ fn estimator_propagate<'py>(
     Ok(out)
 }
 
-/// A model's prediction (P,) and Jacobian (P, 25).
+/// A model's prediction (P,) and Jacobian (P, 33).
 type ModelOutput<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>);
 
 fn model_output<'py, const P: usize>(py: Python<'py>, p: &Prediction<P>) -> ModelOutput<'py> {
@@ -1425,7 +1425,7 @@ fn model_output<'py, const P: usize>(py: Python<'py>, p: &Prediction<P>) -> Mode
 }
 
 /// The estimator's fine sun sensor model: predicted angles [alpha, beta] (rad) and their
-/// Jacobian (2, 25) with respect to the error state, for the reference state x (29,), the Sun
+/// Jacobian (2, 33) with respect to the error state, for the reference state x (37,), the Sun
 /// direction sun_gcrs (3,), unit, and the config dict of estimator_run. Raises ValueError
 /// when the Sun is behind the sensor.
 #[pyfunction]
@@ -1446,7 +1446,7 @@ fn sun_sensor_model<'py>(
 
 /// The estimator's magnetometer model: predicted reading (3,) nT in sensor axes of the field
 /// b_gcrs_nT (3,) (the model field) plus the state's field-model error, and its Jacobian
-/// (3, 25), for x (29,) and the config dict.
+/// (3, 33), for x (37,) and the config dict.
 #[pyfunction]
 #[allow(non_snake_case)]
 fn magnetometer_model<'py>(
@@ -1465,8 +1465,8 @@ fn magnetometer_model<'py>(
     ))
 }
 
-/// The estimator's horizon crossing model: (g (1,) rad, its Jacobian (1, 25), sigma_g (rad),
-/// dg/dt (rad/s)) for x (29,), r_itrs_km (3,), the GCRS->ITRS matrix gcrs_to_itrs (3, 3),
+/// The estimator's horizon crossing model: (g (1,) rad, its Jacobian (1, 33), sigma_g (rad),
+/// dg/dt (rad/s)) for x (37,), r_itrs_km (3,), the GCRS->ITRS matrix gcrs_to_itrs (3, 3),
 /// the config dict (CO2 height and its sigma, timing sigma) and optionally the orbital
 /// velocity v_gcrs_km_s (3,) (it only enters dg/dt; zero if not given). g is negative while
 /// the line of sight is on the Earth. Raises ValueError where g is undefined.
@@ -1652,10 +1652,15 @@ fn rate_from_fixes<'py>(
     Ok(Array1::from(omega.as_slice().to_vec()).into_pyarray(py))
 }
 
-/// Keys of the `sigmas` dict of a_priori_sqrt_info, in error-state order.
-/// Optional keys of the prior sigmas dict: the field-model error, default 0 (off).
-const PRIOR_OPTIONAL_KEYS: [&str; 2] = ["field_error_sigma_nT", "inertia_sigma_kg_m2"];
+/// Optional keys of the prior sigmas dict, each default 0 (not estimated).
+const PRIOR_OPTIONAL_KEYS: [&str; 4] = [
+    "field_error_sigma_nT",
+    "inertia_sigma_kg_m2",
+    "co2_height_bias_sigma_km",
+    "co2_height_latitude_sigma_km",
+];
 
+/// Keys of the `sigmas` dict of a_priori_sqrt_info, in error-state order.
 const PRIOR_KEYS: [&str; 8] = [
     "omega_sigma_rad_s",
     "attitude_sigma_rad",
@@ -1667,14 +1672,16 @@ const PRIOR_KEYS: [&str; 8] = [
     "hor_misalignment_sigma_rad",
 ];
 
-/// The a-priori square-root information R0 (31, 31) = diag(1/sigma) from the 1-sigma of every
+/// The a-priori square-root information R0 (33, 33) = diag(1/sigma) from the 1-sigma of every
 /// error state. sigmas: a dict with exactly the keys omega_sigma_rad_s, attitude_sigma_rad,
 /// n_d_sigma_N_m, mag_misalignment_sigma_rad, mag_bias_sigma_nT, sun_misalignment_sigma_rad,
 /// hor_misalignment_sigma_rad (each a float or (3,)) and k_e_sigma_N_m_s_T2 (a float), and
 /// optionally field_error_sigma_nT (a float >= 0, default 0): the field-model error's prior,
 /// normally the config's field_error_sigma_nT; 0 (off) pins the three states with a 1e-6 nT
 /// prior; and inertia_sigma_kg_m2 (a float or (6,), xx yy zz xy xz yz, each >= 0, default 0):
-/// the inertia error's prior, 0 pinning an element at the nominal with 1e-9 kg m^2.
+/// the inertia error's prior, 0 pinning an element at the nominal with 1e-9 kg m^2; and
+/// co2_height_bias_sigma_km, co2_height_latitude_sigma_km (floats >= 0, default 0): the CO2
+/// horizon height profile's priors, 0 pinning the term at zero with 1e-6 km.
 #[pyfunction]
 fn a_priori_sqrt_info<'py>(
     py: Python<'py>,
@@ -1716,21 +1723,22 @@ fn a_priori_sqrt_info<'py>(
     let k_e = get("k_e_sigma_N_m_s_T2")?.extract::<f64>().map_err(|_| {
         value_error("sigmas['k_e_sigma_N_m_s_T2'] is not a number; expected a float".to_string())
     })?;
-    let field_error = match sigmas.get_item("field_error_sigma_nT")? {
-        None => 0.0,
-        Some(value) => value.extract::<f64>().map_err(|_| {
-            value_error(
-                "sigmas['field_error_sigma_nT'] is not a number; expected a float".to_string(),
-            )
-        })?,
+    // An optional float >= 0, 0 when absent. Negative is an error, not "off".
+    let optional_sigma = |key: &str| -> PyResult<f64> {
+        let value = match sigmas.get_item(key)? {
+            None => return Ok(0.0),
+            Some(value) => value.extract::<f64>().map_err(|_| {
+                value_error(format!("sigmas['{key}'] is not a number; expected a float"))
+            })?,
+        };
+        if !(value >= 0.0 && value.is_finite()) {
+            return Err(value_error(format!(
+                "sigmas['{key}'] is {value}; expected a finite number >= 0 (0: not estimated)"
+            )));
+        }
+        Ok(value)
     };
-    // Negative is an error, not "off"; positive and finite goes to the core's own check.
-    if !(field_error >= 0.0 && field_error.is_finite()) {
-        return Err(value_error(format!(
-            "sigmas['field_error_sigma_nT'] is {field_error}; expected a finite number >= 0 \
-             (0: the field-model error is off)"
-        )));
-    }
+    let field_error = optional_sigma("field_error_sigma_nT")?;
     let inertia = match sigmas.get_item("inertia_sigma_kg_m2")? {
         None => Vector6::zeros(),
         Some(value) => match value.extract::<f64>() {
@@ -1766,12 +1774,16 @@ fn a_priori_sqrt_info<'py>(
         hor_misalignment_rad: group("hor_misalignment_sigma_rad")?,
         field_error_nT: field_error,
         inertia_kg_m2: inertia,
+        co2_height_km: Vector2::new(
+            optional_sigma("co2_height_bias_sigma_km")?,
+            optional_sigma("co2_height_latitude_sigma_km")?,
+        ),
     };
     let r0 = start::a_priori_sqrt_info(&priors.to_error_vector()).map_err(estimator_error)?;
     Ok(Array2::from_shape_fn((ERROR_LEN, ERROR_LEN), |(i, j)| r0[(i, j)]).into_pyarray(py))
 }
 
-/// Names for the estimator's arrays: state_names (35), error_names (31), status_names (the
+/// Names for the estimator's arrays: state_names (37), error_names (33), status_names (the
 /// res_status codes in order) and kind_names (the meas_kind codes in order).
 #[pyfunction]
 fn estimator_layout(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
@@ -1898,18 +1910,18 @@ fn row_major<'a>(view: &'a ArrayViewD<'a, f64>) -> std::borrow::Cow<'a, [f64]> {
 /// The fixed-interval smoother (Bierman's square-root information smoother) over a filter
 /// run's record, at the filter's output times.
 ///
-/// run: the dict estimator_run(..., keep_record=True) returns; read are t_s (K,), x (K, 35),
-/// sigma (K, 31), final_r (31, 31) and the record_* arrays (record_noise_indices,
+/// run: the dict estimator_run(..., keep_record=True) returns; read are t_s (K,), x (K, 37),
+/// sigma (K, 33), final_r (33, 33) and the record_* arrays (record_noise_indices,
 /// record_t_start_s, record_t_end_s, record_phi_top, record_phi_field, record_starred,
 /// record_dx_hat).
 ///
-/// Returns a dict: t_s (K,); x (K, 35), the smoothed reference state (the filter's reference
-/// at each output, with the smoothed error folded in); sigma (K, 31), the smoothed 1-sigma of
-/// the error states; consistency (K, 31), (x_smoothed - x_filter) / sqrt(sigma_filter^2 -
+/// Returns a dict: t_s (K,); x (K, 37), the smoothed reference state (the filter's reference
+/// at each output, with the smoothed error folded in); sigma (K, 33), the smoothed 1-sigma of
+/// the error states; consistency (K, 33), (x_smoothed - x_filter) / sqrt(sigma_filter^2 -
 /// sigma_smoothed^2) per output and error state, about N(0, 1) for a right model (NaN where
-/// the two sigmas agree to 1e-8 in variance, as at the last output); consistency_rms (25,),
+/// the two sigmas agree to 1e-8 in variance, as at the last output); consistency_rms (33,),
 /// its RMS over the outputs (NaN for a state with no ratio); with consistency=False the
-/// per-output ratios are left out (only their RMS is kept: K x 31 numbers less). Raises
+/// per-output ratios are left out (only their RMS is kept: K x 33 numbers less). Raises
 /// ValueError for a missing key or arrays that do not fit together.
 ///
 /// The GIL is released while smoothing. The record arrays are read in place, without a copy:

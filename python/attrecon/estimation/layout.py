@@ -1,4 +1,4 @@
-"""Where each quantity sits in the estimator's reference state (35) and error state (31).
+"""Where each quantity sits in the estimator's reference state (37) and error state (33).
 
 The Rust core owns the layout (``crates/attrecon-core/src/estimator/state.rs``); the slices
 here are found from the names it exports, so the two cannot disagree.
@@ -41,6 +41,7 @@ X_Q_MAG = _span(STATE_NAMES, _wxyz("q_{}_mag"))
 X_B_MAG = _span(STATE_NAMES, _xyz("b_mag_{}_nT"))
 X_Q_SUN = _span(STATE_NAMES, _wxyz("q_{}_sun"))
 X_Q_HOR = _span(STATE_NAMES, _wxyz("q_{}_hor"))
+X_CO2_HEIGHT = _span(STATE_NAMES, ["co2_height_bias_km", "co2_height_latitude_km"])
 
 DX_OMEGA = _span(ERROR_NAMES, _xyz("omega_{}_body_rad_s"))
 DX_THETA = _span(ERROR_NAMES, _xyz("theta_{}_body_rad"))
@@ -52,3 +53,4 @@ DX_THETA_MAG = _span(ERROR_NAMES, _xyz("theta_{}_mag_rad"))
 DX_B_MAG = _span(ERROR_NAMES, _xyz("b_mag_{}_nT"))
 DX_THETA_SUN = _span(ERROR_NAMES, _xyz("theta_{}_sun_rad"))
 DX_THETA_HOR = _span(ERROR_NAMES, _xyz("theta_{}_hor_rad"))
+DX_CO2_HEIGHT = _span(ERROR_NAMES, ["co2_height_bias_km", "co2_height_latitude_km"])

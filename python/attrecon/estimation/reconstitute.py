@@ -115,6 +115,8 @@ def prior(knowledge: Knowledge, start: Start) -> tuple[np.ndarray, np.ndarray]:
             "field_error_sigma_nT": max(g.field_model_error_nT, 1e-3),
             "inertia_sigma_kg_m2": g.inertia_prior_fraction
             * np.abs(inertia_elements(knowledge.spacecraft.inertia_kg_m2)),
+            "co2_height_bias_sigma_km": g.co2_height_bias_prior_km,
+            "co2_height_latitude_sigma_km": g.co2_height_latitude_prior_km,
         }
     )
     return x0, r0

@@ -22,6 +22,7 @@ from attrecon.estimation.layout import (
     STATE_NAMES,
     X_B_ERR,
     X_B_MAG,
+    X_CO2_HEIGHT,
     X_D_INERTIA,
     X_K_E,
     X_N_D,
@@ -39,7 +40,7 @@ from attrecon.times import Time
 
 
 def solution_state(solution: Solution) -> np.ndarray:
-    """The 35-element state at every solution epoch, from the attitude and parameter tables."""
+    """The reference state at every solution epoch, from the attitude and parameter tables."""
     p = solution.parameters
     x = np.empty((len(solution.t_s), len(STATE_NAMES)))
     x[:, X_OMEGA] = solution.omega_body_rad_s
@@ -51,6 +52,12 @@ def solution_state(solution: Solution) -> np.ndarray:
     x[:, X_B_MAG] = np.column_stack([p[f"b_mag_{a}_nT"] for a in "xyz"])
     for sensor, block in (("mag", X_Q_MAG), ("sun", X_Q_SUN), ("hor", X_Q_HOR)):
         x[:, block] = np.column_stack([p[f"dq_{c}_{sensor}"] for c in "wxyz"])
+    # The horizon's height profile does not enter the dynamics; folders written before it was
+    # estimated have no columns for it.
+    zeros = np.zeros(len(solution.t_s))
+    x[:, X_CO2_HEIGHT] = np.column_stack(
+        [p.get(f"co2_height_{term}_km", zeros) for term in ("bias", "latitude")]
+    )
     return x
 
 

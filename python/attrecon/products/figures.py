@@ -194,6 +194,13 @@ PARAMETER_PANELS = (
         1.0,
         _XYZ,
     ),
+    (
+        "CO2 horizon height profile [km]",
+        "co2_height_{}_km",
+        "sigma_co2_height_{}_km",
+        1.0,
+        ("bias", "latitude"),
+    ),
 )
 
 
@@ -202,7 +209,8 @@ def parameters_figure(solution: Solution, truth_parameters: dict | None = None):
     keep = _stride(len(solution.parameters["t_s"]))
     p = {name: values[keep] for name, values in solution.parameters.items()}
     t = _minutes(p["t_s"])
-    panels = [*PARAMETER_PANELS]
+    # Folders written before a parameter was estimated have no columns for it.
+    panels = [panel for panel in PARAMETER_PANELS if panel[2].format(panel[4][0]) in p]
     misalignments = [
         (
             f"{name} misalignment [deg]",
@@ -215,7 +223,7 @@ def parameters_figure(solution: Solution, truth_parameters: dict | None = None):
     ]
     panels += misalignments
     fig, axes = _figure(len(panels), 2.0)
-    nominal = _nominal_inertia(solution)
+    knowledge = _knowledge(solution)
     for ax, (title, value_key, sigma_key, scale, components) in zip(axes, panels, strict=True):
         for i, c in enumerate(components):
             value = p[value_key.format(c)] * scale if c else p[value_key] * scale
@@ -224,7 +232,7 @@ def parameters_figure(solution: Solution, truth_parameters: dict | None = None):
             ax.plot(t, value, color=colour, lw=0.9, label=c or "estimate")
             ax.fill_between(t, value - sigma, value + sigma, color=colour, alpha=0.15, lw=0)
         if truth_parameters:
-            for i, level in enumerate(_truth_levels(title, truth_parameters, nominal)):
+            for i, level in enumerate(_truth_levels(title, truth_parameters, knowledge)):
                 ax.axhline(level, color=_AXIS_COLOURS[i % 3], ls="--", lw=0.8)
         ax.set_ylabel(title, fontsize=8)
         ax.legend(loc="upper right", fontsize=7, ncol=3)
@@ -235,18 +243,22 @@ def parameters_figure(solution: Solution, truth_parameters: dict | None = None):
     return fig
 
 
-def _nominal_inertia(solution: Solution) -> np.ndarray | None:
-    """The nominal inertia of the spacecraft file the solution was made with, if it is there."""
+def _knowledge(solution: Solution):
+    """The spacecraft file the solution was made with (nominal inertia, CO2 height), if it is
+    there."""
     from attrecon.products.solution import SPACECRAFT_COPY
     from attrecon.scenario import load_knowledge
 
     path = solution.folder / SPACECRAFT_COPY
-    return load_knowledge(path).spacecraft.inertia_kg_m2 if path.is_file() else None
+    return load_knowledge(path) if path.is_file() else None
 
 
-def _truth_levels(title: str, truth: dict, nominal_inertia=None) -> list[float]:
-    if title.startswith("inertia error") and nominal_inertia is not None:
-        error = np.asarray(truth["inertia_kg_m2"]) - nominal_inertia
+def _truth_levels(title: str, truth: dict, knowledge=None) -> list[float]:
+    if title.startswith("CO2") and knowledge is not None and "co2_height_model" in truth:
+        model = truth["co2_height_model"]
+        return [model["h0_km"] - knowledge.horizon_sensor.co2_height_km, model["dh_km"]]
+    if title.startswith("inertia error") and knowledge is not None:
+        error = np.asarray(truth["inertia_kg_m2"]) - knowledge.spacecraft.inertia_kg_m2
         pairs = ((0, 0), (1, 1), (2, 2)) if "diagonal" in title else ((0, 1), (0, 2), (1, 2))
         return [float(error[i, j]) for i, j in pairs]
     if title.startswith("eddy"):

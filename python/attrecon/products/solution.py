@@ -19,6 +19,7 @@ from attrecon.errors import AttreconError
 from attrecon.estimation.layout import (
     DX_B_ERR,
     DX_B_MAG,
+    DX_CO2_HEIGHT,
     DX_D_INERTIA,
     DX_K_E,
     DX_N_D,
@@ -31,6 +32,7 @@ from attrecon.estimation.layout import (
     INERTIA_ELEMENTS,
     X_B_ERR,
     X_B_MAG,
+    X_CO2_HEIGHT,
     X_D_INERTIA,
     X_K_E,
     X_N_D,
@@ -128,6 +130,8 @@ _ERROR_COLUMNS = {
     **{f"b_mag_{a}_nT": (f"b_mag_{a}", "nT", 1.0) for a in AXES},
     **{f"theta_{a}_sun_rad": (f"sun_misalignment_{a}", "deg", np.degrees(1.0)) for a in AXES},
     **{f"theta_{a}_hor_rad": (f"hor_misalignment_{a}", "deg", np.degrees(1.0)) for a in AXES},
+    "co2_height_bias_km": ("co2_height_bias", "km", 1.0),
+    "co2_height_latitude_km": ("co2_height_latitude", "km", 1.0),
 }
 #: The error states in the core's order: (column stem, unit, scale from the core's unit).
 ERROR_STATES = tuple(_ERROR_COLUMNS[name] for name in ERROR_NAMES)
@@ -152,8 +156,8 @@ def attitude_columns(time_utc, t_s, x, sigma) -> dict[str, np.ndarray]:
 
 def parameter_columns(time_utc, t_s, x, sigma) -> dict[str, np.ndarray]:
     """The non-attitude states and their 1-sigma: disturbance torque, eddy factor, the three
-    misalignments (quaternion and rotation vector in degrees), the magnetometer bias and the
-    field model's error."""
+    misalignments (quaternion and rotation vector in degrees), the magnetometer bias, the
+    field model's error and the CO2 horizon's height profile."""
     from attrecon.rotations import rotation_vector
 
     columns = {"time_utc": time_utc, "t_s": t_s}
@@ -174,6 +178,8 @@ def parameter_columns(time_utc, t_s, x, sigma) -> dict[str, np.ndarray]:
                 columns[f"b_mag_{a}_nT"] = x[:, X_B_MAG][:, i]
     for i, a in enumerate(AXES):
         columns[f"field_error_{a}_gcrs_nT"] = x[:, X_B_ERR][:, i]
+    columns["co2_height_bias_km"] = x[:, X_CO2_HEIGHT][:, 0]
+    columns["co2_height_latitude_km"] = x[:, X_CO2_HEIGHT][:, 1]
     for k, (stem, unit, scale) in enumerate(ERROR_STATES):
         if stem.startswith(("omega_", "att_")):
             continue
@@ -211,4 +217,9 @@ def final_estimates(x_last, sigma_last) -> dict:
         "dq_sun": entry(x_last[X_Q_SUN], sigma_last[DX_THETA_SUN] * deg, "sigma in deg"),
         "dq_hor": entry(x_last[X_Q_HOR], sigma_last[DX_THETA_HOR] * deg, "sigma in deg"),
         "field_error_gcrs_nT": entry(x_last[X_B_ERR], sigma_last[DX_B_ERR], "nT"),
+        "co2_height_km": entry(
+            x_last[X_CO2_HEIGHT],
+            sigma_last[DX_CO2_HEIGHT],
+            "km: bias, and the amplitude of cos 2(latitude) at the tangent point",
+        ),
     }

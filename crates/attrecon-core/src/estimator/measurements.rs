@@ -1,5 +1,5 @@
 //! The estimator's sensor models: predicted measurements and their analytic Jacobians with
-//! respect to the 25-element error state (the perturbation is the filter's own `⊕`).
+//! respect to the error state (the perturbation is the filter's own `⊕`).
 //!
 //! Perturbation rules used throughout (`A_true = (I - [δθ x]) A_ref` for the attitude and each
 //! misalignment): a body vector `v_body = A v_gcrs` moves by `[v_body x] δθ`, and a sensor
@@ -10,14 +10,17 @@
 //! * Magnetometer: `y = A(q_mag ⊗ q_mag_nom) A(q) (B_gcrs + b_err_gcrs) + b_mag`, `B_gcrs`
 //!   the model field (IGRF) and `b_err_gcrs` the estimated field-model error.
 //! * Horizon crossing indicator: the smooth crossing function `g` of docs/models/estimator.md
-//!   on the WGS-84 ellipsoid inflated by the CO2 height; the measurement is `0 = g + ν`.
+//!   on the WGS-84 ellipsoid inflated by the CO2 height; the measurement is `0 = g + ν`. The
+//!   height is the configured one plus the state's profile `bias + latitude cos 2φ`, φ the
+//!   geocentric latitude of the line of sight's closest point to the Earth's centre (the
+//!   tangent point near a crossing), so it moves with the line of sight.
 
 // Unit symbols keep their case in names (`b_gcrs_nT`), as docs/conventions.md asks.
 #![allow(non_snake_case)]
 
 use super::state::{
-    ReferenceState, DX_B_ERR, DX_B_MAG, DX_THETA, DX_THETA_HOR, DX_THETA_MAG, DX_THETA_SUN,
-    ERROR_LEN,
+    ReferenceState, DX_B_ERR, DX_B_MAG, DX_CO2_HEIGHT, DX_THETA, DX_THETA_HOR, DX_THETA_MAG,
+    DX_THETA_SUN, ERROR_LEN,
 };
 use crate::quaternion::{skew, Quaternion};
 use nalgebra::{Matrix3, RowVector3, SMatrix, Vector2, Vector3};
@@ -176,7 +179,8 @@ impl HorizonPrediction {
 
 /// The horizon crossing function `g = angle(u', -r') - asin(1/|r'|)` in ITRS, scaled by
 /// `S = diag(1, 1, a_h/c_h)` (`r' = S r / a_h`, `u' = S u / |S u|`, `a_h = a + h`,
-/// `c_h = c + h`), for `u` the line of sight (sensor +z of `q_hor ⊗ q_hor_body_nominal`).
+/// `c_h = c + h`), for `u` the line of sight (sensor +z of `q_hor ⊗ q_hor_body_nominal`) and
+/// `h = co2_height_km + bias + latitude cos 2φ` from the state's CO2 height profile.
 pub fn horizon_model(
     x: &ReferenceState,
     geometry: &HorizonGeometry,
@@ -192,8 +196,14 @@ pub fn horizon_model(
     let u = m * u_gcrs;
     let r = &geometry.r_itrs_km;
 
-    let a_h = WGS84_A_KM + co2_height_km;
-    let c_h = WGS84_C_KM + co2_height_km;
+    // The tangent point p = r + (-r·u) u and cos 2φ = 1 - 2 p_z² / |p|² (no pole singularity).
+    let along_km = -r.dot(&u);
+    let tangent = r + u * along_km;
+    let tangent_sq = tangent.norm_squared();
+    let cos_2lat = 1.0 - 2.0 * tangent.z * tangent.z / tangent_sq;
+    let height_km = co2_height_km + x.co2_height_bias_km + x.co2_height_latitude_km * cos_2lat;
+    let a_h = WGS84_A_KM + height_km;
+    let c_h = WGS84_C_KM + height_km;
     let k = a_h / c_h;
     let r_scaled = Vector3::new(r.x / a_h, r.y / a_h, r.z / c_h);
     let rho = r_scaled.norm();
@@ -216,17 +226,8 @@ pub fn horizon_model(
     // ∂θ/∂u' on the unit sphere, and through u' = S u / |S u| to the raw ITRS u.
     let away_from_nadir = n - u_scaled * cos_t;
     let dg_du_scaled: RowVector3<f64> = -away_from_nadir.transpose() / sin_t;
-    let dg_du = RowVector3::new(dg_du_scaled.x, dg_du_scaled.y, dg_du_scaled.z * k) / su_norm;
-    let dg_du_gcrs = dg_du * m;
-    // u_gcrs = A^T u_body: ∂/∂δθ = -A^T [u_body x]; ∂u_body/∂δθ_hor = -A_sb^T [e_z x].
-    let dg_du_body = dg_du_gcrs * a_body_gcrs.transpose();
-    let mut jacobian = SMatrix::<f64, 1, ERROR_LEN>::zeros();
-    jacobian
-        .fixed_view_mut::<1, 3>(0, DX_THETA)
-        .copy_from(&(-dg_du_body * skew(&u_body)));
-    jacobian
-        .fixed_view_mut::<1, 3>(0, DX_THETA_HOR)
-        .copy_from(&(-dg_du_body * a_sensor_body.transpose() * skew(&Vector3::z())));
+    let dg_du_at_height =
+        RowVector3::new(dg_du_scaled.x, dg_du_scaled.y, dg_du_scaled.z * k) / su_norm;
 
     // ∂g/∂r' and from it ∂g/∂r (ITRS) and the height sensitivity.
     let toward_los = u_scaled - n * cos_t;
@@ -242,9 +243,31 @@ pub fn horizon_model(
     let dg_dk = dg_du_scaled.z * u.z / su_norm;
     let dg_dh_rad_per_km = (dg_dr_scaled * dr_scaled_dh)[0] + dg_dk * dk_dh;
 
+    // The height follows the tangent point as u turns: ∂cos2φ/∂p = -4 p_z (|p|² e_z - p_z p)ᵀ
+    // / |p|⁴ and ∂p/∂u = (-r·u) I - u rᵀ.
+    let dcos_dp = (Vector3::z() * tangent_sq - tangent * tangent.z).transpose()
+        * (-4.0 * tangent.z / (tangent_sq * tangent_sq));
+    let dp_du = Matrix3::identity() * along_km - u * r.transpose();
+    let dg_du = dg_du_at_height + dcos_dp * dp_du * (dg_dh_rad_per_km * x.co2_height_latitude_km);
+    let dg_du_gcrs = dg_du * m;
+    // u_gcrs = A^T u_body: ∂/∂δθ = -A^T [u_body x]; ∂u_body/∂δθ_hor = -A_sb^T [e_z x].
+    let dg_du_body = dg_du_gcrs * a_body_gcrs.transpose();
+    let mut jacobian = SMatrix::<f64, 1, ERROR_LEN>::zeros();
+    jacobian
+        .fixed_view_mut::<1, 3>(0, DX_THETA)
+        .copy_from(&(-dg_du_body * skew(&u_body)));
+    jacobian
+        .fixed_view_mut::<1, 3>(0, DX_THETA_HOR)
+        .copy_from(&(-dg_du_body * a_sensor_body.transpose() * skew(&Vector3::z())));
+    jacobian[DX_CO2_HEIGHT] = dg_dh_rad_per_km;
+    jacobian[DX_CO2_HEIGHT + 1] = dg_dh_rad_per_km * cos_2lat;
+
     // dg/dt: the line of sight turns with the body (du_gcrs/dt = A^T (ω x u_body)) and the
-    // spacecraft moves. Earth rotation turns u and r together about the ITRS z axis, which
-    // commutes with S, so it leaves g unchanged and is left out.
+    // spacecraft moves, the tangent point with it (∂p/∂r = I - u uᵀ). Earth rotation turns u
+    // and r together about the ITRS z axis, which commutes with S and keeps the latitude, so
+    // it leaves g unchanged and is left out.
+    let dp_dr = Matrix3::identity() - u * u.transpose();
+    let dg_dr = dg_dr + dcos_dp * dp_dr * (dg_dh_rad_per_km * x.co2_height_latitude_km);
     let du_gcrs_dt = a_body_gcrs.transpose() * x.omega_body_rad_s.cross(&u_body);
     let g_rate_rad_s = (dg_du_gcrs * du_gcrs_dt)[0] + (dg_dr * (m * geometry.v_gcrs_km_s))[0];
     Ok(HorizonPrediction {

@@ -796,12 +796,12 @@ impl Steps for EstimatorSteps<'_> {
 }
 
 /// The smoother's products at the filter's output times.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SmoothedRun {
     pub t_s: Vec<f64>,
     /// Smoothed state `x_f ⊕ δx̂_s`, `x_f` the filter's (quaternions with `w >= 0`).
     pub x: Vec<[f64; STATE_LEN]>,
-    /// 1-sigma of the 25 error states, `sqrt(diag(R_s⁻¹ R_s⁻ᵀ))`.
+    /// 1-sigma of the error states, `sqrt(diag(R_s⁻¹ R_s⁻ᵀ))`.
     pub sigma: Vec<[f64; ERROR_LEN]>,
     /// `(x_s − x_f) / sqrt(σ_f² − σ_s²)` per output and state (NaN where unresolved); empty
     /// when no filter sigmas were given.

@@ -12,12 +12,13 @@
 
 use super::config::FIELD_ERROR_OFF_SIGMA_NT;
 use super::state::{
-    ErrorVector, SqrtInfo, DX_B_ERR, DX_B_MAG, DX_D_INERTIA, DX_K_E, DX_N_D, DX_OMEGA, DX_THETA,
-    DX_THETA_HOR, DX_THETA_MAG, DX_THETA_SUN, ERROR_LEN, ERROR_NAMES, INERTIA_ERROR_LEN,
+    ErrorVector, SqrtInfo, CO2_HEIGHT_LEN, DX_B_ERR, DX_B_MAG, DX_CO2_HEIGHT, DX_D_INERTIA, DX_K_E,
+    DX_N_D, DX_OMEGA, DX_THETA, DX_THETA_HOR, DX_THETA_MAG, DX_THETA_SUN, ERROR_LEN, ERROR_NAMES,
+    INERTIA_ERROR_LEN,
 };
 use super::EstimatorError;
 use crate::quaternion::{skew, Quaternion};
-use nalgebra::{Matrix3, Vector3, Vector6};
+use nalgebra::{Matrix3, Vector2, Vector3, Vector6};
 
 /// Smallest angle (rad) between the two vectors of each TRIAD pair: below 1 deg the rotation
 /// about the primary is known only to (secondary error) / sin(angle), more than 60 times the
@@ -163,14 +164,20 @@ pub struct PriorSigmas {
     /// Inertia error (xx, yy, zz, xy, xz, yz), kg m²; a zero pins that element at the nominal
     /// with [`INERTIA_ERROR_OFF_SIGMA_KG_M2`].
     pub inertia_kg_m2: Vector6<f64>,
+    /// The CO2 horizon height profile (bias, latitude term), km; a zero pins that term at
+    /// zero with [`CO2_HEIGHT_OFF_SIGMA_KM`].
+    pub co2_height_km: Vector2<f64>,
 }
 
 /// The prior 1-sigma of an inertia element that is not estimated: tiny against any torque's
 /// effect, while `R0` stays finite and invertible.
 pub const INERTIA_ERROR_OFF_SIGMA_KG_M2: f64 = 1e-9;
 
+/// The prior 1-sigma of a CO2 height term that is not estimated (km): a millimetre.
+pub const CO2_HEIGHT_OFF_SIGMA_KM: f64 = 1e-6;
+
 impl PriorSigmas {
-    /// The 31 values in error-state order.
+    /// The values in error-state order.
     pub fn to_error_vector(&self) -> ErrorVector {
         let mut s = ErrorVector::zeros();
         for (offset, v) in [
@@ -199,6 +206,16 @@ impl PriorSigmas {
                     v
                 }
             }));
+        s.fixed_rows_mut::<CO2_HEIGHT_LEN>(DX_CO2_HEIGHT)
+            .copy_from(&self.co2_height_km.map(
+                |v| {
+                    if v == 0.0 {
+                        CO2_HEIGHT_OFF_SIGMA_KM
+                    } else {
+                        v
+                    }
+                },
+            ));
         s
     }
 }

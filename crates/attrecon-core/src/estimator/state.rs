@@ -1,9 +1,10 @@
 //! The filter's state layout: the paper's 26-element reference state plus the 6-element
-//! inertia error and the 3-element field-model error (35 in all), and the 31-element error
-//! state the square-root information filter works on. Every index into either vector is one
+//! inertia error, the 3-element field-model error and the 2-element CO2 horizon height
+//! profile (37 in all), and the 33-element error state the square-root information filter
+//! works on. Every index into either vector is one
 //! of the constants below; nothing else in the estimator spells a number.
 //!
-//! Reference state `x` (29):
+//! Reference state `x` (37):
 //!
 //! | offset | len | quantity | unit |
 //! |---|---|---|---|
@@ -17,8 +18,9 @@
 //! | [`X_B_MAG`] | 3 | `b_mag_nT`, magnetometer bias, sensor axes | nT |
 //! | [`X_Q_SUN`] | 4 | fine sun sensor misalignment `q_sun` | |
 //! | [`X_Q_HOR`] | 4 | horizon crossing indicator misalignment `q_hor` | |
+//! | [`X_CO2_HEIGHT`] | 2 | `co2_height_bias_km`, `co2_height_latitude_km`: the infrared horizon's height is the configured one plus `bias + latitude cos 2φ`, φ the geocentric latitude of the tangent point | km |
 //!
-//! Error state `δx` (31): the same order with each quaternion replaced by a rotation vector
+//! Error state `δx` (33): the same order with each quaternion replaced by a rotation vector
 //! (rad). The attitude error is in body axes, `q_true = δq(δθ) ⊗ q_ref`; each misalignment
 //! error is in its sensor's axes, `q_mis_true = δq(δθ_s) ⊗ q_mis_ref`, where the full sensor
 //! orientation is `q_sensor_body = q_mis ⊗ q_sensor_body_nominal` (so `q_mis` starts at the
@@ -38,9 +40,9 @@ use crate::quaternion::{Quaternion, UNIT_NORM_TOLERANCE};
 use nalgebra::{SMatrix, SVector, Vector3, Vector6};
 
 /// Length of the reference state.
-pub const STATE_LEN: usize = 35;
+pub const STATE_LEN: usize = 37;
 /// Length of the error state.
-pub const ERROR_LEN: usize = 31;
+pub const ERROR_LEN: usize = 33;
 /// Error states with dynamics: δω, δθ, δn_d, δk_e, δI.
 pub const DYNAMIC_LEN: usize = 16;
 /// Rows of the transition matrix that are not trivial: δω and δθ (δn_d and δk_e are constant).
@@ -56,6 +58,7 @@ pub const X_Q_MAG: usize = 20;
 pub const X_B_MAG: usize = 24;
 pub const X_Q_SUN: usize = 27;
 pub const X_Q_HOR: usize = 31;
+pub const X_CO2_HEIGHT: usize = 35;
 
 pub const DX_OMEGA: usize = 0;
 pub const DX_THETA: usize = 3;
@@ -73,6 +76,11 @@ pub const DX_THETA_MAG: usize = 19;
 pub const DX_B_MAG: usize = 22;
 pub const DX_THETA_SUN: usize = 25;
 pub const DX_THETA_HOR: usize = 28;
+/// The CO2 horizon's height profile (bias, latitude term), constant like the calibration
+/// before it.
+pub const DX_CO2_HEIGHT: usize = 31;
+/// Length of the CO2 height block.
+pub const CO2_HEIGHT_LEN: usize = 2;
 /// Length of the field-model error block.
 pub const FIELD_ERROR_LEN: usize = 3;
 
@@ -85,13 +93,14 @@ pub const MULTIPLICATIVE_BLOCKS: [(usize, usize); 4] = [
 ];
 
 /// `(reference offset, error offset, length)` of the additive parts.
-pub const ADDITIVE_BLOCKS: [(usize, usize, usize); 6] = [
+pub const ADDITIVE_BLOCKS: [(usize, usize, usize); 7] = [
     (X_OMEGA, DX_OMEGA, 3),
     (X_N_D, DX_N_D, 3),
     (X_K_E, DX_K_E, 1),
     (X_D_INERTIA, DX_D_INERTIA, INERTIA_ERROR_LEN),
     (X_B_MAG, DX_B_MAG, 3),
     (X_B_ERR, DX_B_ERR, FIELD_ERROR_LEN),
+    (X_CO2_HEIGHT, DX_CO2_HEIGHT, CO2_HEIGHT_LEN),
 ];
 
 /// Column names of the reference state, for tables.
@@ -131,6 +140,8 @@ pub const STATE_NAMES: [&str; STATE_LEN] = [
     "q_x_hor",
     "q_y_hor",
     "q_z_hor",
+    "co2_height_bias_km",
+    "co2_height_latitude_km",
 ];
 
 /// Column names of the error state, for tables of 1-sigma values.
@@ -166,6 +177,8 @@ pub const ERROR_NAMES: [&str; ERROR_LEN] = [
     "theta_x_hor_rad",
     "theta_y_hor_rad",
     "theta_z_hor_rad",
+    "co2_height_bias_km",
+    "co2_height_latitude_km",
 ];
 
 /// An error-state vector.
@@ -195,6 +208,11 @@ pub struct ReferenceState {
     pub q_hor: Quaternion,
     /// Field-model error: the field at the spacecraft is `B_model + b_err`, GCRS components.
     pub b_err_gcrs_nT: Vector3<f64>,
+    /// The infrared horizon's height error, constant part: the height is the configured
+    /// `co2_height_km` plus this plus `co2_height_latitude_km cos 2φ`.
+    pub co2_height_bias_km: f64,
+    /// The amplitude of the height's latitude profile, `cos 2φ` at the tangent point.
+    pub co2_height_latitude_km: f64,
 }
 
 /// Why a state vector was refused.
@@ -232,10 +250,12 @@ impl ReferenceState {
             q_sun: Quaternion::IDENTITY,
             q_hor: Quaternion::IDENTITY,
             b_err_gcrs_nT: Vector3::zeros(),
+            co2_height_bias_km: 0.0,
+            co2_height_latitude_km: 0.0,
         }
     }
 
-    /// From the 35 numbers in the order of the module table. Every number must be finite and
+    /// From the 37 numbers in the order of the module table. Every number must be finite and
     /// each quaternion unit to [`UNIT_NORM_TOLERANCE`]; the quaternions are then normalized
     /// exactly. `name` is used in the error sentence.
     pub fn from_array(name: &str, x: &[f64; STATE_LEN]) -> Result<Self, StateError> {
@@ -258,6 +278,8 @@ impl ReferenceState {
             q_sun: quaternion_at(x, X_Q_SUN),
             q_hor: quaternion_at(x, X_Q_HOR),
             b_err_gcrs_nT: vector3_at(x, X_B_ERR),
+            co2_height_bias_km: x[X_CO2_HEIGHT],
+            co2_height_latitude_km: x[X_CO2_HEIGHT + 1],
         };
         for (offset, _) in MULTIPLICATIVE_BLOCKS {
             let q = state.quaternion(offset);
@@ -275,7 +297,7 @@ impl ReferenceState {
         Ok(state)
     }
 
-    /// The 35 numbers, quaternions in the canonical sign `w >= 0`.
+    /// The 37 numbers, quaternions in the canonical sign `w >= 0`.
     pub fn to_array(&self) -> [f64; STATE_LEN] {
         let mut x = [0.0; STATE_LEN];
         x[X_OMEGA..X_OMEGA + 3].copy_from_slice(self.omega_body_rad_s.as_slice());
@@ -285,6 +307,8 @@ impl ReferenceState {
             .copy_from_slice(self.d_inertia_body_kg_m2.as_slice());
         x[X_B_MAG..X_B_MAG + 3].copy_from_slice(self.b_mag_nT.as_slice());
         x[X_B_ERR..X_B_ERR + 3].copy_from_slice(self.b_err_gcrs_nT.as_slice());
+        x[X_CO2_HEIGHT] = self.co2_height_bias_km;
+        x[X_CO2_HEIGHT + 1] = self.co2_height_latitude_km;
         for (offset, _) in MULTIPLICATIVE_BLOCKS {
             x[offset..offset + 4].copy_from_slice(&self.quaternion(offset).canonical().to_array());
         }
@@ -325,6 +349,8 @@ impl ReferenceState {
             q_sun: self.q_sun.apply_error(&block(DX_THETA_SUN)),
             q_hor: self.q_hor.apply_error(&block(DX_THETA_HOR)),
             b_err_gcrs_nT: self.b_err_gcrs_nT + block(DX_B_ERR),
+            co2_height_bias_km: self.co2_height_bias_km + dx[DX_CO2_HEIGHT],
+            co2_height_latitude_km: self.co2_height_latitude_km + dx[DX_CO2_HEIGHT + 1],
         }
     }
 
@@ -346,6 +372,8 @@ impl ReferenceState {
         dx[DX_K_E] = self.k_e_N_m_s_T2 - reference.k_e_N_m_s_T2;
         dx.fixed_rows_mut::<INERTIA_ERROR_LEN>(DX_D_INERTIA)
             .copy_from(&(self.d_inertia_body_kg_m2 - reference.d_inertia_body_kg_m2));
+        dx[DX_CO2_HEIGHT] = self.co2_height_bias_km - reference.co2_height_bias_km;
+        dx[DX_CO2_HEIGHT + 1] = self.co2_height_latitude_km - reference.co2_height_latitude_km;
         dx
     }
 }
