@@ -360,6 +360,38 @@ fn fold_and_reset_moves_the_reference_and_applies_the_reset_jacobian() {
     }
 }
 
+/// The blocked kernel against the full covariance on triangular matrices whose rows span many
+/// orders of magnitude (as the filter's do), with NaN below the diagonal, which must not be read.
+#[test]
+fn sigmas_match_the_covariance_on_badly_scaled_matrices() {
+    let mut rng = SplitMix64::new(106);
+    for _ in 0..20 {
+        let scale: Vec<f64> = (0..ERROR_LEN)
+            .map(|_| 10f64.powf(rng.uniform() * 8.0 - 2.0))
+            .collect();
+        let r_dyn = DMatrix::from_fn(ERROR_LEN, ERROR_LEN, |i, j| {
+            if i == j {
+                scale[i] * (0.5 + rng.uniform())
+            } else if i < j {
+                scale[i] * rng.normal()
+            } else {
+                0.0
+            }
+        });
+        let r = SqrtInfo::from_fn(|i, j| if i > j { f64::NAN } else { r_dyn[(i, j)] });
+        let sigma = sigmas_from_sqrt_info(&r).unwrap();
+        let p = covariance(&r_dyn);
+        for i in 0..ERROR_LEN {
+            let expected = p[(i, i)].sqrt();
+            assert!(
+                (sigma[i] - expected).abs() < 1e-12 * expected,
+                "state {i}: {} against {expected}",
+                sigma[i]
+            );
+        }
+    }
+}
+
 #[test]
 fn sigmas_are_the_root_diagonal_of_the_covariance() {
     let mut rng = SplitMix64::new(105);

@@ -446,27 +446,48 @@ pub fn sigmas_from_sqrt_info(r: &SqrtInfo) -> Result<ErrorVector, LinalgError> {
     if let Some(index) = (0..ERROR_LEN).find(|&i| r[(i, i)] == 0.0 || !r[(i, i)].is_finite()) {
         return Err(LinalgError::Singular { index });
     }
-    // Column j of R^-1 by back substitution on e_j, walking columns of R (its storage order).
-    // The diagonal's reciprocals are taken once: a division costs as much as ten of the
-    // multiply-adds around it, and there are n²/2 of them otherwise.
-    let r_cols = r.as_slice();
-    let inverse_diagonal: [f64; ERROR_LEN] = std::array::from_fn(|i| 1.0 / r[(i, i)]);
+    // U = R^-1 row by row from the bottom: U[k, c] = (δ_kc − Σ_{m=k+1..=c} R[k, m] U[m, c]) /
+    // R[k, k], so each row's norm is ready as soon as the row is. The columns of a row are
+    // taken eight at a time with the eight sums kept in registers across the whole m loop (the
+    // compiler vectorizes the fixed-size lanes); the m past a lane's column meet U[m, c] = 0
+    // and add nothing. The sums run over m downwards and the squares over c upwards, the order
+    // of the column-by-column back substitution this replaces, so the result is the same bit
+    // for bit. Rows are padded to a multiple of eight columns with zeros.
+    const LANES: usize = 8;
+    const CHUNKS: usize = ERROR_LEN.div_ceil(LANES);
+    // R's rows (its storage holds columns), upper triangle only.
+    let mut r_rows = [[0.0; ERROR_LEN]; ERROR_LEN];
+    for (m, column) in r.as_slice().chunks_exact(ERROR_LEN).enumerate() {
+        for (row, r_km) in r_rows.iter_mut().zip(&column[..=m]) {
+            row[m] = *r_km;
+        }
+    }
+    let mut u = [[[0.0; LANES]; CHUNKS]; ERROR_LEN];
     let mut variance = [0.0; ERROR_LEN];
-    let mut x = [0.0; ERROR_LEN];
-    for j in 0..ERROR_LEN {
-        x[..=j].fill(0.0);
-        x[j] = 1.0;
-        for k in (0..=j).rev() {
-            let column = &r_cols[k * ERROR_LEN..k * ERROR_LEN + k];
-            let x_k = x[k] * inverse_diagonal[k];
-            x[k] = x_k;
-            for (x_i, r_ik) in x[..k].iter_mut().zip(&column[..k]) {
-                *x_i -= r_ik * x_k;
+    for k in (0..ERROR_LEN).rev() {
+        // A division costs as much as ten of the multiply-adds around it: once per row.
+        let inverse_diagonal = 1.0 / r_rows[k][k];
+        let (done, below) = u.split_at_mut(k + 1);
+        let row_k = &mut done[k];
+        for chunk in k / LANES..CHUNKS {
+            let first = chunk * LANES;
+            let mut sums = [0.0; LANES];
+            if first <= k {
+                sums[k - first] = 1.0;
             }
+            // Rows k+1 ..= last of U meet this chunk's columns.
+            let count = (first + LANES).min(ERROR_LEN).saturating_sub(k + 1);
+            let pairs = r_rows[k][k + 1..k + 1 + count].iter().zip(&below[..count]);
+            for (r_km, u_m) in pairs.rev() {
+                for (s, u_mc) in sums.iter_mut().zip(&u_m[chunk]) {
+                    *s -= r_km * u_mc;
+                }
+            }
+            row_k[chunk] = sums.map(|s| s * inverse_diagonal);
         }
-        for (v, x_i) in variance.iter_mut().zip(&x[..=j]) {
-            *v += x_i * x_i;
-        }
+        variance[k] = row_k.as_flattened()[k..]
+            .iter()
+            .fold(0.0, |sum, v| sum + v * v);
     }
     Ok(ErrorVector::from_fn(|i, _| variance[i].sqrt()))
 }
