@@ -98,23 +98,35 @@ impl ConsistencyRms {
     }
 }
 
+/// Columns per block of the row updates in [`triangularize_rows`]; the array's row stride is a
+/// multiple of it.
+const LANES: usize = 4;
+
 /// Householder triangularization, in place, of the first `n_reduce` columns of the row-major
-/// `m x width` array `a` (Bierman's reflections from the left, right-hand sides carried), each
+/// `m x stride` array `a` (Bierman's reflections from the left, right-hand sides carried), each
 /// reflection limited to the rows from the pivot to the last non-zero of its column and
 /// skipping zero rows in between. Those rows are left alone by the reflection anyway, so the
 /// result is that of a full triangularization (up to the order of roundings) at the cost of
-/// the non-zero part: for the smoother's 25 x 26 array, the dense 13-row corner. Row-major,
+/// the non-zero part: for the smoother's 37 x 38 array, the dense 25-row corner. Row-major,
 /// because the columns are short and the rows long: each reflection is then a few contiguous
 /// row updates. The diagonal comes out non-negative, as in [`crate::householder`]; `w` is
-/// scratch of at least `width` numbers.
-fn triangularize_rows(a: &mut [f64], m: usize, width: usize, n_reduce: usize, w: &mut [f64]) {
+/// scratch of at least `stride` numbers.
+///
+/// `stride` must be a multiple of [`LANES`]: the row updates of column j's reflection run in
+/// whole blocks of `LANES` from the block holding column j + 1, without a scalar remainder
+/// loop (the rows are only 13 to 37 numbers long, so the remainders and loop set-up cost as
+/// much as the blocks). The columns this adds before j + 1 are zero in the rows below j and
+/// stay zero; column j is overwritten with its final value after the update, and every other
+/// column is computed exactly as without the blocks.
+fn triangularize_rows(a: &mut [f64], m: usize, stride: usize, n_reduce: usize, w: &mut [f64]) {
+    debug_assert!(stride.is_multiple_of(LANES) && a.len() >= m * stride);
     for j in 0..n_reduce.min(m) {
         let last = (j + 1..m)
             .rev()
-            .find(|&i| a[i * width + j] != 0.0)
+            .find(|&i| a[i * stride + j] != 0.0)
             .unwrap_or(j);
-        let pivot = a[j * width + j];
-        let tail_sq: f64 = (j + 1..=last).map(|i| a[i * width + j].powi(2)).sum();
+        let pivot = a[j * stride + j];
+        let tail_sq: f64 = (j + 1..=last).map(|i| a[i * stride + j].powi(2)).sum();
         if tail_sq == 0.0 && pivot >= 0.0 {
             continue;
         }
@@ -129,15 +141,19 @@ fn triangularize_rows(a: &mut [f64], m: usize, width: usize, n_reduce: usize, w:
         };
         // denom underflows only when the tail is negligible against the pivot.
         if denom != 0.0 {
-            let w = &mut w[..width - j - 1];
-            // w = uᵀ A / denom over the columns after j, then A += u w.
-            for (wc, v) in w.iter_mut().zip(&a[j * width + j + 1..(j + 1) * width]) {
+            let start = (j + 1) / LANES * LANES;
+            let w = &mut w[start..stride];
+            let (above, below) = a.split_at_mut((j + 1) * stride);
+            let pivot_row = &mut above[j * stride + start..];
+            let rows = &mut below[..(last - j) * stride];
+            // w = uᵀ A / denom over the columns from start, then A += u w.
+            for (wc, v) in w.iter_mut().zip(pivot_row.iter()) {
                 *wc = u0 * v;
             }
-            for i in j + 1..=last {
-                let u = a[i * width + j];
+            for row in rows.chunks_exact(stride) {
+                let u = row[j];
                 if u != 0.0 {
-                    for (wc, v) in w.iter_mut().zip(&a[i * width + j + 1..(i + 1) * width]) {
+                    for (wc, v) in w.iter_mut().zip(&row[start..]) {
                         *wc += u * v;
                     }
                 }
@@ -147,27 +163,23 @@ fn triangularize_rows(a: &mut [f64], m: usize, width: usize, n_reduce: usize, w:
             for wc in w.iter_mut() {
                 *wc *= scale;
             }
-            for (v, wc) in a[j * width + j + 1..(j + 1) * width]
-                .iter_mut()
-                .zip(w.iter())
-            {
+            for (v, wc) in pivot_row.iter_mut().zip(w.iter()) {
                 *v += u0 * wc;
             }
-            for i in j + 1..=last {
-                let u = a[i * width + j];
+            for row in rows.chunks_exact_mut(stride) {
+                let u = row[j];
                 if u != 0.0 {
-                    for (v, wc) in a[i * width + j + 1..(i + 1) * width]
-                        .iter_mut()
-                        .zip(w.iter())
-                    {
+                    for (v, wc) in row[start..].iter_mut().zip(w.iter()) {
                         *v += u * wc;
                     }
+                    row[j] = 0.0;
                 }
             }
-            a[j * width + j] = sigma;
-        }
-        for i in j + 1..=last {
-            a[i * width + j] = 0.0;
+            a[j * stride + j] = sigma;
+        } else {
+            for i in j + 1..=last {
+                a[i * stride + j] = 0.0;
+            }
         }
     }
 }
@@ -178,6 +190,11 @@ trait Steps {
     fn noise_len(&self) -> usize;
     /// Size `d` of the leading block of Φ; the rest of Φ is the identity.
     fn dynamic_len(&self) -> usize;
+    /// How many leading rows of that block are general: the rows after them are rows of the
+    /// identity, at every step.
+    fn general_transition_rows(&self) -> usize {
+        self.dynamic_len()
+    }
     fn len(&self) -> usize;
     /// The leading `d x d` block of `Φ_k`, row-major.
     fn transition(&self, k: usize, phi_dyn: &mut [f64]);
@@ -197,11 +214,13 @@ trait Steps {
 
 /// The sweep's array, row-major `(nw + n) x (nw + n + 1)`: its lower right block (rows and
 /// columns from `nw`) holds the smoothed `[R | z]`, which each step rebuilds in place, and the
-/// top rows and left columns are the starred rows and noise columns of the step.
+/// top rows and left columns are the starred rows and noise columns of the step. Rows are
+/// `stride` numbers apart, `width` rounded up to a multiple of [`LANES`]; the padding is zero.
 struct SweepArray {
     n: usize,
     nw: usize,
     width: usize,
+    stride: usize,
     data: Vec<f64>,
 }
 
@@ -209,11 +228,13 @@ impl SweepArray {
     fn new(r: &DMatrix<f64>, z: &DVector<f64>, nw: usize) -> Self {
         let n = r.nrows();
         let width = nw + n + 1;
+        let stride = width.next_multiple_of(LANES);
         let mut array = Self {
             n,
             nw,
             width,
-            data: vec![0.0; (nw + n) * width],
+            stride,
+            data: vec![0.0; (nw + n) * stride],
         };
         for i in 0..n {
             let row = array.info_row_mut(i);
@@ -227,12 +248,12 @@ impl SweepArray {
 
     /// Row `i` of `[R | z]` (n + 1 numbers).
     fn info_row(&self, i: usize) -> &[f64] {
-        let start = (self.nw + i) * self.width + self.nw;
+        let start = (self.nw + i) * self.stride + self.nw;
         &self.data[start..start + self.n + 1]
     }
 
     fn info_row_mut(&mut self, i: usize) -> &mut [f64] {
-        let start = (self.nw + i) * self.width + self.nw;
+        let start = (self.nw + i) * self.stride + self.nw;
         &mut self.data[start..start + self.n + 1]
     }
 
@@ -256,6 +277,8 @@ impl SweepArray {
 /// Buffers of one backward step besides the array, allocated once per sweep.
 struct StepWork {
     phi_dyn: Vec<f64>,
+    /// [`Steps::general_transition_rows`].
+    general_rows: usize,
     decay: Option<(usize, usize, f64)>,
     entries: Vec<(usize, usize, f64)>,
     blocks: Vec<(usize, Matrix3<f64>)>,
@@ -344,54 +367,55 @@ pub fn undo_reset(
     Ok(())
 }
 
+/// `row[..d] ← row[..d] Φ_d` for the leading block `phi` (d x d, row-major) whose rows from
+/// `general` on are rows of the identity: only the first `general` entries of the row mix; the
+/// others pass through, added after the mixed terms as the full product's sum adds them.
+/// `product` is scratch of `d` numbers.
+fn times_transition(row: &mut [f64], phi: &[f64], general: usize, product: &mut [f64]) {
+    let d = product.len();
+    product.fill(0.0);
+    for (s, phi_k) in row[..general].iter().zip(phi.chunks_exact(d)) {
+        if *s != 0.0 {
+            for (v, f) in product.iter_mut().zip(phi_k) {
+                *v += s * f;
+            }
+        }
+    }
+    for (v, s) in product[general..].iter_mut().zip(&row[general..d]) {
+        *v += s;
+    }
+    row[..d].copy_from_slice(product);
+}
+
 /// One step back: from the information about `x_{k+1}⁻` in the array's `[R | z]` to that about
 /// `x_k`, in place.
 fn combine_with_step(array: &mut SweepArray, starred: &[f64], d: usize, work: &mut StepWork) {
-    let (n, nw, width) = (array.n, array.nw, array.width);
+    let (n, nw, width, stride) = (array.n, array.nw, array.width, array.stride);
     let m = nw + n;
-    // Rows of R with anything in the first d columns: the others give zeros in R Φ there.
-    let rows_dyn = (0..n)
+    let general = work.general_rows;
+    // Rows of R with anything in the first `general` columns: R Φ is R itself in the others.
+    let rows_mixed = (0..n)
         .rev()
-        .find(|&i| array.info_row(i)[..d].iter().any(|v| *v != 0.0))
+        .find(|&i| array.info_row(i)[..general].iter().any(|v| *v != 0.0))
         .map_or(0, |i| i + 1);
     let phi = &work.phi_dyn;
     let product = &mut work.scratch[..d];
     let a = &mut array.data;
     // Lower rows: [0 | R Φ | z]; columns from d on are R's own (Φ is the identity there).
-    for i in 0..n {
-        let row = &mut a[(nw + i) * width..(nw + i + 1) * width];
+    for (i, row) in a.chunks_exact_mut(stride).skip(nw).take(n).enumerate() {
         row[..nw].fill(0.0);
-        if i < rows_dyn {
-            product.fill(0.0);
-            for k in 0..d {
-                let r_ik = row[nw + k];
-                if r_ik != 0.0 {
-                    for (v, f) in product.iter_mut().zip(&phi[k * d..(k + 1) * d]) {
-                        *v += r_ik * f;
-                    }
-                }
-            }
-            row[nw..nw + d].copy_from_slice(product);
+        if i < rows_mixed {
+            times_transition(&mut row[nw..], phi, general, product);
         }
     }
     // Top rows: [R_w* | R_wx* Φ | z_w*].
-    for j in 0..nw {
-        let row = &mut a[j * width..(j + 1) * width];
-        row.copy_from_slice(&starred[j * width..(j + 1) * width]);
-        product.fill(0.0);
-        for k in 0..d {
-            let s = row[nw + k];
-            if s != 0.0 {
-                for (v, f) in product.iter_mut().zip(&phi[k * d..(k + 1) * d]) {
-                    *v += s * f;
-                }
-            }
-        }
-        row[nw..nw + d].copy_from_slice(product);
+    for (row, starred_row) in a.chunks_exact_mut(stride).zip(starred.chunks_exact(width)) {
+        row[..width].copy_from_slice(starred_row);
+        times_transition(&mut row[nw..], phi, general, product);
     }
     // A diagonal block of Φ scales its columns, in every row (R's and the starred ones).
     if let Some((first, len, value)) = work.decay {
-        for row in a.chunks_exact_mut(width).take(m) {
+        for row in a.chunks_exact_mut(stride).take(m) {
             for v in &mut row[nw + first..nw + first + len] {
                 *v *= value;
             }
@@ -399,11 +423,11 @@ fn combine_with_step(array: &mut SweepArray, starred: &[f64], d: usize, work: &m
     }
     // Noise columns: + (· Φ) E, both blocks at once (column nw + k holds (· Φ)[:, k]).
     for &(k, j, value) in &work.entries {
-        for row in a.chunks_exact_mut(width).take(m) {
+        for row in a.chunks_exact_mut(stride).take(m) {
             row[j] += value * row[nw + k];
         }
     }
-    triangularize_rows(a, m, width, nw + n, &mut work.scratch);
+    triangularize_rows(a, m, stride, nw + n, &mut work.scratch);
 }
 
 /// The backward sweep: calls `visit(j, array)` with the smoothed `[R | z]` at every epoch
@@ -422,10 +446,11 @@ where
     let mut array = SweepArray::new(r, z, nw);
     let mut work = StepWork {
         phi_dyn: vec![0.0; d * d],
+        general_rows: steps.general_transition_rows().min(d),
         decay: None,
         entries: Vec::with_capacity(n * nw),
         blocks: Vec::with_capacity(MULTIPLICATIVE_BLOCKS.len()),
-        scratch: vec![0.0; nw + n + 1],
+        scratch: vec![0.0; array.stride],
     };
     for k in (0..steps.len()).rev() {
         visit(k + 1, &array)?;
@@ -759,6 +784,10 @@ impl Steps for EstimatorSteps<'_> {
         DYNAMIC_LEN
     }
 
+    fn general_transition_rows(&self) -> usize {
+        KINEMATIC_LEN
+    }
+
     fn len(&self) -> usize {
         self.record.t_end_s.len()
     }
@@ -1063,4 +1092,65 @@ pub fn smooth_run(run: &FilterRun) -> Result<SmoothedRun, EstimatorError> {
         Some(run.output_sigma.as_flattened()),
         true,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The blocked row-major kernel against the column-major reference of
+    /// `crate::householder` on a padded array with zero rows inside the reduced part and
+    /// trailing zero rows (the cases it skips), and `times_transition` against the full product.
+    #[test]
+    fn blocked_kernels_match_the_references() {
+        let (m, width): (usize, usize) = (13, 15);
+        let stride = width.next_multiple_of(LANES);
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut a = vec![0.0; m * stride];
+        for i in 0..m - 3 {
+            if i != 4 {
+                for j in 0..width {
+                    a[i * stride + j] = next();
+                }
+            }
+        }
+        let mut reference = DMatrix::from_fn(m, width, |i, j| a[i * stride + j]);
+        let mut w = vec![f64::NAN; stride];
+        triangularize_rows(&mut a, m, stride, 10, &mut w);
+        householder::triangularize(&mut reference, 10).unwrap();
+        for i in 0..m {
+            for j in 0..stride {
+                let got = a[i * stride + j];
+                let expected = if j < width { reference[(i, j)] } else { 0.0 };
+                assert!(
+                    (got - expected).abs() < 1e-13,
+                    "({i}, {j}): {got} vs {expected}"
+                );
+            }
+        }
+
+        let (d, general) = (5, 2);
+        let phi: Vec<f64> = (0..d * d)
+            .map(|at| match (at / d, at % d) {
+                (k, _) if k < general => next(),
+                (k, c) => f64::from(u8::from(k == c)),
+            })
+            .collect();
+        let mut row: Vec<f64> = (0..d + 2).map(|_| next()).collect();
+        let expected: Vec<f64> = (0..d)
+            .map(|c| (0..d).map(|k| row[k] * phi[k * d + c]).sum())
+            .collect();
+        let tail = row[d..].to_vec();
+        times_transition(&mut row, &phi, general, &mut vec![0.0; d]);
+        for c in 0..d {
+            assert!((row[c] - expected[c]).abs() < 1e-15, "column {c}");
+        }
+        assert_eq!(row[d..], tail[..], "entries past d are not touched");
+    }
 }
