@@ -127,7 +127,6 @@ class Reconstitution:
     """What a run produced, in memory (the folder holds the same)."""
 
     epoch: Time
-    stream: MeasurementStream
     start: Start
     table: EnvironmentTable
     filter_result: dict
@@ -221,7 +220,8 @@ def run_filter(
             "config": {k: np.asarray(v).tolist() for k, v in filter_config(knowledge).items()},
         },
     }
-    return Reconstitution(epoch, stream, start, table, result, summary)
+    # The measurement stream (about 25 MB a day) is not kept: only its counts are needed.
+    return Reconstitution(epoch, start, table, result, summary)
 
 
 def _measurement_counts(stream: MeasurementStream, result: dict) -> dict:
@@ -279,24 +279,26 @@ def residual_columns(epoch: Time, result: dict) -> dict[str, np.ndarray]:
     }
 
 
-def write_filter_products(staging: Path, run: Reconstitution, smoothed: bool) -> None:
-    """``residuals.csv`` and, for a smoothed run, ``attitude_filter.csv``: what the filter
-    alone gives, written while the smoother runs. The residual arrays then leave
-    ``run.filter_result`` (about 40 MB a day, gone long before the smoother's peak at the end
-    of its sweep)."""
+def write_residuals(staging: Path, run: Reconstitution) -> None:
+    """``residuals.csv``; the residual arrays then leave ``run.filter_result`` (with their
+    table, about 70 MB a day, which the smoother's peak then does not hold beside its
+    record)."""
+    write_csv(staging / "residuals.csv", residual_columns(run.epoch, run.filter_result))
+    for key in [key for key in run.filter_result if key.startswith("res_")]:
+        del run.filter_result[key]
+
+
+def write_filter_attitude(staging: Path, run: Reconstitution) -> None:
+    """``attitude_filter.csv``, the forward filter's attitude beside the smoothed one; it is
+    written while the smoother runs."""
     f = run.filter_result
-    write_csv(staging / "residuals.csv", residual_columns(run.epoch, f))
-    # list() takes the keys at once: the smoother's thread drops its own keys meanwhile.
-    for key in [key for key in list(f) if key.startswith("res_")]:
-        del f[key]
-    if smoothed:
-        t_s = np.asarray(f["t_s"])
-        write_csv(
-            staging / "attitude_filter.csv",
-            attitude_columns(
-                (run.epoch + t_s).utc_iso_bytes(6), t_s, np.asarray(f["x"]), np.asarray(f["sigma"])
-            ),
-        )
+    t_s = np.asarray(f["t_s"])
+    write_csv(
+        staging / "attitude_filter.csv",
+        attitude_columns(
+            (run.epoch + t_s).utc_iso_bytes(6), t_s, np.asarray(f["x"]), np.asarray(f["sigma"])
+        ),
+    )
 
 
 def write_solution(
@@ -394,20 +396,19 @@ def reconstitute(
             century = "19" if int(designator[:2]) >= 57 else "20"
             run.summary["object_id"] = f"{century}{designator[:2]}-{designator[2:]}"
     # The products are staged beside the folder and moved in when all are complete. The
-    # smoother runs on a second thread (the core releases the GIL) while the filter's
-    # products are written.
+    # residuals go first, so the smoother runs without them in memory; it runs on a second
+    # thread (the core releases the GIL) while the filter's attitude is written.
     with staged_folder(Path(out_dir)) as staging:
+        write_residuals(staging, run)
         smoothed = None
         if smooth:
             from attrecon.estimation.smoother import smooth_run
 
             with ThreadPoolExecutor(max_workers=1) as pool:
                 smoothing = pool.submit(smooth_run, run)
-                write_filter_products(staging, run, smoothed=True)
+                write_filter_attitude(staging, run)
                 smoothed = smoothing.result()
             progress.stage("smoothed")
-        else:
-            write_filter_products(staging, run, smoothed=False)
         write_solution(
             staging,
             run,

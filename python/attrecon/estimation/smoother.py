@@ -25,7 +25,7 @@ def smooth_run(run) -> dict:
         smoothed = _core.estimator_smooth(run.filter_result, consistency=False)
     except ValueError as exc:
         raise AttreconError(f"the smoother cannot run on this filter record: {exc}") from exc
-    # list() takes the keys at once: the filter products may be written meanwhile.
+    # list() takes the keys at once: the filter's attitude is written meanwhile.
     for key in [key for key in list(run.filter_result) if key.startswith("record_")]:
         del run.filter_result[key]
     names = _core.estimator_layout()["error_names"]
