@@ -6,8 +6,11 @@
 //! the total sum of squares unchanged.
 //!
 //! * [`triangularize`]: any stacked array, every row below the pivot touched: for an
-//!   `m x n_cols` array, `2 sum_j (m - j)(n_cols - 1 - j)` multiply-adds. Used for the time
-//!   update, and as the reference for the structured form.
+//!   `m x n_cols` array, `2 sum_j (m - j)(n_cols - 1 - j)` multiply-adds. The reference for
+//!   the structured forms.
+//! * [`triangularize_row_major`]: the same on a row-major array, bit for bit, touching only
+//!   the rows that are non-zero in the pivot's column, in register-held column blocks. Used
+//!   for the time update and the filter's reset.
 //! * [`srif_measurement_update`]: `[R z; H y] -> [R' z'; 0 e]` with `R` already triangular.
 //!   The reflection for column j only meets row j of `R` and the `p` measurement rows, so the
 //!   cost is `(p + 1) n (n + 1)` multiply-adds, against `p n^2 + 2 n^3 / 3` for
@@ -137,6 +140,92 @@ where
             column_j[j] = refl.sigma;
         }
         column_j[j + 1..end].fill(0.0);
+    }
+    Ok(())
+}
+
+/// Columns per register-held block of [`triangularize_row_major`]; its arrays' row stride is a
+/// multiple of it.
+pub const ROW_BLOCK: usize = 8;
+
+/// [`triangularize`] for a row-major `m x stride` array `a` (`a[i * stride + c]`): the same
+/// reflections with every product and sum in the same order, so the same result bit for bit
+/// (for finite input), at the cost of the non-zero rows only.
+///
+/// Each reflection involves only the rows below the pivot that are non-zero in its column
+/// (rows of zeros are left alone by it anyway), and its row updates run over column blocks of
+/// [`ROW_BLOCK`] with the block's `uᵀ A` held in registers across those rows: the columns
+/// are short (at most `m` numbers), so column-by-column dot products and axpys spend as much
+/// on loop set-up as on arithmetic. The blocks start at the one holding column `j + 1`; the
+/// columns before `j` there are zero in every row involved and stay zero, and column `j` is
+/// overwritten with its final value. `stride` must be a multiple of [`ROW_BLOCK`]; columns
+/// past the array's logical width are carried like right-hand sides (zeros stay zero).
+/// `tail` is scratch of at least `m` entries.
+///
+/// Errors if `n_state` exceeds `stride`, `stride` is not a multiple of [`ROW_BLOCK`], `a`
+/// holds fewer than `m * stride` numbers or `tail` fewer than `m`.
+pub fn triangularize_row_major(
+    a: &mut [f64],
+    m: usize,
+    stride: usize,
+    n_state: usize,
+    tail: &mut [(usize, f64)],
+) -> Result<(), LinalgError> {
+    if n_state > stride
+        || !stride.is_multiple_of(ROW_BLOCK)
+        || a.len() < m * stride
+        || tail.len() < m
+    {
+        return Err(LinalgError::Shape(format!(
+            "the row-major array holds {} numbers as {m} rows of stride {stride}, n_state is \
+             {n_state} and the scratch {} long; expected at least m * stride numbers, a stride \
+             that is a multiple of {ROW_BLOCK}, n_state <= stride and at least m of scratch",
+            a.len(),
+            tail.len()
+        )));
+    }
+    for j in 0..n_state.min(m) {
+        // (offset of the row, its entry in column j) for the non-zero rows below the pivot.
+        let mut count = 0;
+        let mut tail_sq = 0.0;
+        for i in j + 1..m {
+            let u = a[i * stride + j];
+            if u != 0.0 {
+                tail_sq += u * u;
+                tail[count] = (i * stride, u);
+                count += 1;
+            }
+        }
+        let tail = &tail[..count];
+        let pivot_row = j * stride;
+        if let Some(refl) = Reflector::new(a[pivot_row + j], tail_sq) {
+            for c in ((j + 1) / ROW_BLOCK * ROW_BLOCK..stride).step_by(ROW_BLOCK) {
+                let block = |row: usize| row + c..row + c + ROW_BLOCK;
+                // s = uᵀ A / denom for the block's columns, summed down the rows as
+                // `triangularize` sums them.
+                let pivot: &[f64; ROW_BLOCK] = a[block(pivot_row)].try_into().unwrap();
+                let mut s = pivot.map(|v| refl.u0 * v);
+                for &(row, u) in tail.iter() {
+                    let v: &[f64; ROW_BLOCK] = a[block(row)].try_into().unwrap();
+                    for (s_c, v_c) in s.iter_mut().zip(v) {
+                        *s_c += u * v_c;
+                    }
+                }
+                let s = s.map(|dot| dot / refl.denom);
+                for (v, s_c) in a[block(pivot_row)].iter_mut().zip(&s) {
+                    *v += s_c * refl.u0;
+                }
+                for &(row, u) in tail.iter() {
+                    for (v, s_c) in a[block(row)].iter_mut().zip(&s) {
+                        *v += s_c * u;
+                    }
+                }
+            }
+            a[pivot_row + j] = refl.sigma;
+        }
+        for &(row, _) in tail.iter() {
+            a[row + j] = 0.0;
+        }
     }
     Ok(())
 }

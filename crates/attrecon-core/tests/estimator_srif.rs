@@ -13,6 +13,7 @@ use attrecon_core::estimator::srif::{
 use attrecon_core::estimator::state::*;
 use attrecon_core::householder::{
     covariance_from_sqrt_info, solve_upper_triangular_in_place, srif_measurement_update,
+    triangularize,
 };
 use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, SMatrix, SVector, Vector3};
 use attrecon_core::quaternion::skew;
@@ -236,6 +237,116 @@ fn structured_time_update_agrees_with_a_covariance_kalman_filter() {
         "{:e}",
         worst.covariance
     );
+}
+
+/// The time update as first written: the column-major array `[R_w 0 z_w; -R Φ⁻¹ G, R Φ⁻¹, z]`
+/// of the active rows, entry by entry, reduced by `householder::triangularize`. Returns
+/// `(R', z', starred rows)`.
+fn reference_time_update(
+    r: &DMatrix<f64>,
+    z: &DVector<f64>,
+    phi_dyn_inv: &DMatrix<f64>,
+    decay: &[f64],
+    phi_inv_g: &DMatrix<f64>,
+    r_w: &DMatrix<f64>,
+) -> (DMatrix<f64>, DVector<f64>, DMatrix<f64>) {
+    let (n, d, nw) = (r.nrows(), phi_dyn_inv.nrows(), r_w.nrows());
+    let decay_end = d + decay.len();
+    let last_noisy_row = (0..n)
+        .rev()
+        .find(|&i| (0..nw).any(|j| phi_inv_g[(i, j)] != 0.0))
+        .map_or(0, |i| i + 1);
+    let active = decay_end.max(last_noisy_row);
+    let mut a = DMatrix::zeros(nw + active, nw + n + 1);
+    for i in 0..nw {
+        for j in i..nw {
+            a[(i, j)] = r_w[(i, j)];
+        }
+    }
+    for i in 0..active {
+        let row = nw + i;
+        for j in 0..nw {
+            for k in i..n {
+                if phi_inv_g[(k, j)] != 0.0 {
+                    a[(row, j)] -= r[(i, k)] * phi_inv_g[(k, j)];
+                }
+            }
+        }
+        for j in 0..d {
+            let mut sum = 0.0;
+            for k in i..d {
+                sum += r[(i, k)] * phi_dyn_inv[(k, j)];
+            }
+            a[(row, nw + j)] = sum;
+        }
+        for j in d.max(i)..n {
+            let scale = if j < decay_end { decay[j - d] } else { 1.0 };
+            a[(row, nw + j)] = r[(i, j)] * scale;
+        }
+        a[(row, nw + n)] = z[i];
+    }
+    triangularize(&mut a, nw + active).unwrap();
+    let (mut r_new, mut z_new) = (r.clone(), z.clone());
+    for i in 0..active {
+        for j in 0..n {
+            r_new[(i, j)] = if j >= i { a[(nw + i, nw + j)] } else { 0.0 };
+        }
+        z_new[i] = a[(nw + i, nw + n)];
+    }
+    (r_new, z_new, a.rows(0, nw).into_owned())
+}
+
+#[test]
+fn time_update_is_the_column_major_reference_bit_for_bit() {
+    // The filter's shape (33 states, a 16-state dynamic block, 3 decaying states after it,
+    // noise on δω and on the decaying block) and a general one (dense Φ, G and R_w).
+    let mut rng = SplitMix64::new(106);
+    let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    let mut work = TimeUpdateWork::new();
+    for (n, d, t, noisy) in [
+        (33, 16, 3, vec![0, 1, 2, 16, 17, 18]),
+        (33, 16, 0, vec![0, 1, 2, 6, 7, 8]),
+        (9, 9, 0, vec![]),
+    ] {
+        for _ in 0..10 {
+            let r = rng.sqrt_info(n);
+            let z = DVector::from_fn(n, |_, _| rng.normal());
+            let phi_dyn_inv = DMatrix::identity(d, d) + rng.matrix(d, d) * 0.2;
+            let decay: Vec<f64> = (0..t).map(|_| 1.0 + rng.uniform()).collect();
+            let (phi_inv_g, r_w) = if noisy.is_empty() {
+                (rng.matrix(n, 4), rng.sqrt_info(4))
+            } else {
+                let mut e = DMatrix::zeros(n, noisy.len());
+                for (col, &i) in noisy.iter().enumerate() {
+                    e[(i, col)] = 1.0 + rng.uniform();
+                }
+                let diagonal = DVector::from_fn(noisy.len(), |_, _| 1.0 + rng.uniform());
+                (e, DMatrix::from_diagonal(&diagonal))
+            };
+            let z_w = DVector::zeros(r_w.nrows());
+            let (r_ref, z_ref, starred_ref) =
+                reference_time_update(&r, &z, &phi_dyn_inv, &decay, &phi_inv_g, &r_w);
+            let (mut r_new, mut z_new) = (r.clone(), z.clone());
+            srif_time_update_with_decay(
+                &mut r_new,
+                &mut z_new,
+                &phi_dyn_inv,
+                &decay,
+                &phi_inv_g,
+                &r_w,
+                &z_w,
+                &mut work,
+            )
+            .unwrap();
+            assert_eq!(bits(&r_new), bits(&r_ref), "R' at n = {n}, d = {d}");
+            assert_eq!(z_new.as_slice(), z_ref.as_slice(), "z' at n = {n}, d = {d}");
+            assert_eq!(bits(&work.starred().into_owned()), bits(&starred_ref));
+            for i in 0..work.noise_len() {
+                let row: Vec<f64> = starred_ref.row(i).iter().copied().collect();
+                assert_eq!(work.starred_row(i), row.as_slice());
+            }
+        }
+    }
 }
 
 #[test]

@@ -4,7 +4,7 @@ mod common;
 
 use attrecon_core::householder::{
     covariance_from_sqrt_info, solve_upper_triangular_in_place, srif_measurement_update,
-    triangularize,
+    triangularize, triangularize_row_major, ROW_BLOCK,
 };
 use attrecon_core::nalgebra::{DMatrix, DVector};
 use attrecon_core::LinalgError;
@@ -163,6 +163,55 @@ fn partial_triangularization_keeps_the_gram_matrix() {
             }
         }
     }
+}
+
+#[test]
+fn row_major_triangularization_is_the_column_major_one_bit_for_bit() {
+    let mut rng = SplitMix64::new(25);
+    // Time-update shapes (noise rows on top, state rows below) and the reset's three rows;
+    // entries are zeroed at random (whole rows of a column, scattered zeros, negative pivots)
+    // so that the row skipping and the short reflections are exercised.
+    for (m, n_state, n_cols) in [(25, 25, 40), (3, 3, 30), (3, 3, 5), (12, 9, 17), (6, 8, 9)] {
+        for trial in 0..20 {
+            let mut a = rng.matrix(m, n_cols);
+            for v in a.iter_mut() {
+                if rng.uniform() < 0.3 {
+                    *v = 0.0;
+                }
+            }
+            if trial % 2 == 0 {
+                for j in 0..n_cols.min(m) {
+                    let first_zero = j + 1 + (rng.uniform() * (m - j) as f64) as usize;
+                    for i in first_zero.min(m)..m {
+                        a[(i, j)] = 0.0;
+                    }
+                }
+            }
+            let stride = n_cols.next_multiple_of(ROW_BLOCK);
+            let mut rows = vec![0.0; m * stride];
+            for i in 0..m {
+                for j in 0..n_cols {
+                    rows[i * stride + j] = a[(i, j)];
+                }
+            }
+            triangularize(&mut a, n_state).unwrap();
+            let mut tail = vec![(0, 0.0); m];
+            triangularize_row_major(&mut rows, m, stride, n_state, &mut tail).unwrap();
+            for i in 0..m {
+                for j in 0..stride {
+                    let expected = if j < n_cols { a[(i, j)] } else { 0.0 };
+                    assert_eq!(
+                        rows[i * stride + j].to_bits(),
+                        expected.to_bits(),
+                        "entry ({i}, {j}) of the ({m}, {n_cols}) array, trial {trial}"
+                    );
+                }
+            }
+        }
+    }
+    let mut rows = vec![0.0; 2 * 12];
+    let err = triangularize_row_major(&mut rows, 2, 12, 2, &mut [(0, 0.0); 2]).unwrap_err();
+    assert!(matches!(err, LinalgError::Shape(_)), "{err}");
 }
 
 #[test]

@@ -439,9 +439,8 @@ impl<'a> Filter<'a> {
                 phi[(k / DYNAMIC_LEN, k % DYNAMIC_LEN)]
             }));
             record.phi_field.push(phi_field);
-            let starred = self.work.starred();
-            for i in 0..starred.nrows() {
-                record.starred.extend(starred.row(i).iter());
+            for i in 0..self.work.noise_len() {
+                record.starred.extend_from_slice(self.work.starred_row(i));
             }
             record.dx_hat.push([0.0; ERROR_LEN]);
         }

@@ -15,8 +15,10 @@
 //! The starred rows are what a smoother needs. With `Φ = blockdiag(Φ_d, I)` and `G` non-zero
 //! only in the first `m` rows, rows `m..n` of the lower block are `[0, R_i, z_i]`, already in
 //! triangular position, so only the `nw + max(d, m)` active rows are reduced (for the filter:
-//! the noise inputs, the 10 dynamic states and the 3 field-model error states right after
-//! them, whose transition is a diagonal decay: 13 state rows instead of 25).
+//! the noise inputs, the 16 dynamic states and the 3 field-model error states right after
+//! them, whose transition is a diagonal decay: 19 state rows instead of 33). The array is
+//! row-major and reduced by [`householder::triangularize_row_major`], which skips the rows
+//! that are zero in a pivot's column (the noise rows below the diagonal of `R_w`).
 
 use super::state::{ErrorVector, ReferenceState, SqrtInfo, ERROR_LEN, MULTIPLICATIVE_BLOCKS};
 use crate::householder::{self, LinalgError};
@@ -26,11 +28,20 @@ use nalgebra::{DMatrix, Dim, Matrix, Storage, StorageMut, Vector3, U1};
 /// The working array of a time update; its first `nw` rows hold the starred rows afterwards.
 #[derive(Clone, Debug, Default)]
 pub struct TimeUpdateWork {
-    array: DMatrix<f64>,
+    /// Row-major `(nw + active) x stride`, `stride` the `nw + n + 1` columns rounded up to a
+    /// multiple of [`householder::ROW_BLOCK`] (the padding stays zero).
+    array: Vec<f64>,
+    stride: usize,
+    /// The starred rows, copied out of `array` for [`TimeUpdateWork::starred`].
+    starred: DMatrix<f64>,
     noise_len: usize,
     state_len: usize,
     /// `(state, noise input, value)` of the non-zeros of `Φ⁻¹ G`.
     noise_entries: Vec<(usize, usize, f64)>,
+    /// The dynamic block of `Φ⁻¹`, row-major.
+    phi_dyn_inv_rows: Vec<f64>,
+    /// Scratch of the triangularization.
+    tail: Vec<(usize, f64)>,
 }
 
 impl TimeUpdateWork {
@@ -45,10 +56,14 @@ impl TimeUpdateWork {
 
     /// The starred rows of the last update, `nw x (nw + n + 1)`: `[R_w* | R_wx* | z_w*]`.
     pub fn starred(&self) -> nalgebra::DMatrixView<'_, f64> {
-        self.array.view(
-            (0, 0),
-            (self.noise_len, self.noise_len + self.state_len + 1),
-        )
+        self.starred.as_view()
+    }
+
+    /// Row `i < nw` of [`TimeUpdateWork::starred`] as a slice.
+    pub fn starred_row(&self, i: usize) -> &[f64] {
+        assert!(i < self.noise_len, "starred row {i} of {}", self.noise_len);
+        let start = i * self.stride;
+        &self.array[start..start + self.noise_len + self.state_len + 1]
     }
 }
 
@@ -162,22 +177,12 @@ where
     let active = decay_end.max(last_noisy_row);
     let rows = nw + active;
     let cols = nw + n + 1;
-    if work.array.shape() != (rows, cols) {
-        work.array = DMatrix::zeros(rows, cols);
-    }
+    let stride = cols.next_multiple_of(householder::ROW_BLOCK);
     work.noise_len = nw;
     work.state_len = n;
-    let a = &mut work.array;
-    // [R_w 0 z_w]
-    for i in 0..nw {
-        for j in 0..nw {
-            a[(i, j)] = if j >= i { r_w[(i, j)] } else { 0.0 };
-        }
-        for j in nw..nw + n {
-            a[(i, j)] = 0.0;
-        }
-        a[(i, nw + n)] = z_w[i];
-    }
+    work.stride = stride;
+    work.array.clear();
+    work.array.resize(rows * stride, 0.0);
     // The non-zeros of Φ^-1 G by column: for the filter's noise (a selection) one each.
     work.noise_entries.clear();
     for j in 0..nw {
@@ -188,42 +193,58 @@ where
             }
         }
     }
-    // [-R Φ^-1 G, R Φ^-1, z] for the active rows; R is upper triangular, so row i starts at i.
+    work.phi_dyn_inv_rows.clear();
+    work.phi_dyn_inv_rows
+        .extend((0..d * d).map(|index| phi_dyn_inv[(index / d, index % d)]));
     let a = &mut work.array;
-    for i in 0..active {
-        let row = nw + i;
-        for j in 0..nw {
-            a[(row, j)] = 0.0;
+    // [R_w 0 z_w]; the array starts all zeros.
+    for (i, row) in a.chunks_exact_mut(stride).take(nw).enumerate() {
+        for j in i..nw {
+            row[j] = r_w[(i, j)];
         }
+        row[nw + n] = z_w[i];
+    }
+    // [-R Φ^-1 G, R Φ^-1, z] for the active rows; R is upper triangular, so row i starts at i.
+    for (i, row) in a.chunks_exact_mut(stride).skip(nw).enumerate() {
+        let (noise, rest) = row.split_at_mut(nw);
         for &(k, j, value) in &work.noise_entries {
             if k >= i {
-                a[(row, j)] -= r[(i, k)] * value;
+                noise[j] -= r[(i, k)] * value;
             }
         }
-        for j in 0..d {
-            let mut sum = 0.0;
-            for k in i..d {
-                sum += r[(i, k)] * phi_dyn_inv[(k, j)];
+        // Row i of R Φ_d^-1, each sum over k upwards as the column-by-column product adds it.
+        let (dynamic, rest) = rest.split_at_mut(d);
+        for (k, phi_row) in work.phi_dyn_inv_rows.chunks_exact(d).enumerate().skip(i) {
+            let r_ik = r[(i, k)];
+            for (v, phi_kj) in dynamic.iter_mut().zip(phi_row) {
+                *v += r_ik * phi_kj;
             }
-            a[(row, nw + j)] = sum;
         }
-        for j in d..n {
-            a[(row, nw + j)] = if j >= i { r[(i, j)] * scale(j) } else { 0.0 };
+        for j in d.max(i)..n {
+            rest[j - d] = r[(i, j)] * scale(j);
         }
-        a[(row, nw + n)] = z[i];
+        rest[n - d] = z[i];
     }
-    householder::triangularize(a, rows)?;
-    for i in 0..active {
-        let row = nw + i;
+    work.tail.resize(rows, (0, 0.0));
+    householder::triangularize_row_major(a, rows, stride, rows, &mut work.tail)?;
+    for (i, row) in a.chunks_exact(stride).skip(nw).enumerate() {
         for j in 0..n {
-            r[(i, j)] = if j >= i { a[(row, nw + j)] } else { 0.0 };
+            r[(i, j)] = if j >= i { row[nw + j] } else { 0.0 };
         }
-        z[i] = a[(row, nw + n)];
+        z[i] = row[nw + n];
     }
     // Rows from `active` on start at or after `decay_end`: no column there changes.
     for i in active..n {
         for j in 0..i {
             r[(i, j)] = 0.0;
+        }
+    }
+    if work.starred.shape() != (nw, cols) {
+        work.starred = DMatrix::zeros(nw, cols);
+    }
+    for (i, row) in a.chunks_exact(stride).take(nw).enumerate() {
+        for (j, v) in row[..cols].iter().enumerate() {
+            work.starred[(i, j)] = *v;
         }
     }
     Ok(())
@@ -414,6 +435,7 @@ pub fn fold_and_reset(
     householder::solve_upper_triangular_in_place(r, &mut dx_hat)?;
     *x = x.plus(&dx_hat);
     z.fill(0.0);
+    let mut tail = [(0, 0.0); 3];
     for (_, block) in MULTIPLICATIVE_BLOCKS {
         let theta_hat = Vector3::new(dx_hat[block], dx_hat[block + 1], dx_hat[block + 2]);
         if theta_hat == Vector3::zeros() {
@@ -429,17 +451,28 @@ pub fn fold_and_reset(
                 r[(i, block + c)] = new_row[c];
             }
         }
-        // Re-triangularize rows block..block+3 (columns from block on), in a contiguous copy.
+        // Re-triangularize rows block..block+3 (columns from block on), in a row-major copy.
         let width = ERROR_LEN - block;
-        let mut rows = nalgebra::SMatrix::<f64, 3, ERROR_LEN>::zeros();
-        rows.view_mut((0, 0), (3, width))
-            .copy_from(&r.view((block, block), (3, width)));
-        householder::triangularize(&mut rows, 3)?;
-        r.view_mut((block, block), (3, width))
-            .copy_from(&rows.view((0, 0), (3, width)));
+        let stride = width.next_multiple_of(householder::ROW_BLOCK);
+        let mut rows = [0.0; 3 * RESET_STRIDE];
+        for (k, row) in rows.chunks_exact_mut(stride).take(3).enumerate() {
+            for (c, v) in row[..width].iter_mut().enumerate() {
+                *v = r[(block + k, block + c)];
+            }
+        }
+        householder::triangularize_row_major(&mut rows, 3, stride, 3, &mut tail)?;
+        for (k, row) in rows.chunks_exact(stride).take(3).enumerate() {
+            for (c, v) in row[..width].iter().enumerate() {
+                r[(block + k, block + c)] = *v;
+            }
+        }
     }
     Ok(dx_hat)
 }
+
+/// Row stride of [`fold_and_reset`]'s copies: room for the widest (rows from the first
+/// rotation block on).
+const RESET_STRIDE: usize = ERROR_LEN.next_multiple_of(householder::ROW_BLOCK);
 
 /// 1-sigma of every error state, `sqrt(diag(R^-1 R^-T))`: the row norms of `R^-1`.
 pub fn sigmas_from_sqrt_info(r: &SqrtInfo) -> Result<ErrorVector, LinalgError> {
