@@ -15,14 +15,17 @@
 //!   The reflection for column j only meets row j of `R` and the `p` measurement rows, so the
 //!   cost is `(p + 1) n (n + 1)` multiply-adds, against `p n^2 + 2 n^3 / 3` for
 //!   [`triangularize`] on the stacked `(n + p) x (n + 1)` array, which spends the `n^3` term
-//!   on zeros below the diagonal of `R`. For the 22-state filter with 2 rows: ~1.5k vs ~8.6k.
+//!   on zeros below the diagonal of `R`. For the 33-state filter with 3 rows: ~4.5k vs ~27k.
+//! * [`srif_measurement_update_fixed`]: the same for fixed sizes, bit for bit, without checked
+//!   indexing (the filter's updates).
 //!
-//! Both keep the diagonal of the triangular factor non-negative (Parlett's choice of the
+//! All keep the diagonal of the triangular factor non-negative (Parlett's choice of the
 //! Householder vector avoids the cancellation this would otherwise cause), so the factor of a
-//! full-rank array is unique and results compare directly. Neither allocates: they work on
-//! the caller's matrices, which may be owned matrices or views into a larger array.
+//! full-rank array is unique and results compare directly. None allocates: they work on the
+//! caller's matrices, which may be owned matrices or views into a larger array (the row-major
+//! kernel on the caller's slice).
 
-use nalgebra::{Dim, IsContiguous, Matrix, Storage, StorageMut, U1};
+use nalgebra::{Dim, IsContiguous, Matrix, SMatrix, SVector, Storage, StorageMut, U1};
 use std::fmt;
 
 /// Why a linear-algebra call refused its input.
@@ -184,47 +187,49 @@ pub fn triangularize_row_major(
             tail.len()
         )));
     }
+    // The array as blocks of ROW_BLOCK columns: one bounds check per block access.
+    let (blocks, _) = a[..m * stride].as_chunks_mut::<ROW_BLOCK>();
+    let row_blocks = stride / ROW_BLOCK;
     for j in 0..n_state.min(m) {
-        // (offset of the row, its entry in column j) for the non-zero rows below the pivot.
+        let (column_block, lane) = (j / ROW_BLOCK, j % ROW_BLOCK);
+        // (first block of the row, its entry in column j) for the non-zero rows below the
+        // pivot.
         let mut count = 0;
         let mut tail_sq = 0.0;
         for i in j + 1..m {
-            let u = a[i * stride + j];
+            let u = blocks[i * row_blocks + column_block][lane];
             if u != 0.0 {
                 tail_sq += u * u;
-                tail[count] = (i * stride, u);
+                tail[count] = (i * row_blocks, u);
                 count += 1;
             }
         }
         let tail = &tail[..count];
-        let pivot_row = j * stride;
-        if let Some(refl) = Reflector::new(a[pivot_row + j], tail_sq) {
-            for c in ((j + 1) / ROW_BLOCK * ROW_BLOCK..stride).step_by(ROW_BLOCK) {
-                let block = |row: usize| row + c..row + c + ROW_BLOCK;
+        let pivot_row = j * row_blocks;
+        if let Some(refl) = Reflector::new(blocks[pivot_row + column_block][lane], tail_sq) {
+            for c in (j + 1) / ROW_BLOCK..row_blocks {
                 // s = uᵀ A / denom for the block's columns, summed down the rows as
                 // `triangularize` sums them.
-                let pivot: &[f64; ROW_BLOCK] = a[block(pivot_row)].try_into().unwrap();
-                let mut s = pivot.map(|v| refl.u0 * v);
-                for &(row, u) in tail.iter() {
-                    let v: &[f64; ROW_BLOCK] = a[block(row)].try_into().unwrap();
-                    for (s_c, v_c) in s.iter_mut().zip(v) {
+                let mut s = blocks[pivot_row + c].map(|v| refl.u0 * v);
+                for &(row, u) in tail {
+                    for (s_c, v_c) in s.iter_mut().zip(&blocks[row + c]) {
                         *s_c += u * v_c;
                     }
                 }
                 let s = s.map(|dot| dot / refl.denom);
-                for (v, s_c) in a[block(pivot_row)].iter_mut().zip(&s) {
+                for (v, s_c) in blocks[pivot_row + c].iter_mut().zip(&s) {
                     *v += s_c * refl.u0;
                 }
-                for &(row, u) in tail.iter() {
-                    for (v, s_c) in a[block(row)].iter_mut().zip(&s) {
+                for &(row, u) in tail {
+                    for (v, s_c) in blocks[row + c].iter_mut().zip(&s) {
                         *v += s_c * u;
                     }
                 }
             }
-            a[pivot_row + j] = refl.sigma;
+            blocks[pivot_row + column_block][lane] = refl.sigma;
         }
-        for &(row, _) in tail.iter() {
-            a[row + j] = 0.0;
+        for &(row, _) in tail {
+            blocks[row + column_block][lane] = 0.0;
         }
     }
     Ok(())
@@ -313,6 +318,60 @@ where
         }
     }
     Ok(y.norm_squared())
+}
+
+/// [`srif_measurement_update`] for fixed sizes (`n = N` states, `p = P` rows): the same
+/// reflections with every product and sum in the same order, so the same result bit for bit,
+/// without the generic version's checked indexing. Walks `R` by columns (its storage) and `H`
+/// by its `P`-number columns, so every access is a slice element and the loops over the `P`
+/// rows unroll.
+pub fn srif_measurement_update_fixed<const N: usize, const P: usize>(
+    r: &mut SMatrix<f64, N, N>,
+    z: &mut SVector<f64, N>,
+    h: &mut SMatrix<f64, P, N>,
+    y: &mut SVector<f64, P>,
+) -> f64 {
+    let (h_columns, _) = h.as_mut_slice().as_chunks_mut::<P>();
+    let r_columns = r.as_mut_slice();
+    let z = z.as_mut_slice();
+    let y: &mut [f64; P] = y.as_mut_slice().try_into().unwrap();
+    for j in 0..N {
+        // Rows j+1..n of column j of R are zero, so the reflection vector is (u0, h[:, j]).
+        let (done, rest) = h_columns.split_at_mut(j + 1);
+        let u = &mut done[j];
+        let mut tail_sq = 0.0;
+        for u_i in u.iter() {
+            tail_sq += u_i * u_i;
+        }
+        let (left, right) = r_columns.split_at_mut((j + 1) * N);
+        let column_j = &mut left[j * N..];
+        if let Some(refl) = Reflector::new(column_j[j], tail_sq) {
+            for (r_column, h_column) in right.chunks_exact_mut(N).zip(rest.iter_mut()) {
+                let mut dot = refl.u0 * r_column[j];
+                for (u_i, h_ic) in u.iter().zip(h_column.iter()) {
+                    dot += u_i * h_ic;
+                }
+                let s = dot / refl.denom;
+                r_column[j] += s * refl.u0;
+                for (h_ic, u_i) in h_column.iter_mut().zip(u.iter()) {
+                    *h_ic += s * u_i;
+                }
+            }
+            let mut dot = refl.u0 * z[j];
+            for (u_i, y_i) in u.iter().zip(y.iter()) {
+                dot += u_i * y_i;
+            }
+            let s = dot / refl.denom;
+            z[j] += s * refl.u0;
+            for (y_i, u_i) in y.iter_mut().zip(u.iter()) {
+                *y_i += s * u_i;
+            }
+            column_j[j] = refl.sigma;
+        }
+        *u = [0.0; P];
+        column_j[j + 1..].fill(0.0);
+    }
+    y.iter().fold(0.0, |sum, e| sum + e * e)
 }
 
 /// Solves `R x = z` by back substitution for upper-triangular `r` (the strictly lower

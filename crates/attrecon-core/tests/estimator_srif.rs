@@ -1,8 +1,10 @@
 //! The SRIF updates as implemented against a covariance-form Kalman filter written here, on
 //! linear test problems (a general Φ and G, and the filter's block structure with the noise
-//! entering at the start of the step, also with the field-model error's decaying block); the innovation statistic against its covariance
-//! formula; the chi-square survival function against numerical integration of the density;
-//! the fold-and-reset against its definition; 1-sigma values against the full covariance.
+//! entering at the start of the step, also with the field-model error's decaying block); the
+//! time update and the innovation against straightforward versions of themselves, bit for
+//! bit; the innovation statistic against its covariance formula; the chi-square survival
+//! function against numerical integration of the density; the fold-and-reset against its
+//! definition; 1-sigma values against the full covariance.
 
 mod common;
 
@@ -237,6 +239,52 @@ fn structured_time_update_agrees_with_a_covariance_kalman_filter() {
         "{:e}",
         worst.covariance
     );
+}
+
+/// `W = H R^-1` as first written: row by row, each entry a dot product along the row.
+fn reference_whitened_rows<const P: usize>(
+    r: &SqrtInfo,
+    h: &SMatrix<f64, P, ERROR_LEN>,
+) -> SMatrix<f64, P, ERROR_LEN> {
+    let mut w = SMatrix::<f64, P, ERROR_LEN>::zeros();
+    for row in 0..P {
+        for j in 0..ERROR_LEN {
+            let mut sum = h[(row, j)];
+            for k in 0..j {
+                sum -= w[(row, k)] * r[(k, j)];
+            }
+            w[(row, j)] = sum / r[(j, j)];
+        }
+    }
+    w
+}
+
+/// The innovation from [`reference_whitened_rows`], as `innovation` forms it.
+fn check_innovation_bits<const P: usize>(rng: &mut SplitMix64) {
+    for _ in 0..10 {
+        let r_dyn = rng.sqrt_info(ERROR_LEN);
+        // The strictly lower triangle is never read.
+        let r = SqrtInfo::from_fn(|i, j| if i > j { f64::NAN } else { r_dyn[(i, j)] });
+        let z = ErrorVector::from_fn(|_, _| rng.normal());
+        let h = SMatrix::<f64, P, ERROR_LEN>::from_fn(|_, _| rng.normal());
+        let y = SVector::<f64, P>::from_fn(|_, _| rng.normal() * 3.0);
+        let inn = innovation(&r, &z, &h, &y).unwrap();
+        let w = reference_whitened_rows(&r, &h);
+        let residual = y - w * z;
+        let s = SMatrix::<f64, P, P>::identity() + w * w.transpose();
+        let chi_square = residual.dot(&s.cholesky().unwrap().solve(&residual));
+        assert_eq!(inn.residual, residual, "P = {P}");
+        assert_eq!(inn.variance, s.diagonal(), "P = {P}");
+        assert_eq!(inn.chi_square, chi_square, "P = {P}");
+    }
+}
+
+#[test]
+fn innovation_is_the_row_by_row_substitution_bit_for_bit() {
+    let mut rng = SplitMix64::new(107);
+    check_innovation_bits::<1>(&mut rng);
+    check_innovation_bits::<2>(&mut rng);
+    check_innovation_bits::<3>(&mut rng);
 }
 
 /// The time update as first written: the column-major array `[R_w 0 z_w; -R Φ⁻¹ G, R Φ⁻¹, z]`

@@ -4,9 +4,9 @@ mod common;
 
 use attrecon_core::householder::{
     covariance_from_sqrt_info, solve_upper_triangular_in_place, srif_measurement_update,
-    triangularize, triangularize_row_major, ROW_BLOCK,
+    srif_measurement_update_fixed, triangularize, triangularize_row_major, ROW_BLOCK,
 };
-use attrecon_core::nalgebra::{DMatrix, DVector};
+use attrecon_core::nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use attrecon_core::LinalgError;
 use common::SplitMix64;
 
@@ -212,6 +212,62 @@ fn row_major_triangularization_is_the_column_major_one_bit_for_bit() {
     let mut rows = vec![0.0; 2 * 12];
     let err = triangularize_row_major(&mut rows, 2, 12, 2, &mut [(0, 0.0); 2]).unwrap_err();
     assert!(matches!(err, LinalgError::Shape(_)), "{err}");
+}
+
+/// [`srif_measurement_update_fixed`] against the generic update, bit for bit, with `P` rows:
+/// random triangular R (some negative or zero pivots) and rows with zero columns.
+fn check_fixed_measurement_update<const P: usize>(rng: &mut SplitMix64) {
+    const N: usize = 33;
+    for trial in 0..20 {
+        let mut r = SMatrix::<f64, N, N>::from_fn(|i, j| {
+            if i <= j {
+                rng.normal() * if i == j { 3.0 } else { 1.0 }
+            } else {
+                f64::NAN // never read
+            }
+        });
+        if trial % 4 == 0 {
+            r[(5, 5)] = 0.0;
+        }
+        let z = SVector::<f64, N>::from_fn(|_, _| rng.normal());
+        let mut h = SMatrix::<f64, P, N>::from_fn(|_, _| rng.normal());
+        for j in 0..N {
+            if rng.uniform() < 0.2 {
+                h.column_mut(j).fill(0.0);
+            }
+        }
+        let y = SVector::<f64, P>::from_fn(|_, _| rng.normal());
+        let (mut r_ref, mut z_ref, mut h_ref, mut y_ref) = (r, z, h, y);
+        let rss_ref =
+            srif_measurement_update(&mut r_ref, &mut z_ref, &mut h_ref, &mut y_ref).unwrap();
+        let (mut r_new, mut z_new, mut h_new, mut y_new) = (r, z, h, y);
+        let rss = srif_measurement_update_fixed(&mut r_new, &mut z_new, &mut h_new, &mut y_new);
+        let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(r_new.as_slice()),
+            bits(r_ref.as_slice()),
+            "R', P = {P}"
+        );
+        assert_eq!(
+            bits(z_new.as_slice()),
+            bits(z_ref.as_slice()),
+            "z', P = {P}"
+        );
+        assert_eq!(bits(y_new.as_slice()), bits(y_ref.as_slice()), "e, P = {P}");
+        assert_eq!(h_new, SMatrix::<f64, P, N>::zeros());
+        assert!(
+            (rss - rss_ref).abs() <= 1e-15 * rss_ref,
+            "{rss} vs {rss_ref}"
+        );
+    }
+}
+
+#[test]
+fn fixed_measurement_update_is_the_generic_one_bit_for_bit() {
+    let mut rng = SplitMix64::new(26);
+    check_fixed_measurement_update::<1>(&mut rng);
+    check_fixed_measurement_update::<2>(&mut rng);
+    check_fixed_measurement_update::<3>(&mut rng);
 }
 
 #[test]

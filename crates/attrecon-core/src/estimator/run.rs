@@ -361,7 +361,7 @@ impl<'a> Filter<'a> {
         let inn = innovation(&self.r, &self.z, &h, &y)?;
         let used = inn.chi_square <= self.gate[P];
         if used {
-            householder::srif_measurement_update(&mut self.r, &mut self.z, &mut h, &mut y)?;
+            householder::srif_measurement_update_fixed(&mut self.r, &mut self.z, &mut h, &mut y);
             self.stats.measurements_used += 1;
         } else {
             self.stats.measurements_rejected += 1;

@@ -296,7 +296,7 @@ pub struct Innovation<const P: usize> {
     pub chi_square: f64,
 }
 
-/// The innovation of the whitened rows `h` (p x 25) and `y` (p) against `[R | z]`: with
+/// The innovation of the whitened rows `h` (p x n) and `y` (p) against `[R | z]`: with
 /// `W = H R^-1` (one forward substitution per row), `d = y - W z` and `S = I + W Wᵀ`.
 pub fn innovation<const P: usize>(
     r: &SqrtInfo,
@@ -307,16 +307,21 @@ pub fn innovation<const P: usize>(
     if let Some(index) = (0..ERROR_LEN).find(|&i| r[(i, i)] == 0.0 || !r[(i, i)].is_finite()) {
         return Err(LinalgError::Singular { index });
     }
-    // w R = h, solved column by column (R upper triangular).
+    // w R = h (R upper triangular) by forward substitution, a column of w at a time for all P
+    // rows: column j needs column j of R, contiguous in its storage, and w's columns before
+    // it. Each sum runs over k upwards, as a row-by-row substitution takes it.
     let mut w = nalgebra::SMatrix::<f64, P, ERROR_LEN>::zeros();
-    for row in 0..P {
-        for j in 0..ERROR_LEN {
-            let mut sum = h[(row, j)];
-            for k in 0..j {
-                sum -= w[(row, k)] * r[(k, j)];
+    let (w_columns, _) = w.as_mut_slice().as_chunks_mut::<P>();
+    let (h_columns, _) = h.as_slice().as_chunks::<P>();
+    for (j, r_column) in r.as_slice().chunks_exact(ERROR_LEN).enumerate() {
+        let (done, rest) = w_columns.split_at_mut(j);
+        let mut sums = h_columns[j];
+        for (w_k, r_kj) in done.iter().zip(&r_column[..j]) {
+            for (sum, w_rk) in sums.iter_mut().zip(w_k) {
+                *sum -= w_rk * r_kj;
             }
-            w[(row, j)] = sum / r[(j, j)];
         }
+        rest[0] = sums.map(|sum| sum / r_column[j]);
     }
     let residual = y - w * z;
     let s = nalgebra::SMatrix::<f64, P, P>::identity() + w * w.transpose();
