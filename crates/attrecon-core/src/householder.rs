@@ -404,6 +404,24 @@ where
     Ok(())
 }
 
+/// [`solve_upper_triangular_in_place`] for a fixed size: the same operations in the same
+/// order (bit for bit), over the columns of `r` as slices.
+pub fn solve_upper_triangular_fixed<const N: usize>(
+    r: &SMatrix<f64, N, N>,
+    x: &mut SVector<f64, N>,
+) -> Result<(), LinalgError> {
+    check_diagonal(r)?;
+    let x = x.as_mut_slice();
+    for (j, column) in r.as_slice().chunks_exact(N).enumerate().rev() {
+        x[j] /= column[j];
+        let x_j = x[j];
+        for (x_i, r_ij) in x[..j].iter_mut().zip(&column[..j]) {
+            *x_i -= r_ij * x_j;
+        }
+    }
+    Ok(())
+}
+
 /// The covariance `P = R^-1 R^-T` of a square-root information matrix `r` (upper
 /// triangular; the strictly lower triangle is not read), written into `p`, which must be
 /// `n x n` and is entirely overwritten. `r` is not modified. The square roots of the diagonal

@@ -347,7 +347,8 @@ fn reference_time_update(
 #[test]
 fn time_update_is_the_column_major_reference_bit_for_bit() {
     // The filter's shape (33 states, a 16-state dynamic block, 3 decaying states after it,
-    // noise on δω and on the decaying block) and a general one (dense Φ, G and R_w).
+    // noise on δω and on the decaying block), general ones (dense Φ, G and R_w; a dynamic
+    // block that is not a whole number of blocks) and one without a dynamic block.
     let mut rng = SplitMix64::new(106);
     let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     let mut work = TimeUpdateWork::new();
@@ -355,6 +356,8 @@ fn time_update_is_the_column_major_reference_bit_for_bit() {
         (33, 16, 3, vec![0, 1, 2, 16, 17, 18]),
         (33, 16, 0, vec![0, 1, 2, 6, 7, 8]),
         (9, 9, 0, vec![]),
+        (13, 10, 0, vec![]),
+        (6, 0, 2, vec![0, 3]),
     ] {
         for _ in 0..10 {
             let r = rng.sqrt_info(n);

@@ -3,8 +3,9 @@
 mod common;
 
 use attrecon_core::householder::{
-    covariance_from_sqrt_info, solve_upper_triangular_in_place, srif_measurement_update,
-    srif_measurement_update_fixed, triangularize, triangularize_row_major, ROW_BLOCK,
+    covariance_from_sqrt_info, solve_upper_triangular_fixed, solve_upper_triangular_in_place,
+    srif_measurement_update, srif_measurement_update_fixed, triangularize, triangularize_row_major,
+    ROW_BLOCK,
 };
 use attrecon_core::nalgebra::{DMatrix, DVector, SMatrix, SVector};
 use attrecon_core::LinalgError;
@@ -215,7 +216,8 @@ fn row_major_triangularization_is_the_column_major_one_bit_for_bit() {
 }
 
 /// [`srif_measurement_update_fixed`] against the generic update, bit for bit, with `P` rows:
-/// random triangular R (some negative or zero pivots) and rows with zero columns.
+/// random triangular R (some negative or zero pivots) and rows with zero columns; then
+/// [`solve_upper_triangular_fixed`] against the generic solve on the result.
 fn check_fixed_measurement_update<const P: usize>(rng: &mut SplitMix64) {
     const N: usize = 33;
     for trial in 0..20 {
@@ -259,11 +261,21 @@ fn check_fixed_measurement_update<const P: usize>(rng: &mut SplitMix64) {
             (rss - rss_ref).abs() <= 1e-15 * rss_ref,
             "{rss} vs {rss_ref}"
         );
+        // And the back substitution on the updated factor.
+        let (mut x_ref, mut x_new) = (z_ref, z_ref);
+        let solved_ref = solve_upper_triangular_in_place(&r_ref, &mut x_ref);
+        let solved = solve_upper_triangular_fixed(&r_ref, &mut x_new);
+        assert_eq!(solved, solved_ref);
+        assert_eq!(
+            bits(x_new.as_slice()),
+            bits(x_ref.as_slice()),
+            "R'⁻¹ z', P = {P}"
+        );
     }
 }
 
 #[test]
-fn fixed_measurement_update_is_the_generic_one_bit_for_bit() {
+fn fixed_measurement_update_and_solve_are_the_generic_ones_bit_for_bit() {
     let mut rng = SplitMix64::new(26);
     check_fixed_measurement_update::<1>(&mut rng);
     check_fixed_measurement_update::<2>(&mut rng);

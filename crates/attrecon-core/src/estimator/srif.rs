@@ -25,6 +25,9 @@ use crate::householder::{self, LinalgError};
 use crate::quaternion::skew;
 use nalgebra::{DMatrix, Dim, Matrix, Storage, StorageMut, Vector3, U1};
 
+/// Columns per register-held block of `R Φ_d⁻¹` in the time update.
+const PHI_BLOCK: usize = 8;
+
 /// The working array of a time update; its first `nw` rows hold the starred rows afterwards.
 #[derive(Clone, Debug, Default)]
 pub struct TimeUpdateWork {
@@ -38,7 +41,7 @@ pub struct TimeUpdateWork {
     state_len: usize,
     /// `(state, noise input, value)` of the non-zeros of `Φ⁻¹ G`.
     noise_entries: Vec<(usize, usize, f64)>,
-    /// The dynamic block of `Φ⁻¹`, row-major.
+    /// The dynamic block of `Φ⁻¹`, row-major, rows padded to whole blocks of `PHI_BLOCK`.
     phi_dyn_inv_rows: Vec<f64>,
     /// Scratch of the triangularization.
     tail: Vec<(usize, f64)>,
@@ -193,9 +196,15 @@ where
             }
         }
     }
+    // Rows padded with zeros to whole blocks.
+    let d_padded = d.next_multiple_of(PHI_BLOCK);
     work.phi_dyn_inv_rows.clear();
-    work.phi_dyn_inv_rows
-        .extend((0..d * d).map(|index| phi_dyn_inv[(index / d, index % d)]));
+    work.phi_dyn_inv_rows.resize(d * d_padded, 0.0);
+    for k in 0..d {
+        for j in 0..d {
+            work.phi_dyn_inv_rows[k * d_padded + j] = phi_dyn_inv[(k, j)];
+        }
+    }
     let a = &mut work.array;
     // [R_w 0 z_w]; the array starts all zeros.
     for (i, row) in a.chunks_exact_mut(stride).take(nw).enumerate() {
@@ -212,13 +221,25 @@ where
                 noise[j] -= r[(i, k)] * value;
             }
         }
-        // Row i of R Φ_d^-1, each sum over k upwards as the column-by-column product adds it.
+        // Row i of R Φ_d^-1, each sum over k upwards as the column-by-column product adds it,
+        // a block of columns at a time with its sums held in registers through the k loop.
         let (dynamic, rest) = rest.split_at_mut(d);
-        for (k, phi_row) in work.phi_dyn_inv_rows.chunks_exact(d).enumerate().skip(i) {
-            let r_ik = r[(i, k)];
-            for (v, phi_kj) in dynamic.iter_mut().zip(phi_row) {
-                *v += r_ik * phi_kj;
+        for (block, sums_out) in dynamic.chunks_mut(PHI_BLOCK).enumerate() {
+            let columns = block * PHI_BLOCK..(block + 1) * PHI_BLOCK;
+            let mut sums = [0.0; PHI_BLOCK];
+            for (k, phi_row) in work
+                .phi_dyn_inv_rows
+                .chunks_exact(d_padded)
+                .enumerate()
+                .skip(i)
+            {
+                let r_ik = r[(i, k)];
+                let phi_kj: &[f64; PHI_BLOCK] = phi_row[columns.clone()].try_into().unwrap();
+                for (sum, phi_kj) in sums.iter_mut().zip(phi_kj) {
+                    *sum += r_ik * phi_kj;
+                }
             }
+            sums_out.copy_from_slice(&sums[..sums_out.len()]);
         }
         for j in d.max(i)..n {
             rest[j - d] = r[(i, j)] * scale(j);
@@ -437,7 +458,7 @@ pub fn fold_and_reset(
     z: &mut ErrorVector,
 ) -> Result<ErrorVector, LinalgError> {
     let mut dx_hat = *z;
-    householder::solve_upper_triangular_in_place(r, &mut dx_hat)?;
+    householder::solve_upper_triangular_fixed(r, &mut dx_hat)?;
     *x = x.plus(&dx_hat);
     z.fill(0.0);
     let mut tail = [(0, 0.0); 3];
@@ -447,28 +468,32 @@ pub fn fold_and_reset(
             continue;
         }
         let j_inv = nalgebra::Matrix3::identity() + skew(&theta_hat) * 0.5;
-        // Only rows 0..block+3 have entries in these columns.
-        for i in 0..block + 3 {
-            let row =
-                nalgebra::RowVector3::new(r[(i, block)], r[(i, block + 1)], r[(i, block + 2)]);
-            let new_row = row * j_inv;
-            for c in 0..3 {
-                r[(i, block + c)] = new_row[c];
-            }
+        // Only rows 0..block+3 have entries in these columns (contiguous in R's storage).
+        let columns = &mut r.as_mut_slice()[block * ERROR_LEN..(block + 3) * ERROR_LEN];
+        let (first, rest) = columns.split_at_mut(ERROR_LEN);
+        let (second, third) = rest.split_at_mut(ERROR_LEN);
+        let rows_with_entries = first
+            .iter_mut()
+            .zip(second.iter_mut())
+            .zip(third.iter_mut());
+        for ((a, b), c) in rows_with_entries.take(block + 3) {
+            let new_row = nalgebra::RowVector3::new(*a, *b, *c) * j_inv;
+            (*a, *b, *c) = (new_row[0], new_row[1], new_row[2]);
         }
         // Re-triangularize rows block..block+3 (columns from block on), in a row-major copy.
         let width = ERROR_LEN - block;
         let stride = width.next_multiple_of(householder::ROW_BLOCK);
         let mut rows = [0.0; 3 * RESET_STRIDE];
-        for (k, row) in rows.chunks_exact_mut(stride).take(3).enumerate() {
-            for (c, v) in row[..width].iter_mut().enumerate() {
-                *v = r[(block + k, block + c)];
+        let block_columns = || (0..width).map(|c| (block + c) * ERROR_LEN + block);
+        for (c, start) in block_columns().enumerate() {
+            for (k, v) in r.as_slice()[start..start + 3].iter().enumerate() {
+                rows[k * stride + c] = *v;
             }
         }
         householder::triangularize_row_major(&mut rows, 3, stride, 3, &mut tail)?;
-        for (k, row) in rows.chunks_exact(stride).take(3).enumerate() {
-            for (c, v) in row[..width].iter().enumerate() {
-                r[(block + k, block + c)] = *v;
+        for (c, start) in block_columns().enumerate() {
+            for (k, v) in r.as_mut_slice()[start..start + 3].iter_mut().enumerate() {
+                *v = rows[k * stride + c];
             }
         }
     }
