@@ -6,20 +6,26 @@
 //! the total sum of squares unchanged.
 //!
 //! * [`triangularize`]: any stacked array, every row below the pivot touched: for an
-//!   `m x n_cols` array, `2 sum_j (m - j)(n_cols - 1 - j)` multiply-adds. Used for the time
-//!   update, and as the reference for the structured form.
+//!   `m x n_cols` array, `2 sum_j (m - j)(n_cols - 1 - j)` multiply-adds. The reference for
+//!   the structured forms.
+//! * [`triangularize_row_major`]: the same on a row-major array, bit for bit, touching only
+//!   the rows that are non-zero in the pivot's column, in register-held column blocks. Used
+//!   for the time update and the filter's reset.
 //! * [`srif_measurement_update`]: `[R z; H y] -> [R' z'; 0 e]` with `R` already triangular.
 //!   The reflection for column j only meets row j of `R` and the `p` measurement rows, so the
 //!   cost is `(p + 1) n (n + 1)` multiply-adds, against `p n^2 + 2 n^3 / 3` for
 //!   [`triangularize`] on the stacked `(n + p) x (n + 1)` array, which spends the `n^3` term
-//!   on zeros below the diagonal of `R`. For the 22-state filter with 2 rows: ~1.5k vs ~8.6k.
+//!   on zeros below the diagonal of `R`. For the 33-state filter with 3 rows: ~4.5k vs ~27k.
+//! * [`srif_measurement_update_fixed`]: the same for fixed sizes, bit for bit, without checked
+//!   indexing (the filter's updates).
 //!
-//! Both keep the diagonal of the triangular factor non-negative (Parlett's choice of the
+//! All keep the diagonal of the triangular factor non-negative (Parlett's choice of the
 //! Householder vector avoids the cancellation this would otherwise cause), so the factor of a
-//! full-rank array is unique and results compare directly. Neither allocates: they work on
-//! the caller's matrices, which may be owned matrices or views into a larger array.
+//! full-rank array is unique and results compare directly. None allocates: they work on the
+//! caller's matrices, which may be owned matrices or views into a larger array (the row-major
+//! kernel on the caller's slice).
 
-use nalgebra::{Dim, IsContiguous, Matrix, Storage, StorageMut, U1};
+use nalgebra::{Dim, IsContiguous, Matrix, SMatrix, SVector, Storage, StorageMut, U1};
 use std::fmt;
 
 /// Why a linear-algebra call refused its input.
@@ -141,6 +147,94 @@ where
     Ok(())
 }
 
+/// Columns per register-held block of [`triangularize_row_major`]; its arrays' row stride is a
+/// multiple of it.
+pub const ROW_BLOCK: usize = 8;
+
+/// [`triangularize`] for a row-major `m x stride` array `a` (`a[i * stride + c]`): the same
+/// reflections with every product and sum in the same order, so the same result bit for bit
+/// (for finite input), at the cost of the non-zero rows only.
+///
+/// Each reflection involves only the rows below the pivot that are non-zero in its column
+/// (rows of zeros are left alone by it anyway), and its row updates run over column blocks of
+/// [`ROW_BLOCK`] with the block's `uᵀ A` held in registers across those rows: the columns
+/// are short (at most `m` numbers), so column-by-column dot products and axpys spend as much
+/// on loop set-up as on arithmetic. The blocks start at the one holding column `j + 1`; the
+/// columns before `j` there are zero in every row involved and stay zero, and column `j` is
+/// overwritten with its final value. `stride` must be a multiple of [`ROW_BLOCK`]; columns
+/// past the array's logical width are carried like right-hand sides (zeros stay zero).
+/// `tail` is scratch of at least `m` entries.
+///
+/// Errors if `n_state` exceeds `stride`, `stride` is not a multiple of [`ROW_BLOCK`], `a`
+/// holds fewer than `m * stride` numbers or `tail` fewer than `m`.
+pub fn triangularize_row_major(
+    a: &mut [f64],
+    m: usize,
+    stride: usize,
+    n_state: usize,
+    tail: &mut [(usize, f64)],
+) -> Result<(), LinalgError> {
+    if n_state > stride
+        || !stride.is_multiple_of(ROW_BLOCK)
+        || a.len() < m * stride
+        || tail.len() < m
+    {
+        return Err(LinalgError::Shape(format!(
+            "the row-major array holds {} numbers as {m} rows of stride {stride}, n_state is \
+             {n_state} and the scratch {} long; expected at least m * stride numbers, a stride \
+             that is a multiple of {ROW_BLOCK}, n_state <= stride and at least m of scratch",
+            a.len(),
+            tail.len()
+        )));
+    }
+    // The array as blocks of ROW_BLOCK columns: one bounds check per block access.
+    let (blocks, _) = a[..m * stride].as_chunks_mut::<ROW_BLOCK>();
+    let row_blocks = stride / ROW_BLOCK;
+    for j in 0..n_state.min(m) {
+        let (column_block, lane) = (j / ROW_BLOCK, j % ROW_BLOCK);
+        // (first block of the row, its entry in column j) for the non-zero rows below the
+        // pivot.
+        let mut count = 0;
+        let mut tail_sq = 0.0;
+        for i in j + 1..m {
+            let u = blocks[i * row_blocks + column_block][lane];
+            if u != 0.0 {
+                tail_sq += u * u;
+                tail[count] = (i * row_blocks, u);
+                count += 1;
+            }
+        }
+        let tail = &tail[..count];
+        let pivot_row = j * row_blocks;
+        if let Some(refl) = Reflector::new(blocks[pivot_row + column_block][lane], tail_sq) {
+            for c in (j + 1) / ROW_BLOCK..row_blocks {
+                // s = uᵀ A / denom for the block's columns, summed down the rows as
+                // `triangularize` sums them.
+                let mut s = blocks[pivot_row + c].map(|v| refl.u0 * v);
+                for &(row, u) in tail {
+                    for (s_c, v_c) in s.iter_mut().zip(&blocks[row + c]) {
+                        *s_c += u * v_c;
+                    }
+                }
+                let s = s.map(|dot| dot / refl.denom);
+                for (v, s_c) in blocks[pivot_row + c].iter_mut().zip(&s) {
+                    *v += s_c * refl.u0;
+                }
+                for &(row, u) in tail {
+                    for (v, s_c) in blocks[row + c].iter_mut().zip(&s) {
+                        *v += s_c * u;
+                    }
+                }
+            }
+            blocks[pivot_row + column_block][lane] = refl.sigma;
+        }
+        for &(row, _) in tail {
+            blocks[row + column_block][lane] = 0.0;
+        }
+    }
+    Ok(())
+}
+
 /// SRIF measurement update `[R z; H y] -> [R' z'; 0 e]`, exploiting that `R` is already
 /// upper triangular; returns `|e|^2`, the residual sum of squares of the update.
 ///
@@ -226,6 +320,60 @@ where
     Ok(y.norm_squared())
 }
 
+/// [`srif_measurement_update`] for fixed sizes (`n = N` states, `p = P` rows): the same
+/// reflections with every product and sum in the same order, so the same result bit for bit,
+/// without the generic version's checked indexing. Walks `R` by columns (its storage) and `H`
+/// by its `P`-number columns, so every access is a slice element and the loops over the `P`
+/// rows unroll.
+pub fn srif_measurement_update_fixed<const N: usize, const P: usize>(
+    r: &mut SMatrix<f64, N, N>,
+    z: &mut SVector<f64, N>,
+    h: &mut SMatrix<f64, P, N>,
+    y: &mut SVector<f64, P>,
+) -> f64 {
+    let (h_columns, _) = h.as_mut_slice().as_chunks_mut::<P>();
+    let r_columns = r.as_mut_slice();
+    let z = z.as_mut_slice();
+    let y: &mut [f64; P] = y.as_mut_slice().try_into().unwrap();
+    for j in 0..N {
+        // Rows j+1..n of column j of R are zero, so the reflection vector is (u0, h[:, j]).
+        let (done, rest) = h_columns.split_at_mut(j + 1);
+        let u = &mut done[j];
+        let mut tail_sq = 0.0;
+        for u_i in u.iter() {
+            tail_sq += u_i * u_i;
+        }
+        let (left, right) = r_columns.split_at_mut((j + 1) * N);
+        let column_j = &mut left[j * N..];
+        if let Some(refl) = Reflector::new(column_j[j], tail_sq) {
+            for (r_column, h_column) in right.chunks_exact_mut(N).zip(rest.iter_mut()) {
+                let mut dot = refl.u0 * r_column[j];
+                for (u_i, h_ic) in u.iter().zip(h_column.iter()) {
+                    dot += u_i * h_ic;
+                }
+                let s = dot / refl.denom;
+                r_column[j] += s * refl.u0;
+                for (h_ic, u_i) in h_column.iter_mut().zip(u.iter()) {
+                    *h_ic += s * u_i;
+                }
+            }
+            let mut dot = refl.u0 * z[j];
+            for (u_i, y_i) in u.iter().zip(y.iter()) {
+                dot += u_i * y_i;
+            }
+            let s = dot / refl.denom;
+            z[j] += s * refl.u0;
+            for (y_i, u_i) in y.iter_mut().zip(u.iter()) {
+                *y_i += s * u_i;
+            }
+            column_j[j] = refl.sigma;
+        }
+        *u = [0.0; P];
+        column_j[j + 1..].fill(0.0);
+    }
+    y.iter().fold(0.0, |sum, e| sum + e * e)
+}
+
 /// Solves `R x = z` by back substitution for upper-triangular `r` (the strictly lower
 /// triangle is not read). Overwrites `x`: it holds `z` on entry and the solution on return.
 pub fn solve_upper_triangular_in_place<N, SR, SX>(
@@ -251,6 +399,24 @@ where
         let x_j = x[j];
         for i in 0..j {
             x[i] -= r[(i, j)] * x_j;
+        }
+    }
+    Ok(())
+}
+
+/// [`solve_upper_triangular_in_place`] for a fixed size: the same operations in the same
+/// order (bit for bit), over the columns of `r` as slices.
+pub fn solve_upper_triangular_fixed<const N: usize>(
+    r: &SMatrix<f64, N, N>,
+    x: &mut SVector<f64, N>,
+) -> Result<(), LinalgError> {
+    check_diagonal(r)?;
+    let x = x.as_mut_slice();
+    for (j, column) in r.as_slice().chunks_exact(N).enumerate().rev() {
+        x[j] /= column[j];
+        let x_j = x[j];
+        for (x_i, r_ij) in x[..j].iter_mut().zip(&column[..j]) {
+            *x_i -= r_ij * x_j;
         }
     }
     Ok(())

@@ -1,8 +1,10 @@
 //! The SRIF updates as implemented against a covariance-form Kalman filter written here, on
 //! linear test problems (a general Φ and G, and the filter's block structure with the noise
-//! entering at the start of the step, also with the field-model error's decaying block); the innovation statistic against its covariance
-//! formula; the chi-square survival function against numerical integration of the density;
-//! the fold-and-reset against its definition; 1-sigma values against the full covariance.
+//! entering at the start of the step, also with the field-model error's decaying block); the
+//! time update and the innovation against straightforward versions of themselves, bit for
+//! bit; the innovation statistic against its covariance formula; the chi-square survival
+//! function against numerical integration of the density; the fold-and-reset against its
+//! definition; 1-sigma values against the full covariance.
 
 mod common;
 
@@ -13,6 +15,7 @@ use attrecon_core::estimator::srif::{
 use attrecon_core::estimator::state::*;
 use attrecon_core::householder::{
     covariance_from_sqrt_info, solve_upper_triangular_in_place, srif_measurement_update,
+    triangularize,
 };
 use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, SMatrix, SVector, Vector3};
 use attrecon_core::quaternion::skew;
@@ -236,6 +239,165 @@ fn structured_time_update_agrees_with_a_covariance_kalman_filter() {
         "{:e}",
         worst.covariance
     );
+}
+
+/// `W = H R^-1` as first written: row by row, each entry a dot product along the row.
+fn reference_whitened_rows<const P: usize>(
+    r: &SqrtInfo,
+    h: &SMatrix<f64, P, ERROR_LEN>,
+) -> SMatrix<f64, P, ERROR_LEN> {
+    let mut w = SMatrix::<f64, P, ERROR_LEN>::zeros();
+    for row in 0..P {
+        for j in 0..ERROR_LEN {
+            let mut sum = h[(row, j)];
+            for k in 0..j {
+                sum -= w[(row, k)] * r[(k, j)];
+            }
+            w[(row, j)] = sum / r[(j, j)];
+        }
+    }
+    w
+}
+
+/// The innovation from [`reference_whitened_rows`], as `innovation` forms it.
+fn check_innovation_bits<const P: usize>(rng: &mut SplitMix64) {
+    for _ in 0..10 {
+        let r_dyn = rng.sqrt_info(ERROR_LEN);
+        // The strictly lower triangle is never read.
+        let r = SqrtInfo::from_fn(|i, j| if i > j { f64::NAN } else { r_dyn[(i, j)] });
+        let z = ErrorVector::from_fn(|_, _| rng.normal());
+        let h = SMatrix::<f64, P, ERROR_LEN>::from_fn(|_, _| rng.normal());
+        let y = SVector::<f64, P>::from_fn(|_, _| rng.normal() * 3.0);
+        let inn = innovation(&r, &z, &h, &y).unwrap();
+        let w = reference_whitened_rows(&r, &h);
+        let residual = y - w * z;
+        let s = SMatrix::<f64, P, P>::identity() + w * w.transpose();
+        let chi_square = residual.dot(&s.cholesky().unwrap().solve(&residual));
+        assert_eq!(inn.residual, residual, "P = {P}");
+        assert_eq!(inn.variance, s.diagonal(), "P = {P}");
+        assert_eq!(inn.chi_square, chi_square, "P = {P}");
+    }
+}
+
+#[test]
+fn innovation_is_the_row_by_row_substitution_bit_for_bit() {
+    let mut rng = SplitMix64::new(107);
+    check_innovation_bits::<1>(&mut rng);
+    check_innovation_bits::<2>(&mut rng);
+    check_innovation_bits::<3>(&mut rng);
+}
+
+/// The time update as first written: the column-major array `[R_w 0 z_w; -R Φ⁻¹ G, R Φ⁻¹, z]`
+/// of the active rows, entry by entry, reduced by `householder::triangularize`. Returns
+/// `(R', z', starred rows)`.
+fn reference_time_update(
+    r: &DMatrix<f64>,
+    z: &DVector<f64>,
+    phi_dyn_inv: &DMatrix<f64>,
+    decay: &[f64],
+    phi_inv_g: &DMatrix<f64>,
+    r_w: &DMatrix<f64>,
+) -> (DMatrix<f64>, DVector<f64>, DMatrix<f64>) {
+    let (n, d, nw) = (r.nrows(), phi_dyn_inv.nrows(), r_w.nrows());
+    let decay_end = d + decay.len();
+    let last_noisy_row = (0..n)
+        .rev()
+        .find(|&i| (0..nw).any(|j| phi_inv_g[(i, j)] != 0.0))
+        .map_or(0, |i| i + 1);
+    let active = decay_end.max(last_noisy_row);
+    let mut a = DMatrix::zeros(nw + active, nw + n + 1);
+    for i in 0..nw {
+        for j in i..nw {
+            a[(i, j)] = r_w[(i, j)];
+        }
+    }
+    for i in 0..active {
+        let row = nw + i;
+        for j in 0..nw {
+            for k in i..n {
+                if phi_inv_g[(k, j)] != 0.0 {
+                    a[(row, j)] -= r[(i, k)] * phi_inv_g[(k, j)];
+                }
+            }
+        }
+        for j in 0..d {
+            let mut sum = 0.0;
+            for k in i..d {
+                sum += r[(i, k)] * phi_dyn_inv[(k, j)];
+            }
+            a[(row, nw + j)] = sum;
+        }
+        for j in d.max(i)..n {
+            let scale = if j < decay_end { decay[j - d] } else { 1.0 };
+            a[(row, nw + j)] = r[(i, j)] * scale;
+        }
+        a[(row, nw + n)] = z[i];
+    }
+    triangularize(&mut a, nw + active).unwrap();
+    let (mut r_new, mut z_new) = (r.clone(), z.clone());
+    for i in 0..active {
+        for j in 0..n {
+            r_new[(i, j)] = if j >= i { a[(nw + i, nw + j)] } else { 0.0 };
+        }
+        z_new[i] = a[(nw + i, nw + n)];
+    }
+    (r_new, z_new, a.rows(0, nw).into_owned())
+}
+
+#[test]
+fn time_update_is_the_column_major_reference_bit_for_bit() {
+    // The filter's shape (33 states, a 16-state dynamic block, 3 decaying states after it,
+    // noise on δω and on the decaying block), general ones (dense Φ, G and R_w; a dynamic
+    // block that is not a whole number of blocks) and one without a dynamic block.
+    let mut rng = SplitMix64::new(106);
+    let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    let mut work = TimeUpdateWork::new();
+    for (n, d, t, noisy) in [
+        (33, 16, 3, vec![0, 1, 2, 16, 17, 18]),
+        (33, 16, 0, vec![0, 1, 2, 6, 7, 8]),
+        (9, 9, 0, vec![]),
+        (13, 10, 0, vec![]),
+        (6, 0, 2, vec![0, 3]),
+    ] {
+        for _ in 0..10 {
+            let r = rng.sqrt_info(n);
+            let z = DVector::from_fn(n, |_, _| rng.normal());
+            let phi_dyn_inv = DMatrix::identity(d, d) + rng.matrix(d, d) * 0.2;
+            let decay: Vec<f64> = (0..t).map(|_| 1.0 + rng.uniform()).collect();
+            let (phi_inv_g, r_w) = if noisy.is_empty() {
+                (rng.matrix(n, 4), rng.sqrt_info(4))
+            } else {
+                let mut e = DMatrix::zeros(n, noisy.len());
+                for (col, &i) in noisy.iter().enumerate() {
+                    e[(i, col)] = 1.0 + rng.uniform();
+                }
+                let diagonal = DVector::from_fn(noisy.len(), |_, _| 1.0 + rng.uniform());
+                (e, DMatrix::from_diagonal(&diagonal))
+            };
+            let z_w = DVector::zeros(r_w.nrows());
+            let (r_ref, z_ref, starred_ref) =
+                reference_time_update(&r, &z, &phi_dyn_inv, &decay, &phi_inv_g, &r_w);
+            let (mut r_new, mut z_new) = (r.clone(), z.clone());
+            srif_time_update_with_decay(
+                &mut r_new,
+                &mut z_new,
+                &phi_dyn_inv,
+                &decay,
+                &phi_inv_g,
+                &r_w,
+                &z_w,
+                &mut work,
+            )
+            .unwrap();
+            assert_eq!(bits(&r_new), bits(&r_ref), "R' at n = {n}, d = {d}");
+            assert_eq!(z_new.as_slice(), z_ref.as_slice(), "z' at n = {n}, d = {d}");
+            assert_eq!(bits(&work.starred().into_owned()), bits(&starred_ref));
+            for i in 0..work.noise_len() {
+                let row: Vec<f64> = starred_ref.row(i).iter().copied().collect();
+                assert_eq!(work.starred_row(i), row.as_slice());
+            }
+        }
+    }
 }
 
 #[test]

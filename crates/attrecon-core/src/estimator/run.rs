@@ -361,7 +361,7 @@ impl<'a> Filter<'a> {
         let inn = innovation(&self.r, &self.z, &h, &y)?;
         let used = inn.chi_square <= self.gate[P];
         if used {
-            householder::srif_measurement_update(&mut self.r, &mut self.z, &mut h, &mut y)?;
+            householder::srif_measurement_update_fixed(&mut self.r, &mut self.z, &mut h, &mut y);
             self.stats.measurements_used += 1;
         } else {
             self.stats.measurements_rejected += 1;
@@ -439,9 +439,8 @@ impl<'a> Filter<'a> {
                 phi[(k / DYNAMIC_LEN, k % DYNAMIC_LEN)]
             }));
             record.phi_field.push(phi_field);
-            let starred = self.work.starred();
-            for i in 0..starred.nrows() {
-                record.starred.extend(starred.row(i).iter());
+            for i in 0..self.work.noise_len() {
+                record.starred.extend_from_slice(self.work.starred_row(i));
             }
             record.dx_hat.push([0.0; ERROR_LEN]);
         }

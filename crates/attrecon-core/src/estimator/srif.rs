@@ -15,22 +15,36 @@
 //! The starred rows are what a smoother needs. With `Φ = blockdiag(Φ_d, I)` and `G` non-zero
 //! only in the first `m` rows, rows `m..n` of the lower block are `[0, R_i, z_i]`, already in
 //! triangular position, so only the `nw + max(d, m)` active rows are reduced (for the filter:
-//! the noise inputs, the 10 dynamic states and the 3 field-model error states right after
-//! them, whose transition is a diagonal decay: 13 state rows instead of 25).
+//! the noise inputs, the 16 dynamic states and the 3 field-model error states right after
+//! them, whose transition is a diagonal decay: 19 state rows instead of 33). The array is
+//! row-major and reduced by [`householder::triangularize_row_major`], which skips the rows
+//! that are zero in a pivot's column (the noise rows below the diagonal of `R_w`).
 
 use super::state::{ErrorVector, ReferenceState, SqrtInfo, ERROR_LEN, MULTIPLICATIVE_BLOCKS};
 use crate::householder::{self, LinalgError};
 use crate::quaternion::skew;
 use nalgebra::{DMatrix, Dim, Matrix, Storage, StorageMut, Vector3, U1};
 
+/// Columns per register-held block of `R Φ_d⁻¹` in the time update.
+const PHI_BLOCK: usize = 8;
+
 /// The working array of a time update; its first `nw` rows hold the starred rows afterwards.
 #[derive(Clone, Debug, Default)]
 pub struct TimeUpdateWork {
-    array: DMatrix<f64>,
+    /// Row-major `(nw + active) x stride`, `stride` the `nw + n + 1` columns rounded up to a
+    /// multiple of [`householder::ROW_BLOCK`] (the padding stays zero).
+    array: Vec<f64>,
+    stride: usize,
+    /// The starred rows, copied out of `array` for [`TimeUpdateWork::starred`].
+    starred: DMatrix<f64>,
     noise_len: usize,
     state_len: usize,
     /// `(state, noise input, value)` of the non-zeros of `Φ⁻¹ G`.
     noise_entries: Vec<(usize, usize, f64)>,
+    /// The dynamic block of `Φ⁻¹`, row-major, rows padded to whole blocks of `PHI_BLOCK`.
+    phi_dyn_inv_rows: Vec<f64>,
+    /// Scratch of the triangularization.
+    tail: Vec<(usize, f64)>,
 }
 
 impl TimeUpdateWork {
@@ -45,10 +59,14 @@ impl TimeUpdateWork {
 
     /// The starred rows of the last update, `nw x (nw + n + 1)`: `[R_w* | R_wx* | z_w*]`.
     pub fn starred(&self) -> nalgebra::DMatrixView<'_, f64> {
-        self.array.view(
-            (0, 0),
-            (self.noise_len, self.noise_len + self.state_len + 1),
-        )
+        self.starred.as_view()
+    }
+
+    /// Row `i < nw` of [`TimeUpdateWork::starred`] as a slice.
+    pub fn starred_row(&self, i: usize) -> &[f64] {
+        assert!(i < self.noise_len, "starred row {i} of {}", self.noise_len);
+        let start = i * self.stride;
+        &self.array[start..start + self.noise_len + self.state_len + 1]
     }
 }
 
@@ -162,22 +180,12 @@ where
     let active = decay_end.max(last_noisy_row);
     let rows = nw + active;
     let cols = nw + n + 1;
-    if work.array.shape() != (rows, cols) {
-        work.array = DMatrix::zeros(rows, cols);
-    }
+    let stride = cols.next_multiple_of(householder::ROW_BLOCK);
     work.noise_len = nw;
     work.state_len = n;
-    let a = &mut work.array;
-    // [R_w 0 z_w]
-    for i in 0..nw {
-        for j in 0..nw {
-            a[(i, j)] = if j >= i { r_w[(i, j)] } else { 0.0 };
-        }
-        for j in nw..nw + n {
-            a[(i, j)] = 0.0;
-        }
-        a[(i, nw + n)] = z_w[i];
-    }
+    work.stride = stride;
+    work.array.clear();
+    work.array.resize(rows * stride, 0.0);
     // The non-zeros of Φ^-1 G by column: for the filter's noise (a selection) one each.
     work.noise_entries.clear();
     for j in 0..nw {
@@ -188,42 +196,76 @@ where
             }
         }
     }
-    // [-R Φ^-1 G, R Φ^-1, z] for the active rows; R is upper triangular, so row i starts at i.
-    let a = &mut work.array;
-    for i in 0..active {
-        let row = nw + i;
-        for j in 0..nw {
-            a[(row, j)] = 0.0;
+    // Rows padded with zeros to whole blocks.
+    let d_padded = d.next_multiple_of(PHI_BLOCK);
+    work.phi_dyn_inv_rows.clear();
+    work.phi_dyn_inv_rows.resize(d * d_padded, 0.0);
+    for k in 0..d {
+        for j in 0..d {
+            work.phi_dyn_inv_rows[k * d_padded + j] = phi_dyn_inv[(k, j)];
         }
+    }
+    let a = &mut work.array;
+    // [R_w 0 z_w]; the array starts all zeros.
+    for (i, row) in a.chunks_exact_mut(stride).take(nw).enumerate() {
+        for j in i..nw {
+            row[j] = r_w[(i, j)];
+        }
+        row[nw + n] = z_w[i];
+    }
+    // [-R Φ^-1 G, R Φ^-1, z] for the active rows; R is upper triangular, so row i starts at i.
+    for (i, row) in a.chunks_exact_mut(stride).skip(nw).enumerate() {
+        let (noise, rest) = row.split_at_mut(nw);
         for &(k, j, value) in &work.noise_entries {
             if k >= i {
-                a[(row, j)] -= r[(i, k)] * value;
+                noise[j] -= r[(i, k)] * value;
             }
         }
-        for j in 0..d {
-            let mut sum = 0.0;
-            for k in i..d {
-                sum += r[(i, k)] * phi_dyn_inv[(k, j)];
+        // Row i of R Φ_d^-1, each sum over k upwards as the column-by-column product adds it,
+        // a block of columns at a time with its sums held in registers through the k loop.
+        let (dynamic, rest) = rest.split_at_mut(d);
+        for (block, sums_out) in dynamic.chunks_mut(PHI_BLOCK).enumerate() {
+            let columns = block * PHI_BLOCK..(block + 1) * PHI_BLOCK;
+            let mut sums = [0.0; PHI_BLOCK];
+            for (k, phi_row) in work
+                .phi_dyn_inv_rows
+                .chunks_exact(d_padded)
+                .enumerate()
+                .skip(i)
+            {
+                let r_ik = r[(i, k)];
+                let phi_kj: &[f64; PHI_BLOCK] = phi_row[columns.clone()].try_into().unwrap();
+                for (sum, phi_kj) in sums.iter_mut().zip(phi_kj) {
+                    *sum += r_ik * phi_kj;
+                }
             }
-            a[(row, nw + j)] = sum;
+            sums_out.copy_from_slice(&sums[..sums_out.len()]);
         }
-        for j in d..n {
-            a[(row, nw + j)] = if j >= i { r[(i, j)] * scale(j) } else { 0.0 };
+        for j in d.max(i)..n {
+            rest[j - d] = r[(i, j)] * scale(j);
         }
-        a[(row, nw + n)] = z[i];
+        rest[n - d] = z[i];
     }
-    householder::triangularize(a, rows)?;
-    for i in 0..active {
-        let row = nw + i;
+    work.tail.resize(rows, (0, 0.0));
+    householder::triangularize_row_major(a, rows, stride, rows, &mut work.tail)?;
+    for (i, row) in a.chunks_exact(stride).skip(nw).enumerate() {
         for j in 0..n {
-            r[(i, j)] = if j >= i { a[(row, nw + j)] } else { 0.0 };
+            r[(i, j)] = if j >= i { row[nw + j] } else { 0.0 };
         }
-        z[i] = a[(row, nw + n)];
+        z[i] = row[nw + n];
     }
     // Rows from `active` on start at or after `decay_end`: no column there changes.
     for i in active..n {
         for j in 0..i {
             r[(i, j)] = 0.0;
+        }
+    }
+    if work.starred.shape() != (nw, cols) {
+        work.starred = DMatrix::zeros(nw, cols);
+    }
+    for (i, row) in a.chunks_exact(stride).take(nw).enumerate() {
+        for (j, v) in row[..cols].iter().enumerate() {
+            work.starred[(i, j)] = *v;
         }
     }
     Ok(())
@@ -275,7 +317,7 @@ pub struct Innovation<const P: usize> {
     pub chi_square: f64,
 }
 
-/// The innovation of the whitened rows `h` (p x 25) and `y` (p) against `[R | z]`: with
+/// The innovation of the whitened rows `h` (p x n) and `y` (p) against `[R | z]`: with
 /// `W = H R^-1` (one forward substitution per row), `d = y - W z` and `S = I + W Wᵀ`.
 pub fn innovation<const P: usize>(
     r: &SqrtInfo,
@@ -286,16 +328,21 @@ pub fn innovation<const P: usize>(
     if let Some(index) = (0..ERROR_LEN).find(|&i| r[(i, i)] == 0.0 || !r[(i, i)].is_finite()) {
         return Err(LinalgError::Singular { index });
     }
-    // w R = h, solved column by column (R upper triangular).
+    // w R = h (R upper triangular) by forward substitution, a column of w at a time for all P
+    // rows: column j needs column j of R, contiguous in its storage, and w's columns before
+    // it. Each sum runs over k upwards, as a row-by-row substitution takes it.
     let mut w = nalgebra::SMatrix::<f64, P, ERROR_LEN>::zeros();
-    for row in 0..P {
-        for j in 0..ERROR_LEN {
-            let mut sum = h[(row, j)];
-            for k in 0..j {
-                sum -= w[(row, k)] * r[(k, j)];
+    let (w_columns, _) = w.as_mut_slice().as_chunks_mut::<P>();
+    let (h_columns, _) = h.as_slice().as_chunks::<P>();
+    for (j, r_column) in r.as_slice().chunks_exact(ERROR_LEN).enumerate() {
+        let (done, rest) = w_columns.split_at_mut(j);
+        let mut sums = h_columns[j];
+        for (w_k, r_kj) in done.iter().zip(&r_column[..j]) {
+            for (sum, w_rk) in sums.iter_mut().zip(w_k) {
+                *sum -= w_rk * r_kj;
             }
-            w[(row, j)] = sum / r[(j, j)];
         }
+        rest[0] = sums.map(|sum| sum / r_column[j]);
     }
     let residual = y - w * z;
     let s = nalgebra::SMatrix::<f64, P, P>::identity() + w * w.transpose();
@@ -411,35 +458,51 @@ pub fn fold_and_reset(
     z: &mut ErrorVector,
 ) -> Result<ErrorVector, LinalgError> {
     let mut dx_hat = *z;
-    householder::solve_upper_triangular_in_place(r, &mut dx_hat)?;
+    householder::solve_upper_triangular_fixed(r, &mut dx_hat)?;
     *x = x.plus(&dx_hat);
     z.fill(0.0);
+    let mut tail = [(0, 0.0); 3];
     for (_, block) in MULTIPLICATIVE_BLOCKS {
         let theta_hat = Vector3::new(dx_hat[block], dx_hat[block + 1], dx_hat[block + 2]);
         if theta_hat == Vector3::zeros() {
             continue;
         }
         let j_inv = nalgebra::Matrix3::identity() + skew(&theta_hat) * 0.5;
-        // Only rows 0..block+3 have entries in these columns.
-        for i in 0..block + 3 {
-            let row =
-                nalgebra::RowVector3::new(r[(i, block)], r[(i, block + 1)], r[(i, block + 2)]);
-            let new_row = row * j_inv;
-            for c in 0..3 {
-                r[(i, block + c)] = new_row[c];
+        // Only rows 0..block+3 have entries in these columns (contiguous in R's storage).
+        let columns = &mut r.as_mut_slice()[block * ERROR_LEN..(block + 3) * ERROR_LEN];
+        let (first, rest) = columns.split_at_mut(ERROR_LEN);
+        let (second, third) = rest.split_at_mut(ERROR_LEN);
+        let rows_with_entries = first
+            .iter_mut()
+            .zip(second.iter_mut())
+            .zip(third.iter_mut());
+        for ((a, b), c) in rows_with_entries.take(block + 3) {
+            let new_row = nalgebra::RowVector3::new(*a, *b, *c) * j_inv;
+            (*a, *b, *c) = (new_row[0], new_row[1], new_row[2]);
+        }
+        // Re-triangularize rows block..block+3 (columns from block on), in a row-major copy.
+        let width = ERROR_LEN - block;
+        let stride = width.next_multiple_of(householder::ROW_BLOCK);
+        let mut rows = [0.0; 3 * RESET_STRIDE];
+        let block_columns = || (0..width).map(|c| (block + c) * ERROR_LEN + block);
+        for (c, start) in block_columns().enumerate() {
+            for (k, v) in r.as_slice()[start..start + 3].iter().enumerate() {
+                rows[k * stride + c] = *v;
             }
         }
-        // Re-triangularize rows block..block+3 (columns from block on), in a contiguous copy.
-        let width = ERROR_LEN - block;
-        let mut rows = nalgebra::SMatrix::<f64, 3, ERROR_LEN>::zeros();
-        rows.view_mut((0, 0), (3, width))
-            .copy_from(&r.view((block, block), (3, width)));
-        householder::triangularize(&mut rows, 3)?;
-        r.view_mut((block, block), (3, width))
-            .copy_from(&rows.view((0, 0), (3, width)));
+        householder::triangularize_row_major(&mut rows, 3, stride, 3, &mut tail)?;
+        for (c, start) in block_columns().enumerate() {
+            for (k, v) in r.as_mut_slice()[start..start + 3].iter_mut().enumerate() {
+                *v = rows[k * stride + c];
+            }
+        }
     }
     Ok(dx_hat)
 }
+
+/// Row stride of [`fold_and_reset`]'s copies: room for the widest (rows from the first
+/// rotation block on).
+const RESET_STRIDE: usize = ERROR_LEN.next_multiple_of(householder::ROW_BLOCK);
 
 /// 1-sigma of every error state, `sqrt(diag(R^-1 R^-T))`: the row norms of `R^-1`.
 pub fn sigmas_from_sqrt_info(r: &SqrtInfo) -> Result<ErrorVector, LinalgError> {
