@@ -131,8 +131,10 @@ def _run_one(name: str) -> dict:
 
 
 def _prepare(names) -> None:
+    # In a child: a process's peak RSS carries over fork and exec, so simulating the day here
+    # would set every later benchmark's figure.
     if any(name.startswith("reconstitute") for name in names):
-        _day_of_telemetry()
+        subprocess.run([sys.executable, __file__, "--prepare"], check=True)
 
 
 def main() -> None:
@@ -140,7 +142,11 @@ def main() -> None:
     parser.add_argument("names", nargs="*", metavar="NAME", help=", ".join(BENCHMARKS))
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--child", help=argparse.SUPPRESS)
+    parser.add_argument("--prepare", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.prepare:
+        _day_of_telemetry()
+        return
     if args.child:
         print(json.dumps(_run_one(args.child)))
         return
