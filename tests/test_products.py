@@ -14,7 +14,7 @@ from attrecon.cli import main
 from attrecon.estimation.reconstitute import reconstitute
 from attrecon.products.aem import fixed_point, read_aem, write_aem
 from attrecon.products.attitude_at import attitude_at
-from attrecon.products.evaluate import Truth, rate_errors
+from attrecon.products.evaluate import Truth, evaluate, rate_errors
 from attrecon.products.solution import Solution
 from attrecon.rotations import error_rotation_vector
 from attrecon.scenario import load_scenario
@@ -50,6 +50,16 @@ def test_rate_error_splits_into_spin_rate_and_direction():
     total, spin = rate_errors(omega_est, omega_true)
     np.testing.assert_allclose(total, np.hypot(1e-4, 3e-4), rtol=1e-9)
     np.testing.assert_allclose(spin, 1e-4, rtol=1e-9)
+
+
+def test_the_co2_horizon_profile_is_estimated(one_orbit):
+    # One orbit of the default scenario (truth: 40 km + 3 km cos 2φ; ground: 40 km, priors of
+    # 3 km on the bias and 5 km on the latitude term): the profile is learned, within 3 sigma.
+    solution = Solution.load(one_orbit / "rec")
+    metrics = evaluate(solution, Truth.load(one_orbit / "sim"))
+    assert all(abs(v) < 3.0 for v in metrics["co2_height_error_sigmas"])
+    sigma_bias_km, sigma_latitude_km = solution.summary["final"]["co2_height_km"]["sigma"]
+    assert sigma_bias_km < 0.1 * 3.0 and sigma_latitude_km < 0.1 * 5.0
 
 
 def test_aem_parses_with_an_independent_reader(one_orbit):

@@ -117,6 +117,19 @@ def horizon_gap_mask(solution: Solution, t_s: np.ndarray) -> np.ndarray:
     return nearest > NO_HORIZON_S
 
 
+def _co2_height_errors(summary: dict, final: dict, truth_parameters: dict):
+    """The CO2 horizon profile's final error (bias, latitude term; km) and in its sigmas,
+    against the truth's ``h0 + dh cos 2φ`` taken relative to the height the ground assumed;
+    None for solutions without the profile or truths without the model."""
+    model = truth_parameters.get("co2_height_model")
+    estimate = final.get("co2_height_km")
+    nominal = summary.get("settings", {}).get("config", {}).get("co2_height_km")
+    if model is None or estimate is None or nominal is None:
+        return None, None
+    error = np.array(estimate["value"]) - [model["h0_km"] - nominal, model["dh_km"]]
+    return error.tolist(), (error / np.array(estimate["sigma"])).tolist()
+
+
 def rate_errors(omega_est: np.ndarray, omega_true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per epoch (rows of body rates, rad/s): ``|ω_est − ω_true| / |ω_true|`` and its part along
     the true rate vector, the spin rate's relative error (what a spin-phase drift integrates).
@@ -195,6 +208,7 @@ def evaluate(
     eddy_true = p["eddy_factor_N_m_s_T2"]
     eddy_error = final["k_e_N_m_s_T2"]["value"] - eddy_true
     eddy_sigma = final["k_e_N_m_s_T2"]["sigma"]
+    co2_error, co2_sigmas = _co2_height_errors(solution.summary, final, p)
     misalignment = {}
     for sensor in ("mag", "sun", "hor"):
         q_est = np.array(final[f"dq_{sensor}"]["value"])
@@ -220,6 +234,8 @@ def evaluate(
         "mag_bias_error_sigmas": (bias_error / bias_sigma).tolist(),
         "eddy_factor_rel_error": float(eddy_error / eddy_true) if eddy_true else None,
         "eddy_factor_error_sigmas": float(eddy_error / eddy_sigma),
+        "co2_height_error_km": co2_error,
+        "co2_height_error_sigmas": co2_sigmas,
         "misalignment_error_deg": misalignment,
         "common_misalignment_deg": common_misalignment_deg(solution, truth),
         "fraction_outside_3sigma": float(np.mean(nees[late] > CHI2_3DOF_3SIGMA))
