@@ -52,14 +52,21 @@ def test_rate_error_splits_into_spin_rate_and_direction():
     np.testing.assert_allclose(spin, 1e-4, rtol=1e-9)
 
 
+# The CO2 profile after one orbit: its error within 3 sigma (consistent), and its sigmas below a
+# tenth of the alexis priors (learned from the data, not left at the prior).
+CO2_CONSISTENT_SIGMAS = 3.0
+CO2_LEARNED_FRACTION = 0.1
+CO2_PRIORS_KM = (3.0, 5.0)  # alexis.toml: bias, latitude term
+
+
 def test_the_co2_horizon_profile_is_estimated(one_orbit):
-    # One orbit of the default scenario (truth: 40 km + 3 km cos 2φ; ground: 40 km, priors of
-    # 3 km on the bias and 5 km on the latitude term): the profile is learned, within 3 sigma.
+    # Truth: 40 km + 3 km cos 2φ; the ground assumes 40 km and estimates bias and latitude term.
     solution = Solution.load(one_orbit / "rec")
     metrics = evaluate(solution, Truth.load(one_orbit / "sim"))
-    assert all(abs(v) < 3.0 for v in metrics["co2_height_error_sigmas"])
-    sigma_bias_km, sigma_latitude_km = solution.summary["final"]["co2_height_km"]["sigma"]
-    assert sigma_bias_km < 0.1 * 3.0 and sigma_latitude_km < 0.1 * 5.0
+    assert all(abs(v) < CO2_CONSISTENT_SIGMAS for v in metrics["co2_height_error_sigmas"])
+    sigmas_km = solution.summary["final"]["co2_height_km"]["sigma"]
+    for sigma_km, prior_km in zip(sigmas_km, CO2_PRIORS_KM, strict=True):
+        assert sigma_km < CO2_LEARNED_FRACTION * prior_km
 
 
 def test_aem_parses_with_an_independent_reader(one_orbit):
