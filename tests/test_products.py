@@ -15,7 +15,7 @@ from attrecon.estimation.reconstitute import reconstitute
 from attrecon.products.aem import fixed_point, read_aem, write_aem
 from attrecon.products.attitude_at import attitude_at
 from attrecon.products.evaluate import Truth, evaluate, rate_errors
-from attrecon.products.solution import Solution
+from attrecon.products.solution import Solution, parameter_rows
 from attrecon.rotations import error_rotation_vector
 from attrecon.scenario import load_scenario
 from attrecon.simulation.run import _hermite_quaternion, quaternion_rate, simulate
@@ -241,3 +241,15 @@ def test_report_opens_in_a_browser_with_every_figure_loaded(one_orbit, tmp_path)
     title = re.search(r"<title>(.*?)</title>", result.stdout)
     assert title is not None, result.stderr[-2000:]
     assert title.group(1) == f"loaded {len(images)} of {len(images)}"
+
+
+def test_parameter_rows_take_the_first_epoch_at_or_after_each_step_and_the_ends():
+    # 3 s output epochs from 0.5 s: the marks 10, 20, 30 s fall between epochs.
+    t_s = 0.5 + 3.0 * np.arange(12)  # 0.5 .. 33.5
+    assert t_s[parameter_rows(t_s, 10.0)].tolist() == [0.5, 12.5, 21.5, 30.5, 33.5]
+    # A step below the output step keeps every epoch; one longer than the arc, the ends.
+    assert parameter_rows(t_s, 1.0).tolist() == list(range(12))
+    assert parameter_rows(t_s, 1000.0).tolist() == [0, 11]
+    # Epochs on the marks are kept themselves, despite rounding in t_s.
+    t_s = np.arange(0.0, 30.01, 0.1)
+    assert np.allclose(t_s[parameter_rows(t_s, 10.0)], [0.0, 10.0, 20.0, 30.0])

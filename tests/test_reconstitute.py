@@ -205,8 +205,12 @@ def test_the_products_agree_on_their_epochs_and_the_record_is_freed(tmp_path):
     epoch = Time.from_utc(json.loads((tmp_path / "summary.json").read_text())["epoch_utc"])
     t_s = read_table(tmp_path / "attitude.csv")["t_s"]
     stamps = (epoch + t_s).utc_iso(6)
-    for name in ("attitude.csv", "attitude.parquet", "attitude_filter.csv", "parameters.csv"):
+    for name in ("attitude.csv", "attitude.parquet", "attitude_filter.csv"):
         np.testing.assert_array_equal(_time_text(tmp_path / name), stamps)
+    # The parameters every 10 s (the default parameter_step_s) on the 1 s output epochs, with
+    # the first and the last epoch.
+    every_10_s = (np.round(t_s) % 10 == 0) | (np.arange(len(t_s)) % (len(t_s) - 1) == 0)
+    np.testing.assert_array_equal(_time_text(tmp_path / "parameters.csv"), stamps[every_10_s])
     aem = (tmp_path / "attitude.aem").read_text().split("DATA_START\n")[1].splitlines()[:-1]
     assert [line.split()[0] for line in aem] == [s.rstrip("Z") for s in stamps]
     residuals = read_table(tmp_path / "residuals.csv")

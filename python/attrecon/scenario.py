@@ -303,6 +303,8 @@ class GroundTuning:
     gate_probability: float
     start_fix_separation_s: float
     output_step_s: float
+    #: Rows of parameters.csv: the calibration states change over hours, not seconds.
+    parameter_step_s: float
 
 
 # Key, (low, high), default: the [ground] table's schema.
@@ -328,6 +330,7 @@ _GROUND_KEYS = {
     "gate_probability": ((0.5, 1.0 - 1e-15), 1.0 - 1e-6),
     "start_fix_separation_s": ((0.1, 600.0), 5.0),
     "output_step_s": ((0.01, 3600.0), 1.0),
+    "parameter_step_s": ((0.01, 86400.0), 10.0),
 }
 
 

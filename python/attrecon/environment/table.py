@@ -251,6 +251,23 @@ class EnvironmentTable:
         k, basis = self._basis(np.atleast_1d(t_s))
         return self._hermite(self.gcrs_to_itrs, self.gcrs_to_itrs_rate, k, basis)
 
+    def sun_direction_at(self, t_s) -> np.ndarray:
+        """The apparent Sun direction from the spacecraft (GCRS unit vectors) at ``t_s``: the
+        ``sun_gcrs`` of :meth:`at` alone, for callers that need nothing else."""
+        k, basis = self._basis(np.atleast_1d(t_s))
+        r = self._hermite(self.r_gcrs_km, self.v_gcrs_km_s, k, basis)
+        v = self._hermite(self.v_gcrs_km_s, self.a_gcrs_km_s2, k, basis)
+        sun_km = self._hermite(self.sun_gcrs_km, self.sun_velocity_gcrs_km_s, k, basis)
+        earth_velocity = self._hermite(
+            self.earth_velocity_bcrs_km_s, self.earth_acceleration_bcrs_km_s2, k, basis
+        )
+        return apparent_direction(sun_km - r, earth_velocity + v)
+
+    def field_at(self, t_s) -> np.ndarray:
+        """The model field ``b_gcrs_nT`` of :meth:`at` alone."""
+        k, basis = self._basis(np.atleast_1d(t_s))
+        return self._hermite(self.b_gcrs_nT, self.b_rate_gcrs_nT_s, k, basis)
+
     def at_grid(self) -> EnvironmentSample:
         """The environment at every grid point, the margins beyond the span included."""
         return self._sample(self.t_s, check_span=False)

@@ -43,6 +43,7 @@ from attrecon.products.solution import (
     attitude_columns,
     final_estimates,
     parameter_columns,
+    parameter_rows,
 )
 from attrecon.progress import Progress
 from attrecon.rotations import sensor_frame_from_line_of_sight
@@ -217,6 +218,7 @@ def run_filter(
         "measurements": _measurement_counts(stream, result),
         "settings": {
             "output_step_s": step,
+            "parameter_step_s": knowledge.ground.parameter_step_s,
             "config": {k: np.asarray(v).tolist() for k, v in filter_config(knowledge).items()},
         },
     }
@@ -314,8 +316,8 @@ def write_solution(
 
     Each table is made just before it is written and dropped after, so that a day's run
     holds few at a time; the epochs' ISO strings are formatted once for all of them. The
-    parameter table is written on a second thread (the core's CSV writer releases the GIL)
-    while this one writes the attitude tables and the AEM."""
+    parameter table and the AEM are written on a second thread (the core's CSV writer and
+    Arrow's release the GIL) while this one writes the attitude tables."""
     f = run.filter_result
     main = smoothed if smoothed is not None else f
     t_s = np.asarray(main["t_s"])
@@ -323,16 +325,20 @@ def write_solution(
     sigma = np.asarray(main["sigma"])
     times = run.epoch + t_s
     stamps = times.utc_iso_bytes(6)
+    rows = parameter_rows(t_s, run.summary["settings"]["parameter_step_s"])
+
+    def parameters_and_aem() -> None:
+        columns = parameter_columns(stamps[rows], t_s[rows], x[rows], sigma[rows])
+        write_csv(staging / "parameters.csv", columns)
+        _write_aem(staging, run, times, x, sigma, stamps, smoothed is not None, aem_version)
+
     with ThreadPoolExecutor(max_workers=1) as pool:
-        parameters = pool.submit(
-            lambda: write_csv(staging / "parameters.csv", parameter_columns(stamps, t_s, x, sigma))
-        )
+        others = pool.submit(parameters_and_aem)
         attitude = attitude_columns(stamps, t_s, x, sigma)
         write_csv(staging / "attitude.csv", attitude)
         write_parquet(staging / "attitude.parquet", attitude)
         del attitude
-        _write_aem(staging, run, times, x, sigma, stamps, smoothed is not None, aem_version)
-        parameters.result()
+        others.result()
     summary = dict(run.summary)
     summary["kind"] = "smoother" if smoothed is not None else "filter"
     summary["final"] = final_estimates(x[-1], sigma[-1])

@@ -53,7 +53,7 @@ def build_stream(
     if use_sun and len(telemetry.sun_time):
         t = telemetry.sun_time.seconds_since(epoch)
         env = np.zeros((len(t), 12))
-        env[:, :3] = table.at(t).sun_gcrs
+        env[:, :3] = table.sun_direction_at(t)
         value = np.zeros((len(t), 3))
         value[:, 0] = np.radians(telemetry.sun_alpha_deg)
         value[:, 1] = np.radians(telemetry.sun_beta_deg)
@@ -61,7 +61,7 @@ def build_stream(
     if use_mag and len(telemetry.mag_time):
         t = telemetry.mag_time.seconds_since(epoch)
         env = np.zeros((len(t), 12))
-        env[:, :3] = table.at(t).b_gcrs_nT
+        env[:, :3] = table.field_at(t)
         parts.append((t, MAG, telemetry.mag_sensor_nT.astype(float), env))
     if use_horizon and len(telemetry.horizon_time):
         t = telemetry.horizon_time.seconds_since(epoch)

@@ -40,24 +40,34 @@ from attrecon.times import Time
 
 
 def solution_state(solution: Solution) -> np.ndarray:
-    """The reference state at every solution epoch, from the attitude and parameter tables."""
-    p = solution.parameters
-    x = np.empty((len(solution.t_s), len(STATE_NAMES)))
+    """The reference state at every solution epoch, from the attitude and parameter tables.
+    The parameters are kept every ``parameter_step_s`` (10 s by default) and interpolated
+    linearly to the attitude's epochs: they drift over hours, and only the torque's and the
+    inertia's change across one such step (parts in 1e6) enters the propagation."""
+    table = solution.parameters
+    t_s = np.asarray(solution.t_s, dtype=float)
+
+    def p(name: str) -> np.ndarray:
+        return np.interp(t_s, np.asarray(table["t_s"], float), np.asarray(table[name], float))
+
+    def vector(names) -> np.ndarray:
+        return np.column_stack([p(name) for name in names])
+
+    x = np.empty((len(t_s), len(STATE_NAMES)))
     x[:, X_OMEGA] = solution.omega_body_rad_s
     x[:, X_Q] = solution.q_body_gcrs
-    x[:, X_N_D] = np.column_stack([p[f"n_d_{a}_body_N_m"] for a in "xyz"])
-    x[:, X_K_E] = p["k_e_N_m_s_T2"]
-    x[:, X_D_INERTIA] = np.column_stack([p[f"d_inertia_{e}_body_kg_m2"] for e in INERTIA_ELEMENTS])
-    x[:, X_B_ERR] = np.column_stack([p[f"field_error_{a}_gcrs_nT"] for a in "xyz"])
-    x[:, X_B_MAG] = np.column_stack([p[f"b_mag_{a}_nT"] for a in "xyz"])
+    x[:, X_N_D] = vector(f"n_d_{a}_body_N_m" for a in "xyz")
+    x[:, X_K_E] = p("k_e_N_m_s_T2")
+    x[:, X_D_INERTIA] = vector(f"d_inertia_{e}_body_kg_m2" for e in INERTIA_ELEMENTS)
+    x[:, X_B_ERR] = vector(f"field_error_{a}_gcrs_nT" for a in "xyz")
+    x[:, X_B_MAG] = vector(f"b_mag_{a}_nT" for a in "xyz")
     for sensor, block in (("mag", X_Q_MAG), ("sun", X_Q_SUN), ("hor", X_Q_HOR)):
-        x[:, block] = np.column_stack([p[f"dq_{c}_{sensor}"] for c in "wxyz"])
+        x[:, block] = vector(f"dq_{c}_{sensor}" for c in "wxyz")
     # The horizon's height profile does not enter the dynamics; folders written before it was
     # estimated have no columns for it.
-    zeros = np.zeros(len(solution.t_s))
-    x[:, X_CO2_HEIGHT] = np.column_stack(
-        [p.get(f"co2_height_{term}_km", zeros) for term in ("bias", "latitude")]
-    )
+    for i, term in enumerate(("bias", "latitude")):
+        name = f"co2_height_{term}_km"
+        x[:, X_CO2_HEIGHT.start + i] = p(name) if name in table else 0.0
     return x
 
 

@@ -286,7 +286,7 @@ def _sensor_telemetry(scenario, truth: Truth, table, rng, out_t, q, omega, durat
 
     if scenario.magnetometer.available:
         t, index = at_rate(scenario.magnetometer.rate_hz)
-        b_true = table.at(t).b_gcrs_nT + truth.field_error.value_nT(t)
+        b_true = table.field_at(t) + truth.field_error.value_nT(t)
         telemetry.mag_time = epoch + t
         telemetry.mag_sensor_nT = truth.magnetometer.measure(rng["mag_noise"], q[index], b_true)
 
