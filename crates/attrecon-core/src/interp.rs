@@ -170,8 +170,9 @@ impl UniformGrid {
         }
         let x = (t_s - self.t0_s) / self.step_s;
         // Same interval choice as the Python table: floor, clamped so k + 1 exists; the last
-        // point belongs to the last interval (s = 1 there).
-        let k = (x.floor().max(0.0) as usize).min(self.len - 2);
+        // point belongs to the last interval (s = 1 there). For x >= 0 the cast truncates,
+        // which is the floor, and a slack-negative x clamps to 0 either way: no libm call.
+        let k = (x.max(0.0) as usize).min(self.len - 2);
         let s = x - k as f64;
         Ok(GridPoint {
             k,
@@ -223,6 +224,7 @@ impl<const D: usize> HermiteColumn<D> {
 
     /// The interpolated value at a grid point located on the grid this column was built for
     /// (a point from a longer grid would index past the end).
+    #[inline]
     pub fn at(&self, p: &GridPoint) -> [f64; D] {
         let [h00, h10, h01, h11] = p.hermite;
         let (f0, d0) = (&self.values[p.k], &self.rates[p.k]);

@@ -53,6 +53,7 @@ use crate::torques::{
     magnetic_dipole_torque_body_N_m, EARTH_MU_M3_S2, METRES_PER_KILOMETRE, TESLA_PER_NANOTESLA,
 };
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector6};
+use std::ops::AddAssign;
 
 /// The time-only inputs of the filter dynamics on a uniform grid: position (its rate is the
 /// velocity) and geomagnetic field (with its rate), both cubic Hermite as in
@@ -567,28 +568,32 @@ impl PieceOde<'_, '_> {
         omega: &Vector3<f64>,
         top: &TransitionTop,
     ) -> TransitionTop {
-        let inverse_inertia = &self.inertia.inverse;
+        let (jw, jt) = (&j.d_omega, &j.d_theta);
         let (wx, wy, wz) = (omega.x, omega.y, omega.z);
         let mut rate = TransitionTop::zeros();
-        for col in 0..DYNAMIC_LEN {
-            let phi_omega = top.fixed_view::<3, 1>(0, col).into_owned();
-            let phi_theta = top.fixed_view::<3, 1>(3, col).into_owned();
-            let mut d_omega = j.d_omega * phi_omega + j.d_theta * phi_theta;
-            if (DX_N_D_LOCAL..DX_N_D_LOCAL + 3).contains(&col) {
-                d_omega += inverse_inertia.column(col - DX_N_D_LOCAL);
-            } else if col == DX_K_E_LOCAL {
-                d_omega += j.d_k_e;
-            } else if (DX_D_INERTIA_LOCAL..DX_D_INERTIA_LOCAL + INERTIA_ERROR_LEN).contains(&col) {
-                d_omega += j.d_inertia.column(col - DX_D_INERTIA_LOCAL);
+        // Column by column, `J_ω Φ_ω + J_θ Φ_θ` with each product summed left to right as
+        // nalgebra's 3x3 by 3 product does; plain arrays let the loop run without copies.
+        for (out, p) in rate
+            .as_mut_slice()
+            .chunks_exact_mut(KINEMATIC_LEN)
+            .zip(top.as_slice().chunks_exact(KINEMATIC_LEN))
+        {
+            for i in 0..3 {
+                let by_omega = jw[(i, 0)] * p[0] + jw[(i, 1)] * p[1] + jw[(i, 2)] * p[2];
+                let by_theta = jt[(i, 0)] * p[3] + jt[(i, 1)] * p[4] + jt[(i, 2)] * p[5];
+                out[i] = by_omega + by_theta;
             }
-            let d_theta = Vector3::new(
-                phi_omega.x - (wy * phi_theta.z - wz * phi_theta.y),
-                phi_omega.y - (wz * phi_theta.x - wx * phi_theta.z),
-                phi_omega.z - (wx * phi_theta.y - wy * phi_theta.x),
-            );
-            rate.fixed_view_mut::<3, 1>(0, col).copy_from(&d_omega);
-            rate.fixed_view_mut::<3, 1>(3, col).copy_from(&d_theta);
+            out[3] = p[0] - (wy * p[5] - wz * p[4]);
+            out[4] = p[1] - (wz * p[3] - wx * p[5]);
+            out[5] = p[2] - (wx * p[4] - wy * p[3]);
         }
+        // The constant states' forcing only touches their own columns.
+        rate.fixed_view_mut::<3, 3>(0, DX_N_D_LOCAL)
+            .add_assign(&self.inertia.inverse);
+        rate.fixed_view_mut::<3, 1>(0, DX_K_E_LOCAL)
+            .add_assign(&j.d_k_e);
+        rate.fixed_view_mut::<3, INERTIA_ERROR_LEN>(0, DX_D_INERTIA_LOCAL)
+            .add_assign(&j.d_inertia);
         rate
     }
 
