@@ -53,6 +53,7 @@ use crate::torques::{
     magnetic_dipole_torque_body_N_m, EARTH_MU_M3_S2, METRES_PER_KILOMETRE, TESLA_PER_NANOTESLA,
 };
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector6};
+use std::ops::AddAssign;
 
 /// The time-only inputs of the filter dynamics on a uniform grid: position (its rate is the
 /// velocity) and geomagnetic field (with its rate), both cubic Hermite as in
@@ -567,28 +568,32 @@ impl PieceOde<'_, '_> {
         omega: &Vector3<f64>,
         top: &TransitionTop,
     ) -> TransitionTop {
-        let inverse_inertia = &self.inertia.inverse;
+        let (jw, jt) = (&j.d_omega, &j.d_theta);
         let (wx, wy, wz) = (omega.x, omega.y, omega.z);
         let mut rate = TransitionTop::zeros();
-        for col in 0..DYNAMIC_LEN {
-            let phi_omega = top.fixed_view::<3, 1>(0, col).into_owned();
-            let phi_theta = top.fixed_view::<3, 1>(3, col).into_owned();
-            let mut d_omega = j.d_omega * phi_omega + j.d_theta * phi_theta;
-            if (DX_N_D_LOCAL..DX_N_D_LOCAL + 3).contains(&col) {
-                d_omega += inverse_inertia.column(col - DX_N_D_LOCAL);
-            } else if col == DX_K_E_LOCAL {
-                d_omega += j.d_k_e;
-            } else if (DX_D_INERTIA_LOCAL..DX_D_INERTIA_LOCAL + INERTIA_ERROR_LEN).contains(&col) {
-                d_omega += j.d_inertia.column(col - DX_D_INERTIA_LOCAL);
+        // Column by column, `J_ω Φ_ω + J_θ Φ_θ` with each product summed left to right as
+        // nalgebra's 3x3 by 3 product does; plain arrays let the loop run without copies.
+        for (out, p) in rate
+            .as_mut_slice()
+            .chunks_exact_mut(KINEMATIC_LEN)
+            .zip(top.as_slice().chunks_exact(KINEMATIC_LEN))
+        {
+            for i in 0..3 {
+                let by_omega = jw[(i, 0)] * p[0] + jw[(i, 1)] * p[1] + jw[(i, 2)] * p[2];
+                let by_theta = jt[(i, 0)] * p[3] + jt[(i, 1)] * p[4] + jt[(i, 2)] * p[5];
+                out[i] = by_omega + by_theta;
             }
-            let d_theta = Vector3::new(
-                phi_omega.x - (wy * phi_theta.z - wz * phi_theta.y),
-                phi_omega.y - (wz * phi_theta.x - wx * phi_theta.z),
-                phi_omega.z - (wx * phi_theta.y - wy * phi_theta.x),
-            );
-            rate.fixed_view_mut::<3, 1>(0, col).copy_from(&d_omega);
-            rate.fixed_view_mut::<3, 1>(3, col).copy_from(&d_theta);
+            out[3] = p[0] - (wy * p[5] - wz * p[4]);
+            out[4] = p[1] - (wz * p[3] - wx * p[5]);
+            out[5] = p[2] - (wx * p[4] - wy * p[3]);
         }
+        // The constant states' forcing only touches their own columns.
+        rate.fixed_view_mut::<3, 3>(0, DX_N_D_LOCAL)
+            .add_assign(&self.inertia.inverse);
+        rate.fixed_view_mut::<3, 1>(0, DX_K_E_LOCAL)
+            .add_assign(&j.d_k_e);
+        rate.fixed_view_mut::<3, INERTIA_ERROR_LEN>(0, DX_D_INERTIA_LOCAL)
+            .add_assign(&j.d_inertia);
         rate
     }
 
@@ -664,18 +669,53 @@ fn finish_reference(x: &ReferenceState, y: &SVector<f64, 7>) -> ReferenceState {
 /// `Φ^-1` of a dynamic-block transition matrix, from its structure
 /// `[[Φ_11, Φ_12], [0, I]]` (Φ_11 the 6 x 6 kinematic block): `[[Φ_11^-1, -Φ_11^-1 Φ_12],
 /// [0, I]]`. `None` if Φ_11 is singular (it never is for a finite step: det Φ = exp ∫ tr F).
+///
+/// One Gauss-Jordan pass with partial pivoting on `[Φ_11 | I | Φ_12]` gives both blocks. It
+/// replaces nalgebra's generic LU inverse and a product, whose 12 kB of code missed the
+/// instruction cache on every time update; the results agree to rounding.
 pub fn invert_dynamic_transition(phi: &DynamicTransition) -> Option<DynamicTransition> {
-    let phi_11: SMatrix<f64, KINEMATIC_LEN, KINEMATIC_LEN> = phi
-        .fixed_view::<KINEMATIC_LEN, KINEMATIC_LEN>(0, 0)
-        .into_owned();
-    let phi_12: SMatrix<f64, KINEMATIC_LEN, { DYNAMIC_LEN - KINEMATIC_LEN }> = phi
-        .fixed_view::<KINEMATIC_LEN, { DYNAMIC_LEN - KINEMATIC_LEN }>(0, KINEMATIC_LEN)
-        .into_owned();
-    let inv_11 = phi_11.try_inverse()?;
+    const N: usize = KINEMATIC_LEN;
+    const WIDTH: usize = N + DYNAMIC_LEN;
+    // Row-major augmented rows: Φ_11, then the identity, then Φ_12.
+    let mut rows = [[0.0f64; WIDTH]; N];
+    for (i, row) in rows.iter_mut().enumerate() {
+        for j in 0..N {
+            row[j] = phi[(i, j)];
+        }
+        row[N + i] = 1.0;
+        for j in N..DYNAMIC_LEN {
+            row[N + j] = phi[(i, j)];
+        }
+    }
+    for k in 0..N {
+        let pivot_row = (k..N)
+            .max_by(|&a, &b| rows[a][k].abs().total_cmp(&rows[b][k].abs()))
+            .unwrap_or(k);
+        rows.swap(k, pivot_row);
+        let pivot = rows[k][k];
+        if !(pivot != 0.0 && pivot.is_finite()) {
+            return None;
+        }
+        let scale = 1.0 / pivot;
+        let pivot_values = rows[k].map(|v| v * scale);
+        rows[k] = pivot_values;
+        for (i, row) in rows.iter_mut().enumerate() {
+            let factor = row[k];
+            if i != k && factor != 0.0 {
+                for (v, p) in row.iter_mut().zip(&pivot_values) {
+                    *v -= factor * p;
+                }
+            }
+        }
+    }
     let mut inv = DynamicTransition::identity();
-    inv.fixed_view_mut::<KINEMATIC_LEN, KINEMATIC_LEN>(0, 0)
-        .copy_from(&inv_11);
-    inv.fixed_view_mut::<KINEMATIC_LEN, { DYNAMIC_LEN - KINEMATIC_LEN }>(0, KINEMATIC_LEN)
-        .copy_from(&(-(inv_11 * phi_12)));
+    for (i, row) in rows.iter().enumerate() {
+        for j in 0..N {
+            inv[(i, j)] = row[N + j];
+        }
+        for j in N..DYNAMIC_LEN {
+            inv[(i, j)] = -row[N + j];
+        }
+    }
     Some(inv)
 }
