@@ -667,6 +667,7 @@ def test_closed_loop_converges_and_reports_its_layout(scenario):
             "record_t_end_s": (steps,),
             "record_phi_top": (steps, 6, 16),
             "record_phi_field": (steps,),
+            "record_noise_span_s": (steps,),
             "record_starred": (steps, 3, 3 + N_ERROR + 1),
             "record_dx_hat": (steps, N_ERROR),
             "record_initial_dx_hat": (N_ERROR,),
@@ -693,6 +694,52 @@ def test_closed_loop_converges_and_reports_its_layout(scenario):
     assert np.all(result["sigma"] > 0)
     late = result["res_t_s"] > 300
     assert np.max(np.abs(result["res_postfit"][late] / result["res_sigma"][late])) < 1e-2
+
+
+def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenario):
+    env, t, c, _, meas = scenario
+
+    def run_with(interval_s):
+        return _core.estimator_run(
+            **env,
+            config={**c, "field_error_sigma_nT": 50.0, "process_noise_interval_s": interval_s},
+            meas_t_s=meas[0],
+            meas_kind=meas[1],
+            meas_value=meas[2],
+            meas_env=meas[3],
+            x0=perturbed(truth_start()),
+            r0=priors(0.01),
+            t0_s=0.0,
+            output_t_s=t,
+            keep_record=True,
+            **COILS,
+        )
+
+    every, lumped = run_with(0.0), run_with(10.0)
+    np.testing.assert_array_equal(
+        every["record_noise_span_s"], every["record_t_end_s"] - every["record_t_start_s"]
+    )
+    span = lumped["record_noise_span_s"]
+    start, end = lumped["record_t_start_s"], lumped["record_t_end_s"]
+    noisy = span > 0
+    # A lump at the first update and at every first update of a new 10 s span: the 1 s updates
+    # between carry none, and the lumps cover the whole arc without overlap.
+    assert noisy[0] and 0.8 < np.mean(~noisy) < 0.95
+    np.testing.assert_allclose(np.diff(start[noisy]), span[noisy][:-1], atol=1e-6)
+    assert start[noisy][-1] + span[noisy][-1] >= end[-1]
+    np.testing.assert_array_equal(span[noisy], np.maximum(10.0, (end - start)[noisy]))
+    assert lumped["record_starred"].shape == (noisy.sum(), 6, 6 + N_ERROR + 1)
+    # The same model to a small part of its uncertainty: filter and smoother within 2 % of a
+    # sigma of the run with noise at every update and their sigmas within 10 % (measured: 0.2 %
+    # and 2.5 % for the filter, 0.02 % and 7.4 % for the smoother; the walks are slow against a
+    # 10 s span), and the smoother never less certain than the filter.
+    for a, b in ((every, lumped), (_core.estimator_smooth(every), _core.estimator_smooth(lumped))):
+        difference_deg = _core.quat_angle_deg(a["x"][:, 3:7], b["x"][:, 3:7])
+        sigma_deg = np.degrees(np.linalg.norm(a["sigma"][:, 3:6], axis=1))
+        assert np.max(difference_deg / sigma_deg) < 0.02
+        np.testing.assert_allclose(b["sigma"][:, 3:6], a["sigma"][:, 3:6], rtol=0.1)
+    smoothed = _core.estimator_smooth(lumped)
+    assert np.all(smoothed["sigma"][:, :6] <= lumped["sigma"][:, :6] * (1 + 1e-9))
 
 
 def test_a_grossly_wrong_measurement_is_rejected_and_the_rest_unaffected(scenario):

@@ -301,6 +301,8 @@ class GroundTuning:
     co2_height_bias_prior_km: float
     co2_height_latitude_prior_km: float
     gate_probability: float
+    #: The process noise enters in lumps of this span (0: at every time update).
+    process_noise_interval_s: float
     start_fix_separation_s: float
     output_step_s: float
     #: Rows of parameters.csv: the calibration states change over hours, not seconds.
@@ -328,6 +330,7 @@ _GROUND_KEYS = {
     "co2_height_bias_prior_km": ((0.0, 100.0), 0.0),
     "co2_height_latitude_prior_km": ((0.0, 100.0), 0.0),
     "gate_probability": ((0.5, 1.0 - 1e-15), 1.0 - 1e-6),
+    "process_noise_interval_s": ((0.0, 600.0), 2.0),
     "start_fix_separation_s": ((0.1, 600.0), 5.0),
     "output_step_s": ((0.01, 3600.0), 1.0),
     "parameter_step_s": ((0.01, 86400.0), 10.0),

@@ -791,7 +791,7 @@ const ESTIMATOR_REQUIRED_KEYS: [&str; 10] = [
 ];
 
 /// Optional keys of the estimator's `config` dict (defaults in docs/models/estimator.md).
-const ESTIMATOR_OPTIONAL_KEYS: [&str; 14] = [
+const ESTIMATOR_OPTIONAL_KEYS: [&str; 15] = [
     "gate_probability",
     "disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s",
     "field_error_sigma_nT",
@@ -804,6 +804,7 @@ const ESTIMATOR_OPTIONAL_KEYS: [&str; 14] = [
     "sun_misalignment_random_walk_rad_per_sqrt_s",
     "hor_misalignment_random_walk_rad_per_sqrt_s",
     "max_time_update_step_s",
+    "process_noise_interval_s",
     "integrator_rtol",
     "integrator_atol",
 ];
@@ -926,6 +927,7 @@ fn estimator_config(config: &Bound<'_, PyDict>) -> PyResult<EstimatorConfig> {
         optional("field_error_correlation_s", c.field_error_correlation_s)?;
     c.gate_probability = optional("gate_probability", c.gate_probability)?;
     c.max_time_update_step_s = optional("max_time_update_step_s", c.max_time_update_step_s)?;
+    c.process_noise_interval_s = optional("process_noise_interval_s", c.process_noise_interval_s)?;
     c.integrator_rtol = optional("integrator_rtol", c.integrator_rtol)?;
     c.integrator_atol = optional("integrator_atol", c.integrator_atol)?;
     c.validate().map_err(estimator_error)?;
@@ -1122,7 +1124,9 @@ fn array3(values: Vec<f64>, shape: (usize, usize, usize)) -> PyResult<Array3<f64
 /// attitude_random_walk_rad_per_sqrt_s, eddy_coefficient_random_walk_N_m_s_T2_per_sqrt_s,
 /// mag_misalignment_random_walk_rad_per_sqrt_s, mag_bias_random_walk_nT_per_sqrt_s,
 /// sun_misalignment_random_walk_rad_per_sqrt_s, hor_misalignment_random_walk_rad_per_sqrt_s;
-/// max_time_update_step_s (10), integrator_rtol (1e-11), integrator_atol (1e-13).
+/// max_time_update_step_s (10), process_noise_interval_s (0: noise at every time update; else
+/// lumped at the first update of each such span), integrator_rtol (1e-11), integrator_atol
+/// (1e-13).
 ///
 /// Measurements, sorted by meas_t_s (N,): meas_kind (N,) 0 sun, 1 magnetometer, 2 horizon;
 /// meas_value (N, 3): sun alpha, beta (rad), mag reading (nT, sensor axes), horizon +1
@@ -1329,9 +1333,18 @@ fn estimator_run<'py>(
             "record_phi_field",
             Array1::from(record.phi_field).into_pyarray(py),
         )?;
+        let noisy = record
+            .noise_span_s
+            .iter()
+            .filter(|span| **span > 0.0)
+            .count();
+        out.set_item(
+            "record_noise_span_s",
+            Array1::from(record.noise_span_s).into_pyarray(py),
+        )?;
         out.set_item(
             "record_starred",
-            array3(record.starred, (steps, nw, nw + ERROR_LEN + 1))?.into_pyarray(py),
+            array3(record.starred, (noisy, nw, nw + ERROR_LEN + 1))?.into_pyarray(py),
         )?;
         out.set_item("record_dx_hat", owned_rows(record.dx_hat)?.into_pyarray(py))?;
         out.set_item(
@@ -1912,8 +1925,8 @@ fn row_major<'a>(view: &'a ArrayViewD<'a, f64>) -> std::borrow::Cow<'a, [f64]> {
 ///
 /// run: the dict estimator_run(..., keep_record=True) returns; read are t_s (K,), x (K, 37),
 /// sigma (K, 33), final_r (33, 33) and the record_* arrays (record_noise_indices,
-/// record_t_start_s, record_t_end_s, record_phi_top, record_phi_field, record_starred,
-/// record_dx_hat).
+/// record_t_start_s, record_t_end_s, record_phi_top, record_phi_field, record_noise_span_s,
+/// record_starred, record_dx_hat).
 ///
 /// Returns a dict: t_s (K,); x (K, 37), the smoothed reference state (the filter's reference
 /// at each output, with the smoothed error folded in); sigma (K, 33), the smoothed 1-sigma of
@@ -1941,6 +1954,7 @@ fn estimator_smooth<'py>(
     let t_end = run_array(run, "record_t_end_s")?;
     let phi_top = run_array(run, "record_phi_top")?;
     let phi_field = run_array(run, "record_phi_field")?;
+    let noise_span = run_array(run, "record_noise_span_s")?;
     let starred = run_array(run, "record_starred")?;
     let dx_hat = run_array(run, "record_dx_hat")?;
     let filter_x = run_array(run, "x")?;
@@ -1983,12 +1997,15 @@ fn estimator_smooth<'py>(
     )?;
     let phi_field_view = phi_field.as_array();
     check_run_shape("record_phi_field", &phi_field_view, &[steps], per_step)?;
+    let noise_span_view = noise_span.as_array();
+    check_run_shape("record_noise_span_s", &noise_span_view, &[steps], per_step)?;
+    let noisy = noise_span_view.iter().filter(|span| **span > 0.0).count();
     let starred_view = starred.as_array();
     check_run_shape(
         "record_starred",
         &starred_view,
-        &[steps, nw, nw + ERROR_LEN + 1],
-        per_step,
+        &[noisy, nw, nw + ERROR_LEN + 1],
+        "one block per time update with process noise (record_noise_span_s > 0)",
     )?;
     let dx_view = dx_hat.as_array();
     check_run_shape("record_dx_hat", &dx_view, &[steps, ERROR_LEN], per_step)?;
@@ -2021,6 +2038,7 @@ fn estimator_smooth<'py>(
     let t_end_s = row_major(&t_end_view);
     let phi_flat = row_major(&phi_view);
     let phi_field_flat = row_major(&phi_field_view);
+    let noise_span_flat = row_major(&noise_span_view);
     let starred_flat = row_major(&starred_view);
     let dx_flat = row_major(&dx_view);
     let x_flat = row_major(&x_view);
@@ -2033,6 +2051,7 @@ fn estimator_smooth<'py>(
         t_end_s: &t_end_s,
         phi_top: &phi_flat,
         phi_field: &phi_field_flat,
+        noise_span_s: &noise_span_flat,
         starred: &starred_flat,
         dx_hat: &dx_flat,
     };

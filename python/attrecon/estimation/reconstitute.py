@@ -82,6 +82,7 @@ def filter_config(knowledge: Knowledge) -> dict:
         ),
         "omega_random_walk_rad_s_per_sqrt_s": g.rate_random_walk_rad_s_per_sqrt_s,
         "gate_probability": g.gate_probability,
+        "process_noise_interval_s": g.process_noise_interval_s,
     }
 
 
@@ -282,9 +283,8 @@ def residual_columns(epoch: Time, result: dict) -> dict[str, np.ndarray]:
 
 
 def write_residuals(staging: Path, run: Reconstitution) -> None:
-    """``residuals.csv``; the residual arrays then leave ``run.filter_result`` (with their
-    table, about 70 MB a day, which the smoother's peak then does not hold beside its
-    record)."""
+    """``residuals.csv``; the residual arrays then leave ``run.filter_result`` (they and
+    their table hold about 70 MB a day while it is written)."""
     write_csv(staging / "residuals.csv", residual_columns(run.epoch, run.filter_result))
     for key in [key for key in run.filter_result if key.startswith("res_")]:
         del run.filter_result[key]
@@ -402,19 +402,21 @@ def reconstitute(
             century = "19" if int(designator[:2]) >= 57 else "20"
             run.summary["object_id"] = f"{century}{designator[:2]}-{designator[2:]}"
     # The products are staged beside the folder and moved in when all are complete. The
-    # residuals go first, so the smoother runs without them in memory; it runs on a second
-    # thread (the core releases the GIL) while the filter's attitude is written.
+    # smoother runs on a second thread (the core releases the GIL) while the residuals and the
+    # filter's attitude are written.
     with staged_folder(Path(out_dir)) as staging:
-        write_residuals(staging, run)
         smoothed = None
         if smooth:
             from attrecon.estimation.smoother import smooth_run
 
             with ThreadPoolExecutor(max_workers=1) as pool:
                 smoothing = pool.submit(smooth_run, run)
+                write_residuals(staging, run)
                 write_filter_attitude(staging, run)
                 smoothed = smoothing.result()
             progress.stage("smoothed")
+        else:
+            write_residuals(staging, run)
         write_solution(
             staging,
             run,

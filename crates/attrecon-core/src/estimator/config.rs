@@ -19,6 +19,11 @@ pub const DEFAULT_GATE_PROBABILITY: f64 = 1.0 - 1e-6;
 /// docs/models/estimator.md), so long gaps are cut into pieces this long; 10 s is 1/5 of a
 /// spin, short enough that the lumped noise is indistinguishable from the continuous one.
 pub const DEFAULT_MAX_TIME_UPDATE_STEP_S: f64 = 10.0;
+/// Longest lump of process noise (s): beyond it the lumps would misplace the walks.
+pub const MAX_PROCESS_NOISE_INTERVAL_S: f64 = 600.0;
+/// Process noise at every time update unless a configuration lumps it (see
+/// [`EstimatorConfig::process_noise_interval_s`]).
+pub const DEFAULT_PROCESS_NOISE_INTERVAL_S: f64 = 0.0;
 
 /// Default relative tolerance of the reference and transition-matrix integration. A 1 s step
 /// then has a local error near 1e-12 rad, far below every sensor's noise, and the transition
@@ -195,6 +200,12 @@ pub struct EstimatorConfig {
     pub gate_probability: f64,
     /// Longest single time update (s).
     pub max_time_update_step_s: f64,
+    /// The process noise enters in lumps of this span (s): at the first time update of each
+    /// span, with the variance of the whole span (or of the update, when longer); the others
+    /// carry none. 0: at every time update. The walks and the field error change over
+    /// minutes to hours, so a lump of a few seconds is the same model to a fraction of its
+    /// variance, and an update without noise is a fraction of the cost (docs/design.md §22).
+    pub process_noise_interval_s: f64,
     pub integrator_rtol: f64,
     pub integrator_atol: f64,
 }
@@ -228,6 +239,7 @@ impl EstimatorConfig {
             },
             gate_probability: DEFAULT_GATE_PROBABILITY,
             max_time_update_step_s: DEFAULT_MAX_TIME_UPDATE_STEP_S,
+            process_noise_interval_s: DEFAULT_PROCESS_NOISE_INTERVAL_S,
             integrator_rtol: DEFAULT_INTEGRATOR_RTOL,
             integrator_atol: DEFAULT_INTEGRATOR_ATOL,
         }
@@ -307,6 +319,18 @@ impl EstimatorConfig {
                     format!("{name} is {value}; expected a finite number >= 0"),
                 );
             }
+        }
+        if !(self.process_noise_interval_s >= 0.0
+            && self.process_noise_interval_s <= MAX_PROCESS_NOISE_INTERVAL_S)
+        {
+            return bad(
+                "process_noise_interval_s",
+                format!(
+                    "process_noise_interval_s is {}; expected 0 (every time update) to \
+                     {MAX_PROCESS_NOISE_INTERVAL_S} s",
+                    self.process_noise_interval_s
+                ),
+            );
         }
         if !(self.gate_probability > 0.0 && self.gate_probability < 1.0) {
             return bad(

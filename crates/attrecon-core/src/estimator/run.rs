@@ -148,9 +148,13 @@ pub struct ResidualRecord {
 ///   are `[0 0 I 0; 0 0 0 1]` and the calibration block the identity;
 /// * `phi_field[k]`: the field-model error's transition `exp(-dt/τ)` (1 when off), the same
 ///   on its three axes: Φ's diagonal block after the dynamic one is `phi_field[k] I`;
-/// * `starred[k]`: the rows `[R_w* | R_wx* | z_w*]`, row-major, `nw x (nw + 25 + 1)`. The
-///   field-model error's noise inputs are scaled so that `E` stays a selection:
-///   `w = Φ⁻¹ G w_true`, variance `σ² (1 − φ²) / φ²`;
+/// * `noise_span_s[k]`: the span whose process noise entered at step `k` (s; 0 for a step
+///   without noise, see [`EstimatorConfig::process_noise_interval_s`]);
+/// * `starred`: for each step with noise, in order, the rows `[R_w* | R_wx* | z_w*]`,
+///   row-major, `nw x (nw + 33 + 1)`; steps without noise have none (their `w_k` is empty).
+///   The field-model error's noise inputs are scaled so that `E` stays a selection:
+///   `w = Φ⁻¹ G w_true`, variance `σ² (1 − φ_span²) / φ²` (`φ` the step's decay, `φ_span`
+///   the span's);
 /// * `dx_hat[k]`: the correction folded into the reference at `t_end_s[k]` (zero when there
 ///   was no measurement). The starred rows refer to the error about the reference before that
 ///   correction; the smoothed error at `t_end_s[k]` about the reference after it maps back
@@ -164,6 +168,7 @@ pub struct SmootherRecord {
     pub t_end_s: Vec<f64>,
     pub phi_top: Vec<[f64; KINEMATIC_LEN * DYNAMIC_LEN]>,
     pub phi_field: Vec<f64>,
+    pub noise_span_s: Vec<f64>,
     pub starred: Vec<f64>,
     pub dx_hat: Vec<[f64; ERROR_LEN]>,
     /// The correction at the start time (measurements at `t0_s`).
@@ -179,10 +184,10 @@ impl SmootherRecord {
         self.t_end_s.is_empty()
     }
 
-    /// Bytes held per time update (for memory budgets).
+    /// Bytes held per time update (for memory budgets), on average over the record.
     pub fn bytes_per_step(&self) -> usize {
-        let nw = self.noise_indices.len();
-        8 * (3 + KINEMATIC_LEN * DYNAMIC_LEN + nw * (nw + ERROR_LEN + 1) + ERROR_LEN)
+        let steps = self.len().max(1);
+        8 * (4 + KINEMATIC_LEN * DYNAMIC_LEN + ERROR_LEN) + 8 * self.starred.len() / steps
     }
 }
 
@@ -247,6 +252,12 @@ struct Filter<'a> {
     e: NoiseMatrix,
     r_w: DMatrix<f64>,
     z_w: DVector<f64>,
+    /// The same without noise inputs, for the time updates between the lumps.
+    e_none: NoiseMatrix,
+    r_w_none: DMatrix<f64>,
+    z_w_none: DVector<f64>,
+    /// The end of the span whose process noise has entered (s).
+    noise_until_s: f64,
     work: TimeUpdateWork,
     step_hint_s: Option<f64>,
     record: Option<SmootherRecord>,
@@ -405,18 +416,27 @@ impl<'a> Filter<'a> {
             ))
         })?;
         let dt_s = t1_s - t0_s;
-        let sqrt_dt = dt_s.sqrt();
+        let noise_span_s = self.noise_span(t0_s, dt_s);
         let field = self.dynamics.field_error();
         let phi_field = field.transition(dt_s);
-        // x⁺ = φ (x + w) with w = w_true / φ keeps E a selection (see SmootherRecord).
-        let r_w_field = phi_field / field.noise_variance_nT2(dt_s).sqrt();
-        for (col, (index, density)) in self.noise.iter().enumerate() {
-            self.r_w[(col, col)] = if (DX_B_ERR..DX_B_ERR + FIELD_ERROR_LEN).contains(index) {
-                r_w_field
-            } else {
-                1.0 / (density * sqrt_dt)
-            };
+        if noise_span_s > 0.0 {
+            let sqrt_span = noise_span_s.sqrt();
+            // x⁺ = φ (x + w) with w = w_true / φ keeps E a selection (see SmootherRecord);
+            // w_true carries the field error's noise over the whole span.
+            let r_w_field = phi_field / field.noise_variance_nT2(noise_span_s).sqrt();
+            for (col, (index, density)) in self.noise.iter().enumerate() {
+                self.r_w[(col, col)] = if (DX_B_ERR..DX_B_ERR + FIELD_ERROR_LEN).contains(index) {
+                    r_w_field
+                } else {
+                    1.0 / (density * sqrt_span)
+                };
+            }
         }
+        let (e, r_w, z_w) = if noise_span_s > 0.0 {
+            (&self.e, &self.r_w, &self.z_w)
+        } else {
+            (&self.e_none, &self.r_w_none, &self.z_w_none)
+        };
         let decay_inv = [1.0 / phi_field; FIELD_ERROR_LEN];
         // Off, φ = 1: nothing decays.
         let decay: &[f64] = if field.is_on() { &decay_inv } else { &[] };
@@ -425,9 +445,9 @@ impl<'a> Filter<'a> {
             &mut self.z,
             &phi_inv,
             decay,
-            &self.e,
-            &self.r_w,
-            &self.z_w,
+            e,
+            r_w,
+            z_w,
             &mut self.work,
         )?;
         self.x = x_next;
@@ -439,6 +459,7 @@ impl<'a> Filter<'a> {
                 phi[(k / DYNAMIC_LEN, k % DYNAMIC_LEN)]
             }));
             record.phi_field.push(phi_field);
+            record.noise_span_s.push(noise_span_s);
             for i in 0..self.work.noise_len() {
                 record.starred.extend_from_slice(self.work.starred_row(i));
             }
@@ -447,6 +468,29 @@ impl<'a> Filter<'a> {
         Ok(())
     }
 }
+
+impl Filter<'_> {
+    /// The span (s) whose process noise enters at the time update from `t0_s` lasting
+    /// `dt_s`: 0 inside a span already covered; else the configured lump, or the update
+    /// itself when longer (or when every update carries its own noise).
+    fn noise_span(&mut self, t0_s: f64, dt_s: f64) -> f64 {
+        if self.noise.is_empty() {
+            return 0.0;
+        }
+        let interval_s = self.config.process_noise_interval_s;
+        // A time update that starts within a microsecond of the span's end starts the next.
+        if t0_s < self.noise_until_s - NOISE_SPAN_SLACK_S {
+            return 0.0;
+        }
+        let span_s = dt_s.max(interval_s);
+        self.noise_until_s = t0_s + span_s;
+        span_s
+    }
+}
+
+/// Time stamps carry rounding of order 1e-12 s: a span ending this close to a time update's
+/// start is taken as ending at it.
+const NOISE_SPAN_SLACK_S: f64 = 1e-6;
 
 fn check_unit(name: String, v: &Vector3<f64>) -> Result<(), EstimatorError> {
     if v.iter().all(|c| c.is_finite()) && (v.norm() - 1.0).abs() <= UNIT_VECTOR_TOLERANCE {
@@ -619,7 +663,7 @@ pub fn run_filter(
     let (q_sun, q_mag, q_hor) = config.mountings();
     let record = keep_record.then(|| {
         // Reserved exactly: growing by doubling would copy and briefly hold twice the record.
-        let steps = planned_time_updates(measurements, output_t_s, t0_s, config);
+        let (steps, noisy_steps) = planned_time_updates(measurements, output_t_s, t0_s, config);
         let starred_len = nw * (nw + ERROR_LEN + 1);
         SmootherRecord {
             noise_indices: noise.iter().map(|(i, _)| *i).collect(),
@@ -627,7 +671,8 @@ pub fn run_filter(
             t_end_s: Vec::with_capacity(steps),
             phi_top: Vec::with_capacity(steps),
             phi_field: Vec::with_capacity(steps),
-            starred: Vec::with_capacity(steps * starred_len),
+            noise_span_s: Vec::with_capacity(steps),
+            starred: Vec::with_capacity(noisy_steps * starred_len),
             dx_hat: Vec::with_capacity(steps),
             initial_dx_hat: [0.0; ERROR_LEN],
         }
@@ -646,6 +691,10 @@ pub fn run_filter(
         e,
         r_w: DMatrix::zeros(nw, nw),
         z_w: DVector::zeros(nw),
+        e_none: NoiseMatrix::zeros_generic(Const::<ERROR_LEN>, Dyn(0)),
+        r_w_none: DMatrix::zeros(0, 0),
+        z_w_none: DVector::zeros(0),
+        noise_until_s: f64::NEG_INFINITY,
         work: TimeUpdateWork::new(),
         step_hint_s: None,
         record,
@@ -776,21 +825,23 @@ fn push_refused(
     }
 }
 
-/// The number of time updates the driver will make: one per piece of each gap between
-/// successive distinct event times (measurement epochs and outputs) after `t0_s`.
+/// The number of time updates the driver will make (one per piece of each gap between
+/// successive distinct event times, measurement epochs and outputs, after `t0_s`) and an
+/// upper bound on those that carry process noise (at most one per lump, plus the pieces of
+/// the long gaps, which may each start a lump).
 fn planned_time_updates(
     measurements: &[Measurement],
     output_t_s: &[f64],
     t0_s: f64,
     config: &EstimatorConfig,
-) -> usize {
+) -> (usize, usize) {
     let mut times = measurements
         .iter()
         .map(|m| m.t_s)
         .filter(|t| *t >= t0_s)
         .peekable();
     let mut outputs = output_t_s.iter().copied().peekable();
-    let (mut t_s, mut count) = (t0_s, 0);
+    let (mut t_s, mut count, mut long_pieces) = (t0_s, 0, 0);
     loop {
         let next = match (times.peek(), outputs.peek()) {
             (None, None) => break,
@@ -799,9 +850,13 @@ fn planned_time_updates(
             (Some(&a), Some(&b)) => a.min(b),
         };
         if next > t_s {
-            count += ((next - t_s) / config.max_time_update_step_s)
+            let pieces = ((next - t_s) / config.max_time_update_step_s)
                 .ceil()
                 .max(1.0) as usize;
+            count += pieces;
+            if pieces > 1 {
+                long_pieces += pieces;
+            }
             t_s = next;
         }
         while times.peek().is_some_and(|t| *t <= t_s) {
@@ -811,7 +866,14 @@ fn planned_time_updates(
             outputs.next();
         }
     }
-    count
+    let interval_s = config.process_noise_interval_s;
+    let noisy = if interval_s > 0.0 {
+        let lumps = ((t_s - t0_s) / interval_s).ceil() as usize + 1;
+        count.min(lumps + long_pieces)
+    } else {
+        count
+    };
+    (count, noisy)
 }
 
 /// Measured minus predicted, per component (unused components NaN).

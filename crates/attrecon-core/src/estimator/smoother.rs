@@ -200,7 +200,8 @@ trait Steps {
     fn transition(&self, k: usize, phi_dyn: &mut [f64]);
     /// The non-zeros of `E_k = Φ_k⁻¹ G_k` (n x nw) as (state, noise input, value).
     fn noise_entries(&self, k: usize, entries: &mut Vec<(usize, usize, f64)>);
-    /// Starred rows of step `k`, row-major `nw x (nw + n + 1)`.
+    /// Starred rows of step `k`, row-major `nw x (nw + n + 1)`; empty for a step without
+    /// process noise (then [`Steps::noise_entries`] is empty too).
     fn starred(&self, k: usize) -> &[f64];
     /// The reset at epoch `k + 1`: fills the blocks of `M⁻¹` where `M` is not the identity
     /// and returns `dx_hat` (n numbers).
@@ -408,7 +409,13 @@ fn combine_with_step(array: &mut SweepArray, starred: &[f64], d: usize, work: &m
             times_transition(&mut row[nw..], phi, general, product);
         }
     }
-    // Top rows: [R_w* | R_wx* Φ | z_w*].
+    // Top rows: [R_w* | R_wx* Φ | z_w*], or zeros for a step without process noise (the
+    // triangularization passes over zero rows and columns without work).
+    if starred.is_empty() {
+        for row in a.chunks_exact_mut(stride).take(nw) {
+            row[..width].fill(0.0);
+        }
+    }
     for (row, starred_row) in a.chunks_exact_mut(stride).zip(starred.chunks_exact(width)) {
         row[..width].copy_from_slice(starred_row);
         times_transition(&mut row[nw..], phi, general, product);
@@ -718,7 +725,8 @@ fn triangularize_info(r: &mut DMatrix<f64>, z: &mut DVector<f64>) -> Result<(), 
 /// The forward record as borrowed slices (row-major, time-major: what
 /// `estimator_run(..., keep_record=True)` returns as `record_*` arrays), so the smoother can
 /// read numpy's buffers without a copy. Layout per time update `k`: `phi_top` 6 x 16,
-/// `phi_field` 1, `starred` `nw x (nw + 31 + 1)`, `dx_hat` 31 (see [`SmootherRecord`]).
+/// `phi_field` 1, `noise_span_s` 1, `dx_hat` 33, and `starred` `nw x (nw + 33 + 1)` for each
+/// step with process noise (see [`SmootherRecord`]).
 #[derive(Clone, Copy, Debug)]
 pub struct RecordView<'a> {
     pub noise_indices: &'a [usize],
@@ -726,6 +734,7 @@ pub struct RecordView<'a> {
     pub t_end_s: &'a [f64],
     pub phi_top: &'a [f64],
     pub phi_field: &'a [f64],
+    pub noise_span_s: &'a [f64],
     pub starred: &'a [f64],
     pub dx_hat: &'a [f64],
 }
@@ -739,6 +748,7 @@ impl SmootherRecord {
             t_end_s: &self.t_end_s,
             phi_top: self.phi_top.as_flattened(),
             phi_field: &self.phi_field,
+            noise_span_s: &self.noise_span_s,
             starred: &self.starred,
             dx_hat: self.dx_hat.as_flattened(),
         }
@@ -750,6 +760,31 @@ impl SmootherRecord {
 struct EstimatorSteps<'a> {
     record: RecordView<'a>,
     starred_len: usize,
+    /// Where each step's starred rows start in `record.starred` (None: no noise that step).
+    starred_start: Vec<Option<usize>>,
+}
+
+impl<'a> EstimatorSteps<'a> {
+    fn new(record: RecordView<'a>) -> Self {
+        let nw = record.noise_indices.len();
+        let starred_len = nw * (nw + ERROR_LEN + 1);
+        let mut next = 0;
+        let starred_start = record
+            .noise_span_s
+            .iter()
+            .map(|span| {
+                (*span > 0.0).then(|| {
+                    next += starred_len;
+                    next - starred_len
+                })
+            })
+            .collect();
+        Self {
+            record,
+            starred_len,
+            starred_start,
+        }
+    }
 }
 
 /// The blocks of `M⁻¹` for the filter's reset, `M = I + ½[δθ̂×]` in each rotation block with
@@ -801,15 +836,20 @@ impl Steps for EstimatorSteps<'_> {
         }
     }
 
-    fn noise_entries(&self, _k: usize, entries: &mut Vec<(usize, usize, f64)>) {
+    fn noise_entries(&self, k: usize, entries: &mut Vec<(usize, usize, f64)>) {
         entries.clear();
-        for (column, &index) in self.record.noise_indices.iter().enumerate() {
-            entries.push((index, column, 1.0));
+        if self.starred_start[k].is_some() {
+            for (column, &index) in self.record.noise_indices.iter().enumerate() {
+                entries.push((index, column, 1.0));
+            }
         }
     }
 
     fn starred(&self, k: usize) -> &[f64] {
-        &self.record.starred[k * self.starred_len..(k + 1) * self.starred_len]
+        match self.starred_start[k] {
+            Some(start) => &self.record.starred[start..start + self.starred_len],
+            None => &[],
+        }
     }
 
     fn reset(&self, k: usize, inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>) -> &[f64] {
@@ -870,11 +910,7 @@ fn check_record(
             record.phi_top.len(),
             KINEMATIC_LEN * DYNAMIC_LEN,
         ),
-        (
-            "record_starred",
-            record.starred.len(),
-            nw * (nw + ERROR_LEN + 1),
-        ),
+        ("record_noise_span_s", record.noise_span_s.len(), 1),
         ("record_dx_hat", record.dx_hat.len(), ERROR_LEN),
     ];
     for (name, len, per_step) in lengths {
@@ -885,6 +921,30 @@ fn check_record(
                 steps * per_step
             )));
         }
+    }
+    if let Some(k) = record
+        .noise_span_s
+        .iter()
+        .position(|span| !(*span >= 0.0 && span.is_finite()))
+    {
+        return Err(input(format!(
+            "record_noise_span_s[{k}] is {}; expected a finite span >= 0 s",
+            record.noise_span_s[k]
+        )));
+    }
+    let noisy = record
+        .noise_span_s
+        .iter()
+        .filter(|span| **span > 0.0)
+        .count();
+    let starred_len = nw * (nw + ERROR_LEN + 1);
+    if record.starred.len() != noisy * starred_len {
+        return Err(input(format!(
+            "record_starred holds {} numbers; expected {starred_len} for each of the {noisy} \
+             time updates with process noise ({})",
+            record.starred.len(),
+            noisy * starred_len
+        )));
     }
     for k in 0..steps {
         let (t0, t1) = (record.t_start_s[k], record.t_end_s[k]);
@@ -1023,10 +1083,7 @@ pub fn smooth_record(
         consistency_rms: [f64::NAN; ERROR_LEN],
     };
     let mut rms = ConsistencyRms::new(ERROR_LEN);
-    let steps = EstimatorSteps {
-        record: *record,
-        starred_len: record.noise_indices.len() * (record.noise_indices.len() + ERROR_LEN + 1),
-    };
+    let steps = EstimatorSteps::new(*record);
     let x_rows = filter_x.as_chunks::<STATE_LEN>().0;
     // Outputs are filled from the back as the sweep passes their epochs.
     let mut pending = count;
