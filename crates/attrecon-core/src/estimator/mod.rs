@@ -17,6 +17,7 @@
 pub mod config;
 pub mod dynamics;
 pub mod measurements;
+mod offload;
 pub mod run;
 pub mod smoother;
 pub mod srif;

@@ -18,6 +18,7 @@ use super::dynamics::{
     invert_dynamic_transition, CoilSchedule, FilterDynamics, FilterEnvironment, PropagationStats,
 };
 use super::measurements::{horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry};
+use super::offload::{Chunk, Offload};
 use super::srif::{
     chi_square_quantile, fold_and_reset, innovation, sigmas_from_sqrt_info,
     srif_time_update_with_decay, TimeUpdateWork,
@@ -659,7 +660,7 @@ pub fn run_filter(
         residuals: Vec::with_capacity(measurements.iter().map(|m| component_count(m.kind())).sum()),
         ..FilterRun::default()
     };
-    let mut next = measurements.partition_point(|m| m.t_s < t0_s);
+    let next = measurements.partition_point(|m| m.t_s < t0_s);
     for (index, m) in measurements[..next].iter().enumerate() {
         let components = component_count(m.kind());
         push_refused(
@@ -670,7 +671,67 @@ pub fn run_filter(
             components,
         );
     }
-    let max_step_s = config.max_time_update_step_s;
+    // The output sigmas are the row norms of R⁻¹, which nothing downstream in the recursion
+    // reads: a second thread computes them from copies of R while the filter goes on.
+    let mut sigmas = Vec::with_capacity(output_t_s.len());
+    let mut sigma_error = None;
+    let t_s = std::thread::scope(|scope| {
+        let record_len = ERROR_LEN * ERROR_LEN;
+        let mut to_sigmas = Offload::spawn(scope, SIGMA_CHUNK, record_len, |chunk: &Chunk<()>| {
+            for (_, r) in chunk.records() {
+                match sigmas_from_sqrt_info(&SqrtInfo::from_column_slice(r)) {
+                    Ok(sigma) => sigmas.push(std::array::from_fn(|i| sigma[i])),
+                    Err(error) => {
+                        sigma_error = Some(error);
+                        return false;
+                    }
+                }
+            }
+            true
+        });
+        let t_s = run_epochs(
+            &mut filter,
+            measurements,
+            output_t_s,
+            t0_s,
+            next,
+            &mut run,
+            &mut to_sigmas,
+        );
+        to_sigmas.finish();
+        t_s
+    });
+    // A sigma that failed belongs to an output before anything the filter did after it.
+    if let Some(error) = sigma_error {
+        return Err(error.into());
+    }
+    let t_s = t_s?;
+    run.output_sigma = sigmas;
+    run.final_t_s = t_s;
+    run.final_x = filter.x.to_array();
+    run.final_r = filter.r.transpose().iter().copied().collect();
+    run.stats = filter.stats;
+    run.record = filter.record;
+    Ok(run)
+}
+
+/// Outputs per hand-over to the sigma thread: 32 copies of R (280 kB), so a day's 86 400
+/// outputs take 2 700 hand-overs rather than one each.
+const SIGMA_CHUNK: usize = 32;
+
+/// The filter's loop over the epochs from measurement `next` on: time updates, measurement
+/// updates and folds, and the outputs (their `R` to `to_sigmas`). Returns the time reached.
+#[allow(clippy::too_many_arguments)]
+fn run_epochs(
+    filter: &mut Filter<'_>,
+    measurements: &[Measurement],
+    output_t_s: &[f64],
+    t0_s: f64,
+    mut next: usize,
+    run: &mut FilterRun,
+    to_sigmas: &mut Offload<()>,
+) -> Result<f64, EstimatorError> {
+    let max_step_s = filter.config.max_time_update_step_s;
     let mut t_s = t0_s;
     let mut next_output = 0;
     loop {
@@ -729,26 +790,23 @@ pub fn run_filter(
                 }
             }
             postfit(
-                &filter,
+                filter,
                 &measurements[next..group_end],
                 &mut run.residuals[first_row..],
             )?;
             next = group_end;
         }
         while next_output < output_t_s.len() && output_t_s[next_output] <= t_s {
-            let sigma = sigmas_from_sqrt_info(&filter.r)?;
+            if to_sigmas.push((), filter.r.as_slice()).is_err() {
+                // The sigma thread stopped at a singular R; its error is the run's.
+                return Ok(t_s);
+            }
             run.output_t_s.push(output_t_s[next_output]);
             run.output_x.push(filter.x.to_array());
-            run.output_sigma.push(std::array::from_fn(|i| sigma[i]));
             next_output += 1;
         }
     }
-    run.final_t_s = t_s;
-    run.final_x = filter.x.to_array();
-    run.final_r = filter.r.transpose().iter().copied().collect();
-    run.stats = filter.stats;
-    run.record = filter.record;
-    Ok(run)
+    Ok(t_s)
 }
 
 fn push_refused(

@@ -23,6 +23,7 @@
 //! Only the estimate's information is carried back: `O(1)` memory besides the outputs, and
 //! the record is read in place.
 
+use super::offload::{Chunk, Offload};
 use super::run::{FilterRun, SmootherRecord};
 use super::srif::sigmas_from_sqrt_info;
 use super::state::{
@@ -224,11 +225,26 @@ struct SweepArray {
     data: Vec<f64>,
 }
 
+/// Where the sweep array's numbers are: `nw` noise columns before `[R | z]`, rows `stride`
+/// apart.
+#[derive(Clone, Copy, Debug)]
+struct Layout {
+    nw: usize,
+    stride: usize,
+}
+
 impl SweepArray {
+    fn layout(n: usize, nw: usize) -> Layout {
+        Layout {
+            nw,
+            stride: (nw + n + 1).next_multiple_of(LANES),
+        }
+    }
+
     fn new(r: &DMatrix<f64>, z: &DVector<f64>, nw: usize) -> Self {
         let n = r.nrows();
         let width = nw + n + 1;
-        let stride = width.next_multiple_of(LANES);
+        let stride = Self::layout(n, nw).stride;
         let mut array = Self {
             n,
             nw,
@@ -250,6 +266,11 @@ impl SweepArray {
     fn info_row(&self, i: usize) -> &[f64] {
         let start = (self.nw + i) * self.stride + self.nw;
         &self.data[start..start + self.n + 1]
+    }
+
+    /// The rows of `[R | z]` whole (noise columns and padding included), contiguous.
+    fn info_rows(&self) -> &[f64] {
+        &self.data[self.nw * self.stride..(self.nw + self.n) * self.stride]
     }
 
     fn info_row_mut(&mut self, i: usize) -> &mut [f64] {
@@ -988,6 +1009,63 @@ fn check_record(
     Ok(epochs)
 }
 
+/// Output epochs per hand-over to the output thread: 32 copies of the sweep array's `[R | z]`
+/// rows (340 kB), so a day takes 2 700 hand-overs rather than one per epoch.
+const OUTPUT_CHUNK: usize = 32;
+
+/// One output epoch of the sweep as the output thread takes it: the outputs there and the
+/// rows of the smoothed `[R | z]` as the sweep array holds them ([`SweepArray::info_rows`]).
+struct OutputEpoch<'a> {
+    outputs: std::ops::Range<usize>,
+    info: &'a [f64],
+    layout: Layout,
+}
+
+impl OutputEpoch<'_> {
+    /// Row `i` of `[R | z]`.
+    fn info_row(&self, i: usize) -> &[f64] {
+        let start = i * self.layout.stride + self.layout.nw;
+        &self.info[start..start + ERROR_LEN + 1]
+    }
+}
+
+/// Fills the smoothed outputs of one epoch (the last first) and adds their consistency
+/// ratios to `rms`.
+fn smoothed_outputs(
+    epoch: &OutputEpoch,
+    x_rows: &[[f64; STATE_LEN]],
+    filter_sigma: Option<&[f64]>,
+    x: &mut [[f64; STATE_LEN]],
+    sigmas: &mut [[f64; ERROR_LEN]],
+    consistency: &mut [[f64; ERROR_LEN]],
+    rms: &mut ConsistencyRms,
+) -> Result<(), EstimatorError> {
+    let r_fixed = SqrtInfo::from_fn(|i, j| epoch.info_row(i)[j]);
+    let mut dx = ErrorVector::from_fn(|i, _| epoch.info_row(i)[ERROR_LEN]);
+    householder::solve_upper_triangular_in_place(&r_fixed, &mut dx)?;
+    let sigma = sigmas_from_sqrt_info(&r_fixed)?;
+    for i in epoch.outputs.clone().rev() {
+        let x_ref = &x_rows[i];
+        // x ⊕ 0 is x itself, bit for bit (⊕ would renormalize the quaternions).
+        x[i] = if dx.iter().all(|v| *v == 0.0) {
+            *x_ref
+        } else {
+            ReferenceState::from_array("x", x_ref)?.plus(&dx).to_array()
+        };
+        sigmas[i] = std::array::from_fn(|s| sigma[s]);
+        if let Some(filter) = filter_sigma {
+            let row = &filter[i * ERROR_LEN..(i + 1) * ERROR_LEN];
+            let ratios: [f64; ERROR_LEN] =
+                std::array::from_fn(|s| consistency_ratio(dx[s], row[s], sigma[s]));
+            rms.add(&ratios);
+            if let Some(slot) = consistency.get_mut(i) {
+                *slot = ratios;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Smooths the filter's record and reports at `output_t_s`, which must be epochs of the record
 /// (the filter's own output times are). `final_r` is the filter's final square-root
 /// information (its z is zero). `filter_x` is the filter's state at the same outputs
@@ -1028,39 +1106,61 @@ pub fn smooth_record(
         starred_len: record.noise_indices.len() * (record.noise_indices.len() + ERROR_LEN + 1),
     };
     let x_rows = filter_x.as_chunks::<STATE_LEN>().0;
-    // Outputs are filled from the back as the sweep passes their epochs.
-    let mut pending = count;
-    sweep(&steps, &r, &z, |epoch, info| {
-        if pending == 0 || epoch_of[pending - 1] != epoch {
-            return Ok(());
-        }
-        let r_fixed = SqrtInfo::from_fn(|i, j| info.r(i, j));
-        let mut dx = ErrorVector::from_fn(|i, _| info.z(i));
-        householder::solve_upper_triangular_in_place(&r_fixed, &mut dx)?;
-        let sigma = sigmas_from_sqrt_info(&r_fixed)?;
-        while pending > 0 && epoch_of[pending - 1] == epoch {
-            let i = pending - 1;
-            let x_ref = &x_rows[i];
-            // x ⊕ 0 is x itself, bit for bit (⊕ would renormalize the quaternions).
-            out.x[i] = if dx.iter().all(|v| *v == 0.0) {
-                *x_ref
-            } else {
-                ReferenceState::from_array("x", x_ref)?.plus(&dx).to_array()
-            };
-            out.sigma[i] = std::array::from_fn(|s| sigma[s]);
-            if let Some(filter) = filter_sigma {
-                let row = &filter[i * ERROR_LEN..(i + 1) * ERROR_LEN];
-                let ratios: [f64; ERROR_LEN] =
-                    std::array::from_fn(|s| consistency_ratio(dx[s], row[s], sigma[s]));
-                rms.add(&ratios);
-                if let Some(slot) = out.consistency.get_mut(i) {
-                    *slot = ratios;
+    // The smoothed outputs (δx̂, sigmas, x ⊕ δx̂, the ratios) are read off each output epoch's
+    // [R | z] and feed nothing back into the sweep: a second thread makes them from copies
+    // while the sweep goes on. It takes the epochs in the sweep's order, so the ratios' sums
+    // add up as before.
+    let mut output_error = None;
+    let layout = SweepArray::layout(ERROR_LEN, record.noise_indices.len());
+    let record_len = ERROR_LEN * layout.stride;
+    let sweep_result = std::thread::scope(|scope| {
+        let consume = |chunk: &Chunk<std::ops::Range<usize>>| {
+            for (outputs, info) in chunk.records() {
+                let epoch = OutputEpoch {
+                    outputs: outputs.clone(),
+                    info,
+                    layout,
+                };
+                if let Err(error) = smoothed_outputs(
+                    &epoch,
+                    x_rows,
+                    filter_sigma,
+                    &mut out.x,
+                    &mut out.sigma,
+                    &mut out.consistency,
+                    &mut rms,
+                ) {
+                    output_error = Some(error);
+                    return false;
                 }
             }
-            pending -= 1;
-        }
-        Ok(())
-    })?;
+            true
+        };
+        let mut to_outputs = Offload::spawn(scope, OUTPUT_CHUNK, record_len, consume);
+        // Outputs are filled from the back as the sweep passes their epochs.
+        let mut pending = count;
+        let result = sweep(&steps, &r, &z, |epoch, info| {
+            if pending == 0 || epoch_of[pending - 1] != epoch {
+                return Ok(());
+            }
+            let mut first = pending;
+            while first > 0 && epoch_of[first - 1] == epoch {
+                first -= 1;
+            }
+            let outputs = first..pending;
+            pending = first;
+            to_outputs
+                .push(outputs, info.info_rows())
+                .map_err(|_| input("the smoother's output thread stopped".to_string()))
+        });
+        to_outputs.finish();
+        result
+    });
+    // The output thread's error is about an epoch the sweep had passed before anything else.
+    if let Some(error) = output_error {
+        return Err(error);
+    }
+    sweep_result?;
     if filter_sigma.is_some() {
         let values = rms.rms();
         out.consistency_rms = std::array::from_fn(|s| values[s]);
