@@ -119,6 +119,7 @@ const LANES: usize = 4;
 /// much as the blocks). The columns this adds before j + 1 are zero in the rows below j and
 /// stay zero; column j is overwritten with its final value after the update, and every other
 /// column is computed exactly as without the blocks.
+#[inline(always)]
 fn triangularize_rows(a: &mut [f64], m: usize, stride: usize, n_reduce: usize, w: &mut [f64]) {
     debug_assert!(stride.is_multiple_of(LANES) && a.len() >= m * stride);
     for j in 0..n_reduce.min(m) {
@@ -304,6 +305,8 @@ struct StepWork {
     entries: Vec<(usize, usize, f64)>,
     blocks: Vec<(usize, Matrix3<f64>)>,
     scratch: Vec<f64>,
+    /// The CPU has AVX2 (see [`combine_with_step`]).
+    avx2: bool,
 }
 
 /// Maps `[R | z]` about the error after a reset, `δx⁺`, to the error before it: with
@@ -392,6 +395,7 @@ pub fn undo_reset(
 /// `general` on are rows of the identity: only the first `general` entries of the row mix; the
 /// others pass through, added after the mixed terms as the full product's sum adds them.
 /// `product` is scratch of `d` numbers.
+#[inline(always)]
 fn times_transition(row: &mut [f64], phi: &[f64], general: usize, product: &mut [f64]) {
     let d = product.len();
     product.fill(0.0);
@@ -411,6 +415,37 @@ fn times_transition(row: &mut [f64], phi: &[f64], general: usize, product: &mut 
 /// One step back: from the information about `x_{k+1}⁻` in the array's `[R | z]` to that about
 /// `x_k`, in place.
 fn combine_with_step(array: &mut SweepArray, starred: &[f64], d: usize, work: &mut StepWork) {
+    #[cfg(target_arch = "x86_64")]
+    if work.avx2 {
+        // SAFETY: `work.avx2` is set only where the CPU has AVX2.
+        unsafe { combine_with_step_avx2(array, starred, d, work) };
+        return;
+    }
+    combine_with_step_portable(array, starred, d, work);
+}
+
+/// [`combine_with_step_portable`] compiled for AVX2: four numbers per instruction in the row
+/// updates instead of SSE2's two. Every number is computed by the same multiplications and
+/// additions in the same order (Rust fuses none into FMAs, and the sums over rows stay
+/// sequential), so the result is the same bit for bit.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn combine_with_step_avx2(
+    array: &mut SweepArray,
+    starred: &[f64],
+    d: usize,
+    work: &mut StepWork,
+) {
+    combine_with_step_portable(array, starred, d, work);
+}
+
+#[inline(always)]
+fn combine_with_step_portable(
+    array: &mut SweepArray,
+    starred: &[f64],
+    d: usize,
+    work: &mut StepWork,
+) {
     let (n, nw, width, stride) = (array.n, array.nw, array.width, array.stride);
     let m = nw + n;
     let general = work.general_rows;
@@ -451,6 +486,17 @@ fn combine_with_step(array: &mut SweepArray, starred: &[f64], d: usize, work: &m
     triangularize_rows(a, m, stride, nw + n, &mut work.scratch);
 }
 
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// The backward sweep: calls `visit(j, array)` with the smoothed `[R | z]` at every epoch
 /// `j = N, N − 1, ..., 0` (about the error after that epoch's reset; `R` upper triangular).
 fn sweep<S, F>(
@@ -472,6 +518,7 @@ where
         entries: Vec::with_capacity(n * nw),
         blocks: Vec::with_capacity(MULTIPLICATIVE_BLOCKS.len()),
         scratch: vec![0.0; array.stride],
+        avx2: has_avx2(),
     };
     for k in (0..steps.len()).rev() {
         visit(k + 1, &array)?;
@@ -864,6 +911,17 @@ fn input(message: String) -> EstimatorError {
     EstimatorError::Input(message)
 }
 
+/// Position of the first number that fails `ok`. The check runs over blocks of 256 without an
+/// early exit inside a block, which the compiler vectorizes (a day's record is 30 million
+/// numbers); only a block that fails is searched.
+fn first_failing(values: &[f64], ok: impl Fn(f64) -> bool + Copy) -> Option<usize> {
+    const BLOCK: usize = 256;
+    values.chunks(BLOCK).enumerate().find_map(|(b, block)| {
+        let all_ok = block.iter().fold(true, |all, v| all & ok(*v));
+        (!all_ok).then(|| b * BLOCK + block.iter().position(|v| !ok(*v)).unwrap_or(0))
+    })
+}
+
 /// Checks the record as a whole before any work; returns the epoch of each output time.
 fn check_record(
     record: &RecordView<'_>,
@@ -923,7 +981,7 @@ fn check_record(
         ("record_starred", record.starred),
         ("record_dx_hat", record.dx_hat),
     ] {
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        if let Some(i) = first_failing(values, f64::is_finite) {
             return Err(input(format!(
                 "{name} holds {} at flat index {i}; expected finite numbers",
                 values[i]
@@ -969,7 +1027,7 @@ fn check_record(
                 output_t_s.len()
             )));
         }
-        if let Some(i) = sigma.iter().position(|s| !(*s > 0.0 && s.is_finite())) {
+        if let Some(i) = first_failing(sigma, |s| s > 0.0 && s.is_finite()) {
             return Err(input(format!(
                 "filter sigma [{}, {}] ({}) is {}; expected positive finite numbers",
                 i / ERROR_LEN,
@@ -1252,5 +1310,57 @@ mod tests {
             assert!((row[c] - expected[c]).abs() < 1e-15, "column {c}");
         }
         assert_eq!(row[d..], tail[..], "entries past d are not touched");
+    }
+
+    /// The step compiled for AVX2 gives the portable one's numbers bit for bit, on a step of
+    /// the estimator's shape (upper-triangular R, general rows, decay, selection noise).
+    #[test]
+    fn the_avx2_step_is_the_portable_step_bit_for_bit() {
+        if !has_avx2() {
+            return;
+        }
+        let (n, nw, d) = (ERROR_LEN, 6, DYNAMIC_LEN);
+        let mut seed = 11u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let r = DMatrix::from_fn(n, n, |i, j| match (i, j) {
+            (i, j) if i == j => 1.0 + next().abs(),
+            (i, j) if i < j => next(),
+            _ => 0.0,
+        });
+        let z = DVector::from_fn(n, |_, _| next());
+        let mut array = SweepArray::new(&r, &z, nw);
+        let starred: Vec<f64> = (0..nw * array.width).map(|_| next()).collect();
+        let phi_dyn: Vec<f64> = (0..d * d)
+            .map(|at| match (at / d, at % d) {
+                (k, _) if k < KINEMATIC_LEN => next(),
+                (k, c) => f64::from(u8::from(k == c)),
+            })
+            .collect();
+        let stride = array.stride;
+        let work = |avx2| StepWork {
+            phi_dyn: phi_dyn.clone(),
+            general_rows: KINEMATIC_LEN,
+            decay: Some((DX_B_ERR, FIELD_ERROR_LEN, 0.99)),
+            entries: [6, 7, 8, 16, 17, 18]
+                .iter()
+                .enumerate()
+                .map(|(column, &state)| (state, column, 1.0))
+                .collect(),
+            blocks: Vec::new(),
+            scratch: vec![0.0; stride],
+            avx2,
+        };
+        let mut portable = SweepArray::new(&r, &z, nw);
+        for _ in 0..3 {
+            combine_with_step(&mut portable, &starred, d, &mut work(false));
+            combine_with_step(&mut array, &starred, d, &mut work(true));
+        }
+        let bits = |a: &SweepArray| a.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&array), bits(&portable));
     }
 }
