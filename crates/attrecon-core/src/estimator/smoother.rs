@@ -23,6 +23,7 @@
 //! Only the estimate's information is carried back: `O(1)` memory besides the outputs, and
 //! the record is read in place.
 
+use super::offload::{Chunk, Offload};
 use super::run::{FilterRun, SmootherRecord};
 use super::srif::sigmas_from_sqrt_info;
 use super::state::{
@@ -118,6 +119,7 @@ const LANES: usize = 4;
 /// much as the blocks). The columns this adds before j + 1 are zero in the rows below j and
 /// stay zero; column j is overwritten with its final value after the update, and every other
 /// column is computed exactly as without the blocks.
+#[inline(always)]
 fn triangularize_rows(a: &mut [f64], m: usize, stride: usize, n_reduce: usize, w: &mut [f64]) {
     debug_assert!(stride.is_multiple_of(LANES) && a.len() >= m * stride);
     for j in 0..n_reduce.min(m) {
@@ -225,11 +227,26 @@ struct SweepArray {
     data: Vec<f64>,
 }
 
+/// Where the sweep array's numbers are: `nw` noise columns before `[R | z]`, rows `stride`
+/// apart.
+#[derive(Clone, Copy, Debug)]
+struct Layout {
+    nw: usize,
+    stride: usize,
+}
+
 impl SweepArray {
+    fn layout(n: usize, nw: usize) -> Layout {
+        Layout {
+            nw,
+            stride: (nw + n + 1).next_multiple_of(LANES),
+        }
+    }
+
     fn new(r: &DMatrix<f64>, z: &DVector<f64>, nw: usize) -> Self {
         let n = r.nrows();
         let width = nw + n + 1;
-        let stride = width.next_multiple_of(LANES);
+        let stride = Self::layout(n, nw).stride;
         let mut array = Self {
             n,
             nw,
@@ -251,6 +268,11 @@ impl SweepArray {
     fn info_row(&self, i: usize) -> &[f64] {
         let start = (self.nw + i) * self.stride + self.nw;
         &self.data[start..start + self.n + 1]
+    }
+
+    /// The rows of `[R | z]` whole (noise columns and padding included), contiguous.
+    fn info_rows(&self) -> &[f64] {
+        &self.data[self.nw * self.stride..(self.nw + self.n) * self.stride]
     }
 
     fn info_row_mut(&mut self, i: usize) -> &mut [f64] {
@@ -284,6 +306,8 @@ struct StepWork {
     entries: Vec<(usize, usize, f64)>,
     blocks: Vec<(usize, Matrix3<f64>)>,
     scratch: Vec<f64>,
+    /// The CPU has AVX2 (see [`combine_with_step`]).
+    avx2: bool,
 }
 
 /// Maps `[R | z]` about the error after a reset, `δx⁺`, to the error before it: with
@@ -372,6 +396,7 @@ pub fn undo_reset(
 /// `general` on are rows of the identity: only the first `general` entries of the row mix; the
 /// others pass through, added after the mixed terms as the full product's sum adds them.
 /// `product` is scratch of `d` numbers.
+#[inline(always)]
 fn times_transition(row: &mut [f64], phi: &[f64], general: usize, product: &mut [f64]) {
     let d = product.len();
     product.fill(0.0);
@@ -391,6 +416,37 @@ fn times_transition(row: &mut [f64], phi: &[f64], general: usize, product: &mut 
 /// One step back: from the information about `x_{k+1}⁻` in the array's `[R | z]` to that about
 /// `x_k`, in place.
 fn combine_with_step(array: &mut SweepArray, starred: &[f64], d: usize, work: &mut StepWork) {
+    #[cfg(target_arch = "x86_64")]
+    if work.avx2 {
+        // SAFETY: `work.avx2` is set only where the CPU has AVX2.
+        unsafe { combine_with_step_avx2(array, starred, d, work) };
+        return;
+    }
+    combine_with_step_portable(array, starred, d, work);
+}
+
+/// [`combine_with_step_portable`] compiled for AVX2: four numbers per instruction in the row
+/// updates instead of SSE2's two. Every number is computed by the same multiplications and
+/// additions in the same order (Rust fuses none into FMAs, and the sums over rows stay
+/// sequential), so the result is the same bit for bit.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn combine_with_step_avx2(
+    array: &mut SweepArray,
+    starred: &[f64],
+    d: usize,
+    work: &mut StepWork,
+) {
+    combine_with_step_portable(array, starred, d, work);
+}
+
+#[inline(always)]
+fn combine_with_step_portable(
+    array: &mut SweepArray,
+    starred: &[f64],
+    d: usize,
+    work: &mut StepWork,
+) {
     let (n, nw, width, stride) = (array.n, array.nw, array.width, array.stride);
     let m = nw + n;
     let general = work.general_rows;
@@ -437,6 +493,17 @@ fn combine_with_step(array: &mut SweepArray, starred: &[f64], d: usize, work: &m
     triangularize_rows(a, m, stride, nw + n, &mut work.scratch);
 }
 
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// The backward sweep: calls `visit(j, array)` with the smoothed `[R | z]` at every epoch
 /// `j = N, N − 1, ..., 0` (about the error after that epoch's reset; `R` upper triangular).
 fn sweep<S, F>(
@@ -458,6 +525,7 @@ where
         entries: Vec::with_capacity(n * nw),
         blocks: Vec::with_capacity(MULTIPLICATIVE_BLOCKS.len()),
         scratch: vec![0.0; array.stride],
+        avx2: has_avx2(),
     };
     for k in (0..steps.len()).rev() {
         visit(k + 1, &array)?;
@@ -883,6 +951,17 @@ fn input(message: String) -> EstimatorError {
     EstimatorError::Input(message)
 }
 
+/// Position of the first number that fails `ok`. The check runs over blocks of 256 without an
+/// early exit inside a block, which the compiler vectorizes (a day's record is 30 million
+/// numbers); only a block that fails is searched.
+fn first_failing(values: &[f64], ok: impl Fn(f64) -> bool + Copy) -> Option<usize> {
+    const BLOCK: usize = 256;
+    values.chunks(BLOCK).enumerate().find_map(|(b, block)| {
+        let all_ok = block.iter().fold(true, |all, v| all & ok(*v));
+        (!all_ok).then(|| b * BLOCK + block.iter().position(|v| !ok(*v)).unwrap_or(0))
+    })
+}
+
 /// Checks the record as a whole before any work; returns the epoch of each output time.
 fn check_record(
     record: &RecordView<'_>,
@@ -962,7 +1041,7 @@ fn check_record(
         ("record_starred", record.starred),
         ("record_dx_hat", record.dx_hat),
     ] {
-        if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+        if let Some(i) = first_failing(values, f64::is_finite) {
             return Err(input(format!(
                 "{name} holds {} at flat index {i}; expected finite numbers",
                 values[i]
@@ -1008,7 +1087,7 @@ fn check_record(
                 output_t_s.len()
             )));
         }
-        if let Some(i) = sigma.iter().position(|s| !(*s > 0.0 && s.is_finite())) {
+        if let Some(i) = first_failing(sigma, |s| s > 0.0 && s.is_finite()) {
             return Err(input(format!(
                 "filter sigma [{}, {}] ({}) is {}; expected positive finite numbers",
                 i / ERROR_LEN,
@@ -1048,6 +1127,63 @@ fn check_record(
     Ok(epochs)
 }
 
+/// Output epochs per hand-over to the output thread: 32 copies of the sweep array's `[R | z]`
+/// rows (340 kB), so a day takes 2 700 hand-overs rather than one per epoch.
+const OUTPUT_CHUNK: usize = 32;
+
+/// One output epoch of the sweep as the output thread takes it: the outputs there and the
+/// rows of the smoothed `[R | z]` as the sweep array holds them ([`SweepArray::info_rows`]).
+struct OutputEpoch<'a> {
+    outputs: std::ops::Range<usize>,
+    info: &'a [f64],
+    layout: Layout,
+}
+
+impl OutputEpoch<'_> {
+    /// Row `i` of `[R | z]`.
+    fn info_row(&self, i: usize) -> &[f64] {
+        let start = i * self.layout.stride + self.layout.nw;
+        &self.info[start..start + ERROR_LEN + 1]
+    }
+}
+
+/// Fills the smoothed outputs of one epoch (the last first) and adds their consistency
+/// ratios to `rms`.
+fn smoothed_outputs(
+    epoch: &OutputEpoch,
+    x_rows: &[[f64; STATE_LEN]],
+    filter_sigma: Option<&[f64]>,
+    x: &mut [[f64; STATE_LEN]],
+    sigmas: &mut [[f64; ERROR_LEN]],
+    consistency: &mut [[f64; ERROR_LEN]],
+    rms: &mut ConsistencyRms,
+) -> Result<(), EstimatorError> {
+    let r_fixed = SqrtInfo::from_fn(|i, j| epoch.info_row(i)[j]);
+    let mut dx = ErrorVector::from_fn(|i, _| epoch.info_row(i)[ERROR_LEN]);
+    householder::solve_upper_triangular_in_place(&r_fixed, &mut dx)?;
+    let sigma = sigmas_from_sqrt_info(&r_fixed)?;
+    for i in epoch.outputs.clone().rev() {
+        let x_ref = &x_rows[i];
+        // x ⊕ 0 is x itself, bit for bit (⊕ would renormalize the quaternions).
+        x[i] = if dx.iter().all(|v| *v == 0.0) {
+            *x_ref
+        } else {
+            ReferenceState::from_array("x", x_ref)?.plus(&dx).to_array()
+        };
+        sigmas[i] = std::array::from_fn(|s| sigma[s]);
+        if let Some(filter) = filter_sigma {
+            let row = &filter[i * ERROR_LEN..(i + 1) * ERROR_LEN];
+            let ratios: [f64; ERROR_LEN] =
+                std::array::from_fn(|s| consistency_ratio(dx[s], row[s], sigma[s]));
+            rms.add(&ratios);
+            if let Some(slot) = consistency.get_mut(i) {
+                *slot = ratios;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Smooths the filter's record and reports at `output_t_s`, which must be epochs of the record
 /// (the filter's own output times are). `final_r` is the filter's final square-root
 /// information (its z is zero). `filter_x` is the filter's state at the same outputs
@@ -1085,39 +1221,61 @@ pub fn smooth_record(
     let mut rms = ConsistencyRms::new(ERROR_LEN);
     let steps = EstimatorSteps::new(*record);
     let x_rows = filter_x.as_chunks::<STATE_LEN>().0;
-    // Outputs are filled from the back as the sweep passes their epochs.
-    let mut pending = count;
-    sweep(&steps, &r, &z, |epoch, info| {
-        if pending == 0 || epoch_of[pending - 1] != epoch {
-            return Ok(());
-        }
-        let r_fixed = SqrtInfo::from_fn(|i, j| info.r(i, j));
-        let mut dx = ErrorVector::from_fn(|i, _| info.z(i));
-        householder::solve_upper_triangular_in_place(&r_fixed, &mut dx)?;
-        let sigma = sigmas_from_sqrt_info(&r_fixed)?;
-        while pending > 0 && epoch_of[pending - 1] == epoch {
-            let i = pending - 1;
-            let x_ref = &x_rows[i];
-            // x ⊕ 0 is x itself, bit for bit (⊕ would renormalize the quaternions).
-            out.x[i] = if dx.iter().all(|v| *v == 0.0) {
-                *x_ref
-            } else {
-                ReferenceState::from_array("x", x_ref)?.plus(&dx).to_array()
-            };
-            out.sigma[i] = std::array::from_fn(|s| sigma[s]);
-            if let Some(filter) = filter_sigma {
-                let row = &filter[i * ERROR_LEN..(i + 1) * ERROR_LEN];
-                let ratios: [f64; ERROR_LEN] =
-                    std::array::from_fn(|s| consistency_ratio(dx[s], row[s], sigma[s]));
-                rms.add(&ratios);
-                if let Some(slot) = out.consistency.get_mut(i) {
-                    *slot = ratios;
+    // The smoothed outputs (δx̂, sigmas, x ⊕ δx̂, the ratios) are read off each output epoch's
+    // [R | z] and feed nothing back into the sweep: a second thread makes them from copies
+    // while the sweep goes on. It takes the epochs in the sweep's order, so the ratios' sums
+    // add up as before.
+    let mut output_error = None;
+    let layout = SweepArray::layout(ERROR_LEN, record.noise_indices.len());
+    let record_len = ERROR_LEN * layout.stride;
+    let sweep_result = std::thread::scope(|scope| {
+        let consume = |chunk: &Chunk<std::ops::Range<usize>>| {
+            for (outputs, info) in chunk.records() {
+                let epoch = OutputEpoch {
+                    outputs: outputs.clone(),
+                    info,
+                    layout,
+                };
+                if let Err(error) = smoothed_outputs(
+                    &epoch,
+                    x_rows,
+                    filter_sigma,
+                    &mut out.x,
+                    &mut out.sigma,
+                    &mut out.consistency,
+                    &mut rms,
+                ) {
+                    output_error = Some(error);
+                    return false;
                 }
             }
-            pending -= 1;
-        }
-        Ok(())
-    })?;
+            true
+        };
+        let mut to_outputs = Offload::spawn(scope, OUTPUT_CHUNK, record_len, consume);
+        // Outputs are filled from the back as the sweep passes their epochs.
+        let mut pending = count;
+        let result = sweep(&steps, &r, &z, |epoch, info| {
+            if pending == 0 || epoch_of[pending - 1] != epoch {
+                return Ok(());
+            }
+            let mut first = pending;
+            while first > 0 && epoch_of[first - 1] == epoch {
+                first -= 1;
+            }
+            let outputs = first..pending;
+            pending = first;
+            to_outputs
+                .push(outputs, info.info_rows())
+                .map_err(|_| input("the smoother's output thread stopped".to_string()))
+        });
+        to_outputs.finish();
+        result
+    });
+    // The output thread's error is about an epoch the sweep had passed before anything else.
+    if let Some(error) = output_error {
+        return Err(error);
+    }
+    sweep_result?;
     if filter_sigma.is_some() {
         let values = rms.rms();
         out.consistency_rms = std::array::from_fn(|s| values[s]);
@@ -1209,5 +1367,57 @@ mod tests {
             assert!((row[c] - expected[c]).abs() < 1e-15, "column {c}");
         }
         assert_eq!(row[d..], tail[..], "entries past d are not touched");
+    }
+
+    /// The step compiled for AVX2 gives the portable one's numbers bit for bit, on a step of
+    /// the estimator's shape (upper-triangular R, general rows, decay, selection noise).
+    #[test]
+    fn the_avx2_step_is_the_portable_step_bit_for_bit() {
+        if !has_avx2() {
+            return;
+        }
+        let (n, nw, d) = (ERROR_LEN, 6, DYNAMIC_LEN);
+        let mut seed = 11u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let r = DMatrix::from_fn(n, n, |i, j| match (i, j) {
+            (i, j) if i == j => 1.0 + next().abs(),
+            (i, j) if i < j => next(),
+            _ => 0.0,
+        });
+        let z = DVector::from_fn(n, |_, _| next());
+        let mut array = SweepArray::new(&r, &z, nw);
+        let starred: Vec<f64> = (0..nw * array.width).map(|_| next()).collect();
+        let phi_dyn: Vec<f64> = (0..d * d)
+            .map(|at| match (at / d, at % d) {
+                (k, _) if k < KINEMATIC_LEN => next(),
+                (k, c) => f64::from(u8::from(k == c)),
+            })
+            .collect();
+        let stride = array.stride;
+        let work = |avx2| StepWork {
+            phi_dyn: phi_dyn.clone(),
+            general_rows: KINEMATIC_LEN,
+            decay: Some((DX_B_ERR, FIELD_ERROR_LEN, 0.99)),
+            entries: [6, 7, 8, 16, 17, 18]
+                .iter()
+                .enumerate()
+                .map(|(column, &state)| (state, column, 1.0))
+                .collect(),
+            blocks: Vec::new(),
+            scratch: vec![0.0; stride],
+            avx2,
+        };
+        let mut portable = SweepArray::new(&r, &z, nw);
+        for _ in 0..3 {
+            combine_with_step(&mut portable, &starred, d, &mut work(false));
+            combine_with_step(&mut array, &starred, d, &mut work(true));
+        }
+        let bits = |a: &SweepArray| a.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&array), bits(&portable));
     }
 }
