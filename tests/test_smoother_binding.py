@@ -368,6 +368,15 @@ def test_smoother_on_the_noisy_scenario(scenario):
         (lambda r: r.update(t_s=r["t_s"][:-1]), r"run\['sigma'\] has shape"),
         (lambda r: r.update(record_noise_indices=np.array([6, 7, 40])), "record_noise_indices"),
         (lambda r: r.pop("record_starred"), "run has no 'record_starred'"),
+        # A step with starred rows said to carry no noise, or a span that is not one.
+        (
+            lambda r: r.update(record_noise_span_s=np.append(0.0, r["record_noise_span_s"][1:])),
+            "one block per time update with process noise",
+        ),
+        (
+            lambda r: r.update(record_noise_span_s=np.append(np.inf, r["record_noise_span_s"][1:])),
+            r"record_noise_span_s\[0\] is inf",
+        ),
         (lambda r: r.update(final_r=np.zeros((N_ERROR, N_ERROR))), "no information"),
         (lambda r: r.update(t_s=r["t_s"] + 0.5), r"output_t_s\[0\] is 0.5 s"),
     ],

@@ -468,9 +468,7 @@ impl<'a> Filter<'a> {
         }
         Ok(())
     }
-}
 
-impl Filter<'_> {
     /// The span (s) whose process noise enters at the time update from `t0_s` lasting
     /// `dt_s`: 0 inside a span already covered; else the configured lump, or the update
     /// itself when longer (or when every update carries its own noise).
