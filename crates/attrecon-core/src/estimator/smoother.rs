@@ -1313,6 +1313,16 @@ pub fn smooth_run(run: &FilterRun) -> Result<SmoothedRun, EstimatorError> {
 mod tests {
     use super::*;
 
+    /// Reproducible numbers in [-0.5, 0.5) (a linear congruential sequence from `seed`).
+    fn uniform_numbers(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        }
+    }
+
     /// The blocked row-major kernel against the column-major reference of
     /// `crate::householder` on a padded array with zero rows inside the reduced part and
     /// trailing zero rows (the cases it skips), and `times_transition` against the full product.
@@ -1320,13 +1330,7 @@ mod tests {
     fn blocked_kernels_match_the_references() {
         let (m, width): (usize, usize) = (13, 15);
         let stride = width.next_multiple_of(LANES);
-        let mut seed = 7u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut next = uniform_numbers(7);
         let mut a = vec![0.0; m * stride];
         for i in 0..m - 3 {
             if i != 4 {
@@ -1377,13 +1381,7 @@ mod tests {
             return;
         }
         let (n, nw, d) = (ERROR_LEN, 6, DYNAMIC_LEN);
-        let mut seed = 11u64;
-        let mut next = || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut next = uniform_numbers(11);
         let r = DMatrix::from_fn(n, n, |i, j| match (i, j) {
             (i, j) if i == j => 1.0 + next().abs(),
             (i, j) if i < j => next(),
