@@ -53,6 +53,49 @@ impl fmt::Display for LinalgError {
 
 impl std::error::Error for LinalgError {}
 
+/// Which build of the dispatched kernels (the `_with` functions) runs: the one compiled for
+/// AVX2 where the CPU has it, else the portable one (the crate targets baseline x86-64, SSE2).
+/// Both do the same multiplications and additions in the same order, so they give the same
+/// numbers bit for bit. A value with AVX2 is made only by [`Simd::detect`] on a CPU that has
+/// it, which is what makes calling the AVX2 build sound; detect once per run and pass it on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Simd {
+    avx2: bool,
+}
+
+impl Simd {
+    /// The portable build, on any CPU.
+    pub const PORTABLE: Simd = Simd { avx2: false };
+
+    /// The fastest build this CPU runs.
+    pub fn detect() -> Simd {
+        Simd { avx2: has_avx2() }
+    }
+
+    /// Whether the AVX2 build runs.
+    pub fn is_avx2(self) -> bool {
+        self.avx2
+    }
+}
+
+impl Default for Simd {
+    fn default() -> Self {
+        Simd::detect()
+    }
+}
+
+/// Whether the CPU has AVX2 (`false` off x86-64).
+pub fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// One Householder reflection `I - 2 u u^T / (u^T u)` that maps `[pivot, tail]` to
 /// `[sigma, 0]`, `sigma = |[pivot, tail]|`. Only `u0` is kept: the rest of `u` is the tail
 /// itself, still in place in the caller's array.
@@ -174,6 +217,19 @@ pub fn triangularize_row_major(
     n_state: usize,
     tail: &mut [(usize, f64)],
 ) -> Result<(), LinalgError> {
+    triangularize_row_major_with(Simd::PORTABLE, a, m, stride, n_state, tail)
+}
+
+/// [`triangularize_row_major`] run by the build `simd` selects (the same numbers, bit for
+/// bit).
+pub fn triangularize_row_major_with(
+    simd: Simd,
+    a: &mut [f64],
+    m: usize,
+    stride: usize,
+    n_state: usize,
+    tail: &mut [(usize, f64)],
+) -> Result<(), LinalgError> {
     if n_state > stride
         || !stride.is_multiple_of(ROW_BLOCK)
         || a.len() < m * stride
@@ -187,6 +243,40 @@ pub fn triangularize_row_major(
             tail.len()
         )));
     }
+    #[cfg(target_arch = "x86_64")]
+    if simd.avx2 {
+        // SAFETY: a `Simd` with `avx2` set is made only where the CPU has AVX2.
+        unsafe { row_major_reflections_avx2(a, m, stride, n_state, tail) };
+        return Ok(());
+    }
+    row_major_reflections(a, m, stride, n_state, tail);
+    Ok(())
+}
+
+/// [`row_major_reflections`] compiled for AVX2: four numbers per instruction in the block
+/// updates instead of SSE2's two, with the same multiplications and additions in the same
+/// order (Rust fuses none into FMAs), so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn row_major_reflections_avx2(
+    a: &mut [f64],
+    m: usize,
+    stride: usize,
+    n_state: usize,
+    tail: &mut [(usize, f64)],
+) {
+    row_major_reflections(a, m, stride, n_state, tail);
+}
+
+/// The reflections of [`triangularize_row_major_with`] on checked arguments.
+#[inline(always)]
+fn row_major_reflections(
+    a: &mut [f64],
+    m: usize,
+    stride: usize,
+    n_state: usize,
+    tail: &mut [(usize, f64)],
+) {
     // The array as blocks of ROW_BLOCK columns: one bounds check per block access.
     let (blocks, _) = a[..m * stride].as_chunks_mut::<ROW_BLOCK>();
     let row_blocks = stride / ROW_BLOCK;
@@ -207,24 +297,15 @@ pub fn triangularize_row_major(
         let tail = &tail[..count];
         let pivot_row = j * row_blocks;
         if let Some(refl) = Reflector::new(blocks[pivot_row + column_block][lane], tail_sq) {
-            for c in (j + 1) / ROW_BLOCK..row_blocks {
-                // s = uᵀ A / denom for the block's columns, summed down the rows as
-                // `triangularize` sums them.
-                let mut s = blocks[pivot_row + c].map(|v| refl.u0 * v);
-                for &(row, u) in tail {
-                    for (s_c, v_c) in s.iter_mut().zip(&blocks[row + c]) {
-                        *s_c += u * v_c;
-                    }
-                }
-                let s = s.map(|dot| dot / refl.denom);
-                for (v, s_c) in blocks[pivot_row + c].iter_mut().zip(&s) {
-                    *v += s_c * refl.u0;
-                }
-                for &(row, u) in tail {
-                    for (v, s_c) in blocks[row + c].iter_mut().zip(&s) {
-                        *v += s_c * u;
-                    }
-                }
+            // Two blocks at a time: each column's sum down the rows is a chain of dependent
+            // additions, so twice the independent chains keep the adder busy.
+            let mut c = (j + 1) / ROW_BLOCK;
+            while c + 1 < row_blocks {
+                reflect_blocks::<2>(blocks, pivot_row, tail, c, &refl);
+                c += 2;
+            }
+            if c < row_blocks {
+                reflect_blocks::<1>(blocks, pivot_row, tail, c, &refl);
             }
             blocks[pivot_row + column_block][lane] = refl.sigma;
         }
@@ -232,7 +313,41 @@ pub fn triangularize_row_major(
             blocks[row + column_block][lane] = 0.0;
         }
     }
-    Ok(())
+}
+
+/// Applies `refl` to the `K` column blocks from `c` on of the pivot row and the `tail` rows.
+#[inline(always)]
+fn reflect_blocks<const K: usize>(
+    blocks: &mut [[f64; ROW_BLOCK]],
+    pivot_row: usize,
+    tail: &[(usize, f64)],
+    c: usize,
+    refl: &Reflector,
+) {
+    // s = uᵀ A / denom for the blocks' columns, summed down the rows as `triangularize` sums
+    // them.
+    let mut s: [[f64; ROW_BLOCK]; K] =
+        std::array::from_fn(|b| blocks[pivot_row + c + b].map(|v| refl.u0 * v));
+    for &(row, u) in tail {
+        for (s_b, v_b) in s.iter_mut().zip(&blocks[row + c..row + c + K]) {
+            for (s_c, v_c) in s_b.iter_mut().zip(v_b) {
+                *s_c += u * v_c;
+            }
+        }
+    }
+    let s = s.map(|s_b| s_b.map(|dot| dot / refl.denom));
+    for (v_b, s_b) in blocks[pivot_row + c..pivot_row + c + K].iter_mut().zip(&s) {
+        for (v, s_c) in v_b.iter_mut().zip(s_b) {
+            *v += s_c * refl.u0;
+        }
+    }
+    for &(row, u) in tail {
+        for (v_b, s_b) in blocks[row + c..row + c + K].iter_mut().zip(&s) {
+            for (v, s_c) in v_b.iter_mut().zip(s_b) {
+                *v += s_c * u;
+            }
+        }
+    }
 }
 
 /// SRIF measurement update `[R z; H y] -> [R' z'; 0 e]`, exploiting that `R` is already
@@ -498,6 +613,55 @@ fn check_diagonal<N: Dim, S: Storage<f64, N, N>>(
 mod tests {
     use super::*;
     use nalgebra::{DMatrix, DVector, Matrix1x2, Matrix2, Vector1, Vector2};
+
+    /// Uniform numbers in [-0.5, 0.5) from a fixed seed (the tests' inputs).
+    fn uniform(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    }
+
+    fn bits(values: &[f64]) -> Vec<u64> {
+        values.iter().map(|v| v.to_bits()).collect()
+    }
+
+    /// The AVX2 build of the row-major triangularization gives the portable one's numbers bit
+    /// for bit, on arrays of the time update's and the reset's shapes with zero runs in the
+    /// columns (the skipped rows).
+    #[test]
+    fn the_avx2_row_major_triangularization_is_the_portable_one_bit_for_bit() {
+        if !has_avx2() {
+            return;
+        }
+        let mut seed = 5u64;
+        for (m, n_cols, n_state) in [(25usize, 40usize, 25), (19, 34, 19), (3, 31, 3), (7, 12, 5)] {
+            let stride = n_cols.next_multiple_of(ROW_BLOCK);
+            let mut a = vec![0.0; m * stride];
+            for (i, row) in a.chunks_exact_mut(stride).enumerate() {
+                for (j, v) in row[..n_cols].iter_mut().enumerate() {
+                    // Zeros left of a row's start and in every third entry.
+                    if j + 2 >= i && (i * 7 + j) % 3 != 0 {
+                        *v = uniform(&mut seed);
+                    }
+                }
+            }
+            let mut portable = a.clone();
+            let mut tail = vec![(0, 0.0); m];
+            triangularize_row_major_with(
+                Simd::PORTABLE,
+                &mut portable,
+                m,
+                stride,
+                n_state,
+                &mut tail,
+            )
+            .unwrap();
+            triangularize_row_major_with(Simd::detect(), &mut a, m, stride, n_state, &mut tail)
+                .unwrap();
+            assert_eq!(bits(&a), bits(&portable), "({m}, {n_cols})");
+        }
+    }
 
     #[test]
     fn reflector_fixes_sign_of_a_lone_negative_pivot() {

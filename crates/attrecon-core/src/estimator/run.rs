@@ -20,7 +20,7 @@ use super::dynamics::{
 use super::measurements::{horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry};
 use super::offload::{Chunk, Offload};
 use super::srif::{
-    chi_square_quantile, fold_and_reset, innovation, sigmas_from_sqrt_info,
+    chi_square_quantile, fold_and_reset_with, innovation, sigmas_from_sqrt_info,
     srif_time_update_with_decay, TimeUpdateWork,
 };
 use super::state::{
@@ -260,6 +260,8 @@ struct Filter<'a> {
     /// The end of the span whose process noise has entered (s).
     noise_until_s: f64,
     work: TimeUpdateWork,
+    /// The build of the linear-algebra kernels, found once per run.
+    simd: householder::Simd,
     step_hint_s: Option<f64>,
     record: Option<SmootherRecord>,
     stats: RunStats,
@@ -697,6 +699,7 @@ pub fn run_filter(
         z_w_none: DVector::zeros(0),
         noise_until_s: f64::NEG_INFINITY,
         work: TimeUpdateWork::new(),
+        simd: householder::Simd::detect(),
         step_hint_s: None,
         record,
         stats: RunStats::default(),
@@ -826,7 +829,8 @@ fn run_epochs(
                 };
             }
             if any_used {
-                let dx_hat = fold_and_reset(&mut filter.x, &mut filter.r, &mut filter.z)?;
+                let dx_hat =
+                    fold_and_reset_with(filter.simd, &mut filter.x, &mut filter.r, &mut filter.z)?;
                 if let Some(record) = filter.record.as_mut() {
                     let dx: [f64; ERROR_LEN] = std::array::from_fn(|i| dx_hat[i]);
                     if updated_in_time {

@@ -23,7 +23,7 @@
 use super::state::{ErrorVector, ReferenceState, SqrtInfo, ERROR_LEN, MULTIPLICATIVE_BLOCKS};
 use crate::householder::{self, LinalgError};
 use crate::quaternion::skew;
-use nalgebra::{DMatrix, Dim, Matrix, Storage, StorageMut, Vector3, U1};
+use nalgebra::{DMatrix, Dim, Dyn, Matrix, Storage, StorageMut, Vector3, U1};
 
 /// Columns per register-held block of `R Φ_d⁻¹` in the time update.
 const PHI_BLOCK: usize = 8;
@@ -35,8 +35,6 @@ pub struct TimeUpdateWork {
     /// multiple of [`householder::ROW_BLOCK`] (the padding stays zero).
     array: Vec<f64>,
     stride: usize,
-    /// The starred rows, copied out of `array` for [`TimeUpdateWork::starred`].
-    starred: DMatrix<f64>,
     noise_len: usize,
     state_len: usize,
     /// `(state, noise input, value)` of the non-zeros of `Φ⁻¹ G`.
@@ -45,6 +43,8 @@ pub struct TimeUpdateWork {
     phi_dyn_inv_rows: Vec<f64>,
     /// Scratch of the triangularization.
     tail: Vec<(usize, f64)>,
+    /// The kernels' build, found when the work is made.
+    simd: householder::Simd,
 }
 
 impl TimeUpdateWork {
@@ -58,8 +58,21 @@ impl TimeUpdateWork {
     }
 
     /// The starred rows of the last update, `nw x (nw + n + 1)`: `[R_w* | R_wx* | z_w*]`.
-    pub fn starred(&self) -> nalgebra::DMatrixView<'_, f64> {
-        self.starred.as_view()
+    pub fn starred(&self) -> nalgebra::DMatrixView<'_, f64, Dyn, Dyn> {
+        let (rows, cols) = (self.noise_len, self.noise_len + self.state_len + 1);
+        // A strided view of the array's first rows: nothing is copied.
+        let len = if rows == 0 {
+            0
+        } else {
+            (rows - 1) * self.stride + cols
+        };
+        nalgebra::DMatrixView::from_slice_with_strides_generic(
+            &self.array[..len],
+            Dyn(rows),
+            Dyn(cols),
+            Dyn(self.stride),
+            Dyn(1),
+        )
     }
 
     /// Row `i < nw` of [`TimeUpdateWork::starred`] as a slice.
@@ -155,13 +168,6 @@ where
             decay_phi_inv.len()
         ));
     }
-    let scale = |j: usize| {
-        if (d..decay_end).contains(&j) {
-            decay_phi_inv[j - d]
-        } else {
-            1.0
-        }
-    };
     if phi_inv_g.shape() != (n, nw) || r_w.ncols() != nw || z_w.nrows() != nw {
         return shape_error(format!(
             "phi_inv_g has shape ({}, {}), r_w ({nw}, {}) and z_w length {}; expected \
@@ -184,7 +190,7 @@ where
     work.noise_len = nw;
     work.state_len = n;
     work.stride = stride;
-    work.array.clear();
+    // Every entry is written below (no zeroing of the whole array first).
     work.array.resize(rows * stride, 0.0);
     // The non-zeros of Φ^-1 G by column: for the filter's noise (a selection) one each.
     work.noise_entries.clear();
@@ -206,16 +212,20 @@ where
         }
     }
     let a = &mut work.array;
-    // [R_w 0 z_w]; the array starts all zeros.
+    // [R_w 0 z_w], zeros in the padding.
     for (i, row) in a.chunks_exact_mut(stride).take(nw).enumerate() {
+        row[..i].fill(0.0);
         for j in i..nw {
             row[j] = r_w[(i, j)];
         }
+        row[nw..nw + n].fill(0.0);
         row[nw + n] = z_w[i];
+        row[cols..].fill(0.0);
     }
     // [-R Φ^-1 G, R Φ^-1, z] for the active rows; R is upper triangular, so row i starts at i.
     for (i, row) in a.chunks_exact_mut(stride).skip(nw).enumerate() {
         let (noise, rest) = row.split_at_mut(nw);
+        noise.fill(0.0);
         for &(k, j, value) in &work.noise_entries {
             if k >= i {
                 noise[j] -= r[(i, k)] * value;
@@ -241,32 +251,34 @@ where
             }
             sums_out.copy_from_slice(&sums[..sums_out.len()]);
         }
-        for j in d.max(i)..n {
-            rest[j - d] = r[(i, j)] * scale(j);
+        // R is zero left of its diagonal; the decaying columns scaled, the others R's own.
+        let start = d.max(i);
+        rest[..start - d].fill(0.0);
+        for j in start..decay_end {
+            rest[j - d] = r[(i, j)] * decay_phi_inv[j - d];
+        }
+        for j in start.max(decay_end)..n {
+            rest[j - d] = r[(i, j)];
         }
         rest[n - d] = z[i];
+        rest[n - d + 1..].fill(0.0);
     }
     work.tail.resize(rows, (0, 0.0));
-    householder::triangularize_row_major(a, rows, stride, rows, &mut work.tail)?;
-    for (i, row) in a.chunks_exact(stride).skip(nw).enumerate() {
-        for j in 0..n {
-            r[(i, j)] = if j >= i { row[nw + j] } else { 0.0 };
+    householder::triangularize_row_major_with(work.simd, a, rows, stride, rows, &mut work.tail)?;
+    // Column by column (R's storage order): the active rows' upper triangle from the array,
+    // zeros below the diagonal. Rows from `active` on start at or after `decay_end`: no column
+    // there changes.
+    let state_rows = &a[nw * stride..];
+    for j in 0..n {
+        for i in 0..active.min(j + 1) {
+            r[(i, j)] = state_rows[i * stride + nw + j];
         }
-        z[i] = row[nw + n];
-    }
-    // Rows from `active` on start at or after `decay_end`: no column there changes.
-    for i in active..n {
-        for j in 0..i {
+        for i in j + 1..n {
             r[(i, j)] = 0.0;
         }
     }
-    if work.starred.shape() != (nw, cols) {
-        work.starred = DMatrix::zeros(nw, cols);
-    }
-    for (i, row) in a.chunks_exact(stride).take(nw).enumerate() {
-        for (j, v) in row[..cols].iter().enumerate() {
-            work.starred[(i, j)] = *v;
-        }
+    for i in 0..active {
+        z[i] = state_rows[i * stride + nw + n];
     }
     Ok(())
 }
@@ -457,6 +469,17 @@ pub fn fold_and_reset(
     r: &mut SqrtInfo,
     z: &mut ErrorVector,
 ) -> Result<ErrorVector, LinalgError> {
+    fold_and_reset_with(householder::Simd::PORTABLE, x, r, z)
+}
+
+/// [`fold_and_reset`] with its triangularizations run by the build `simd` selects (the same
+/// numbers, bit for bit).
+pub fn fold_and_reset_with(
+    simd: householder::Simd,
+    x: &mut ReferenceState,
+    r: &mut SqrtInfo,
+    z: &mut ErrorVector,
+) -> Result<ErrorVector, LinalgError> {
     let mut dx_hat = *z;
     householder::solve_upper_triangular_fixed(r, &mut dx_hat)?;
     *x = x.plus(&dx_hat);
@@ -490,7 +513,7 @@ pub fn fold_and_reset(
                 rows[k * stride + c] = *v;
             }
         }
-        householder::triangularize_row_major(&mut rows, 3, stride, 3, &mut tail)?;
+        householder::triangularize_row_major_with(simd, &mut rows, 3, stride, 3, &mut tail)?;
         for (c, start) in block_columns().enumerate() {
             for (k, v) in r.as_mut_slice()[start..start + 3].iter_mut().enumerate() {
                 *v = rows[k * stride + c];
