@@ -493,17 +493,6 @@ fn combine_with_step_portable(
     triangularize_rows(a, m, stride, nw + n, &mut work.scratch);
 }
 
-fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
-
 /// The backward sweep: calls `visit(j, array)` with the smoothed `[R | z]` at every epoch
 /// `j = N, N − 1, ..., 0` (about the error after that epoch's reset; `R` upper triangular).
 fn sweep<S, F>(
@@ -525,7 +514,7 @@ where
         entries: Vec::with_capacity(n * nw),
         blocks: Vec::with_capacity(MULTIPLICATIVE_BLOCKS.len()),
         scratch: vec![0.0; array.stride],
-        avx2: has_avx2(),
+        avx2: householder::has_avx2(),
     };
     for k in (0..steps.len()).rev() {
         visit(k + 1, &array)?;
@@ -1377,7 +1366,7 @@ mod tests {
     /// the estimator's shape (upper-triangular R, general rows, decay, selection noise).
     #[test]
     fn the_avx2_step_is_the_portable_step_bit_for_bit() {
-        if !has_avx2() {
+        if !householder::has_avx2() {
             return;
         }
         let (n, nw, d) = (ERROR_LEN, 6, DYNAMIC_LEN);
