@@ -171,6 +171,11 @@ def write_telemetry(path: str | Path, telemetry: Telemetry) -> None:
 # Reading
 
 
+#: Arrow parses a CSV file's blocks on parallel threads: 1 MB blocks let both cores share a
+#: day's 12 MB, where one 16 MB block took one core three times as long.
+TELEMETRY_CSV_BLOCK_BYTES = 1 << 20
+
+
 def _read_table(path: Path, rejected: Counter) -> pa.Table:
     if not path.is_file():
         raise TelemetryError(f"the telemetry file {path} does not exist")
@@ -191,7 +196,7 @@ def _read_table(path: Path, rejected: Counter) -> pa.Table:
         types.update({name: numbers for names in VALUE_COLUMNS.values() for name in names})
         table = pa_csv.read_csv(
             path,
-            read_options=pa_csv.ReadOptions(block_size=1 << 24),
+            read_options=pa_csv.ReadOptions(block_size=TELEMETRY_CSV_BLOCK_BYTES),
             parse_options=pa_csv.ParseOptions(invalid_row_handler=skip),
             convert_options=pa_csv.ConvertOptions(column_types=types, strings_can_be_null=True),
         )
