@@ -155,10 +155,10 @@ def attitude_columns(time_utc, t_s, x, sigma) -> dict[str, np.ndarray]:
 
 
 def parameter_rows(t_s: np.ndarray, step_s: float) -> np.ndarray:
-    """The output epochs that ``parameters.csv`` keeps: the first at or after each multiple of
-    ``step_s`` (seconds since the arc's epoch) and the last, whose values are the run's final
-    estimates. The calibration states drift over hours; a row per second would make the table
-    a day's largest file (120 MB) without telling more."""
+    """The output epochs that ``parameters.csv`` keeps: the first, the first at or after each
+    multiple of ``step_s`` (seconds since the arc's epoch) and the last, whose values are the
+    run's final estimates. The calibration states drift over hours; a row per second would
+    make the table a day's largest file (120 MB) without telling more."""
     if len(t_s) == 0:
         return np.zeros(0, dtype=np.int64)
     marks = np.arange(np.ceil(t_s[0] / step_s - 1e-9), np.floor(t_s[-1] / step_s + 1e-9) + 1)
