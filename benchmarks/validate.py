@@ -1,7 +1,8 @@
 """The acceptance runs: two orbits of a scenario for several seeds, simulate, reconstitute and
 evaluate each, and print the figures as a Markdown table (docs/validation.md records them).
 
-Usage: ``python benchmarks/validate.py [--scenario alexis] [--seeds 1 2 3 4 5] [--out DIR]``.
+Usage: ``python benchmarks/validate.py [--scenario alexis] [--seeds 1 2 3 4 5] [--out DIR]
+[--attitude-at]``; the last also checks ``attitude-at`` at 10 Hz against the truth.
 """
 
 from __future__ import annotations
@@ -11,11 +12,15 @@ import json
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from attrecon.estimation.reconstitute import reconstitute
+from attrecon.products.attitude_at import attitude_at
 from attrecon.products.evaluate import Truth, evaluate
 from attrecon.products.solution import Solution
+from attrecon.rotations import error_rotation_vector
 from attrecon.scenario import load_scenario
-from attrecon.simulation.run import simulate
+from attrecon.simulation.run import _hermite_quaternion, quaternion_rate, simulate
 
 
 def run(scenario_name: str, seed: int, folder: Path) -> tuple[dict, dict]:
@@ -31,11 +36,36 @@ def run(scenario_name: str, seed: int, folder: Path) -> tuple[dict, dict]:
     return smoothed, filtered
 
 
+def attitude_at_rms(folder: Path, after_s: float = 600.0, step_s: float = 0.1):
+    """RMS attitude error (deg) of ``attitude-at`` every ``step_s`` from ``after_s`` after the
+    start, and at the solution's own epochs over the same span; the truth between its 1 Hz
+    samples is Hermite-interpolated with its exact rate (error ~1e-10 rad)."""
+    solution = Solution.load(folder / "rec")
+    truth = Truth.load(folder / "sim")
+    start = float(solution.t_s[0]) + after_s
+    t_s = np.arange(start, float(solution.t_s[-1]), step_s)
+    q, _, _ = attitude_at(solution, solution.epoch + t_s)
+    truth_t = truth.times.seconds_since(solution.epoch)
+    q_rate = quaternion_rate(truth.q_body_gcrs, truth.omega_body_rad_s)
+    q_true = _hermite_quaternion(truth_t, truth.q_body_gcrs, q_rate, t_s)
+    between = np.linalg.norm(error_rotation_vector(q, q_true), axis=1)
+    at = solution.t_s >= start
+    index = np.searchsorted(truth_t, solution.t_s[at])
+    epochs = np.linalg.norm(
+        error_rotation_vector(solution.q_body_gcrs[at], truth.q_body_gcrs[index]), axis=1
+    )
+    rms = [float(np.degrees(np.sqrt(np.mean(e**2)))) for e in (between, epochs)]
+    return rms[0], rms[1], len(t_s)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="alexis")
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     parser.add_argument("--out", type=Path)
+    parser.add_argument(
+        "--attitude-at", action="store_true", help="also check attitude-at at 10 Hz"
+    )
     args = parser.parse_args()
     base = args.out or Path(tempfile.mkdtemp())
     print(
@@ -87,6 +117,13 @@ def main() -> None:
             )
             + f" | {m['common_misalignment_deg']['spin_phase_deg']:.3f} |"
         )
+    if args.attitude_at:
+        print()
+        print("| seed | attitude-at 10 Hz rms deg | at the epochs rms deg | ratio | times |")
+        print("|---|---|---|---|---|")
+        for seed in args.seeds:
+            between, epochs, count = attitude_at_rms(base / f"seed{seed}")
+            print(f"| {seed} | {between:.4f} | {epochs:.4f} | {between / epochs:.3f} | {count} |")
 
 
 if __name__ == "__main__":
