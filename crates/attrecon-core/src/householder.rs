@@ -107,6 +107,21 @@ struct Reflector {
 }
 
 impl Reflector {
+    /// The reflection with vector `(u0, u)` on one column whose pivot-row entry is `top` and
+    /// whose `P` other rows are `below` (a column of `[R | z]` over the new rows of `[H | y]`).
+    #[inline(always)]
+    fn apply_to_column<const P: usize>(&self, u: &[f64; P], top: &mut f64, below: &mut [f64; P]) {
+        let mut dot = self.u0 * *top;
+        for (u_i, b_i) in u.iter().zip(below.iter()) {
+            dot += u_i * b_i;
+        }
+        let s = dot / self.denom;
+        *top += s * self.u0;
+        for (b_i, u_i) in below.iter_mut().zip(u.iter()) {
+            *b_i += s * u_i;
+        }
+    }
+
     /// `None` when the column is already `[pivot >= 0, 0]` and there is nothing to do.
     fn new(pivot: f64, tail_sq: f64) -> Option<Reflector> {
         if tail_sq == 0.0 && pivot >= 0.0 {
@@ -462,25 +477,9 @@ pub fn srif_measurement_update_fixed<const N: usize, const P: usize>(
         let column_j = &mut left[j * N..];
         if let Some(refl) = Reflector::new(column_j[j], tail_sq) {
             for (r_column, h_column) in right.chunks_exact_mut(N).zip(rest.iter_mut()) {
-                let mut dot = refl.u0 * r_column[j];
-                for (u_i, h_ic) in u.iter().zip(h_column.iter()) {
-                    dot += u_i * h_ic;
-                }
-                let s = dot / refl.denom;
-                r_column[j] += s * refl.u0;
-                for (h_ic, u_i) in h_column.iter_mut().zip(u.iter()) {
-                    *h_ic += s * u_i;
-                }
+                refl.apply_to_column(u, &mut r_column[j], h_column);
             }
-            let mut dot = refl.u0 * z[j];
-            for (u_i, y_i) in u.iter().zip(y.iter()) {
-                dot += u_i * y_i;
-            }
-            let s = dot / refl.denom;
-            z[j] += s * refl.u0;
-            for (y_i, u_i) in y.iter_mut().zip(u.iter()) {
-                *y_i += s * u_i;
-            }
+            refl.apply_to_column(u, &mut z[j], y);
             column_j[j] = refl.sigma;
         }
         *u = [0.0; P];
