@@ -631,6 +631,8 @@ mod tests {
     #[test]
     fn the_avx2_row_major_triangularization_is_the_portable_one_bit_for_bit() {
         if !has_avx2() {
+            // Only one build exists on this CPU: there is nothing to compare.
+            eprintln!("no AVX2 on this CPU: the AVX2 build is not compared");
             return;
         }
         let mut seed = 5u64;

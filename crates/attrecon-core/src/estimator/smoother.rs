@@ -1367,6 +1367,8 @@ mod tests {
     #[test]
     fn the_avx2_step_is_the_portable_step_bit_for_bit() {
         if !householder::has_avx2() {
+            // Only one build exists on this CPU: there is nothing to compare.
+            eprintln!("no AVX2 on this CPU: the AVX2 build is not compared");
             return;
         }
         let (n, nw, d) = (ERROR_LEN, 6, DYNAMIC_LEN);
