@@ -807,7 +807,13 @@ fn run_epochs(
             }
         }
         // The epoch: every measurement stamped t_s, then one fold into the reference.
-        let group_end = next + measurements[next..].partition_point(|m| m.t_s <= t_s);
+        // A forward scan: the epoch holds a few measurements, and a binary search over the
+        // whole remainder would miss the cache at every probe.
+        let group_end = next
+            + measurements[next..]
+                .iter()
+                .take_while(|m| m.t_s <= t_s)
+                .count();
         if group_end > next {
             filter.stats.epochs += 1;
             let first_row = run.residuals.len();
