@@ -92,3 +92,36 @@ def test_nothing_usable_is_a_clear_error(tmp_path):
     (tmp_path / "nohead.csv").write_text("a,b\n1,2\n")
     with pytest.raises(TelemetryError, match="time_utc"):
         read_telemetry(tmp_path / "nohead.csv")
+
+
+def test_time_stamps_read_by_arrow_agree_with_the_careful_parser():
+    """The plain stamps go through Arrow's parser, every other form through the careful one:
+    together they must read each cell as the careful parser alone does, to the nanosecond."""
+    import pyarrow as pa
+
+    from attrecon.telemetry import _time_column
+    from attrecon.times import parse_utc_lenient
+
+    cells = [
+        "1993-07-15T00:00:00.000000Z",
+        "1993-07-15T00:00:01.5Z",
+        "1993-07-15T23:59:59.123456789Z",
+        "1992-06-30T23:59:60.250000Z",  # inside a leap second
+        "1993-07-15 00:00:03Z",
+        "  1993-07-15T00:00:05Z ",
+        "1993-196T00:00:07Z",
+        "1960-01-01T00:00:00Z",  # before UTC with leap seconds
+        "1993-07-15T00:00:0x.0Z",
+        "",
+        None,
+    ]
+    expected_tai_ns, expected_ok = parse_utc_lenient(np.array(cells, dtype=object))
+    tai_ns, ok = _time_column(pa.chunked_array([pa.array(cells, type=pa.string())]))
+    np.testing.assert_array_equal(ok, expected_ok)
+    np.testing.assert_array_equal(tai_ns, expected_tai_ns)
+    assert ok[:4].all() and not ok[-4:].any()
+    # A date that does not exist among the plain stamps sends the column the careful way.
+    cells[1] = "1993-02-30T00:00:00Z"
+    tai_ns, ok = _time_column(pa.chunked_array([pa.array(cells, type=pa.string())]))
+    np.testing.assert_array_equal(ok, parse_utc_lenient(np.array(cells, dtype=object))[1])
+    assert not ok[1]

@@ -26,12 +26,13 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pa_compute
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pa_parquet
 
 from attrecon.errors import TelemetryError
 from attrecon.io import atomic_path, csv_write_options
-from attrecon.times import Time, parse_utc_lenient
+from attrecon.times import Time, parse_utc_lenient, tai_ns_of_plain_utc
 
 KINDS = ("sun", "mag", "horizon", "coil")
 VALUE_COLUMNS = {
@@ -237,16 +238,46 @@ def _fast_numbers(table: pa.Table, name: str) -> np.ndarray:
     column = table.column(name)
     if pa.types.is_string(column.type):
         try:
-            return pa.compute.cast(column, pa.float64()).to_numpy(zero_copy_only=False)
+            return pa_compute.cast(column, pa.float64()).to_numpy(zero_copy_only=False)
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
             return _numbers(table, name)
     return _numbers(table, name)
 
 
+#: The stamps Arrow's own parser reads exactly as the format means them: every other form
+#: (a leap second, a space for the T, no Z, garbage) goes through the careful parser.
+PLAIN_UTC_PATTERN = r"^\d{4}-\d\d-\d\dT\d\d:\d\d:[0-5]\d(\.\d{1,9})?Z$"
+
+
+def _time_column(column: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
+    """TAI nanoseconds of the ``time_utc`` cells and the mask of those that could be read.
+    Arrow parses the plain stamps (seven times faster than Python objects through numpy)."""
+    if not pa.types.is_string(column.type):
+        return parse_utc_lenient(np.array(column.to_pylist(), dtype=object))
+    plain = pa_compute.match_substring_regex(column, PLAIN_UTC_PATTERN).fill_null(False)
+    plain = plain.to_numpy(zero_copy_only=False)
+    try:
+        utc = pa_compute.cast(column.filter(plain), pa.timestamp("ns", "UTC"))
+    except pa.ArrowInvalid:
+        # A date that does not exist (February 30) among them: each stamp the careful way.
+        return parse_utc_lenient(np.array(column.to_pylist(), dtype=object))
+    tai_ns = np.zeros(len(column), dtype=np.int64)
+    ok = np.zeros(len(column), dtype=bool)
+    tai_ns[plain], ok[plain] = tai_ns_of_plain_utc(utc.to_numpy())
+    if not plain.all():
+        other = np.array(column.filter(~plain).to_pylist(), dtype=object)
+        tai_ns[~plain], ok[~plain] = parse_utc_lenient(other)
+    return tai_ns, ok
+
+
+def _codes(column: pa.ChunkedArray, values: tuple[str, ...]) -> np.ndarray:
+    """Each cell's index in ``values``, -1 where it is none of them (or empty)."""
+    index = pa_compute.index_in(column.cast(pa.string()), value_set=pa.array(values))
+    return index.fill_null(-1).to_numpy(zero_copy_only=False)
+
+
 def read_telemetry(path: str | Path) -> Telemetry:
     """Read a telemetry file; bad rows are dropped and counted in ``Telemetry.rejected``."""
-    import pyarrow.compute  # noqa: F401  (registers pa.compute)
-
     path = Path(path)
     rejected: Counter = Counter()
     table = _read_table(path, rejected)
@@ -261,10 +292,9 @@ def read_telemetry(path: str | Path) -> Telemetry:
     if table.num_rows == 0:
         raise TelemetryError(f"{path} holds no telemetry rows")
 
-    time_text = np.array(table.column("time_utc").to_pylist(), dtype=object)
-    kinds = np.array(table.column("kind").to_pylist(), dtype=object)
-    tai_ns, time_ok = parse_utc_lenient(time_text)
-    known_kind = np.isin(kinds, KINDS)
+    tai_ns, time_ok = _time_column(table.column("time_utc"))
+    kinds = _codes(table.column("kind"), KINDS)
+    known_kind = kinds >= 0
     for reason, count in (
         ("unreadable time", int(np.sum(~time_ok))),
         ("unknown kind", int(np.sum(time_ok & ~known_kind))),
@@ -279,7 +309,7 @@ def read_telemetry(path: str | Path) -> Telemetry:
     telemetry.reordered_rows = order_violations
 
     def select(kind: str, values: np.ndarray, valid: np.ndarray, reason: str):
-        rows = usable & (kinds == kind)
+        rows = usable & (kinds == KINDS.index(kind))
         bad = rows & ~valid
         if bad.any():
             rejected[f"{kind}: {reason}"] += int(bad.sum())
@@ -309,12 +339,11 @@ def read_telemetry(path: str | Path) -> Telemetry:
         "mag", mag, mag_ok, f"component missing, not a number or |B| beyond {MAX_FIELD_NT:g} nT"
     )
 
-    edges = np.array(table.column("horizon_edge").to_pylist(), dtype=object)
-    edge_ok = np.isin(edges, ("in", "out"))
+    edges = _codes(table.column("horizon_edge"), ("in", "out"))
     telemetry.horizon_time, edge_values = select(
-        "horizon", edges, edge_ok, "horizon_edge is neither 'in' nor 'out'"
+        "horizon", edges, edges >= 0, "horizon_edge is neither 'in' nor 'out'"
     )
-    telemetry.horizon_earth_in = edge_values == "in"
+    telemetry.horizon_earth_in = edge_values == 0
 
     coil = np.column_stack([_fast_numbers(table, n) for n in VALUE_COLUMNS["coil"]])
     coil_ok = np.all(np.isfinite(coil), axis=1) & np.all(

@@ -584,6 +584,17 @@ def parse_utc_lenient(values) -> tuple[np.ndarray, np.ndarray]:
     return tai, ok
 
 
+def tai_ns_of_plain_utc(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """TAI nanoseconds of UTC labels (``datetime64[ns]``, none inside a leap second) with a mask
+    of those UTC covers (1972 on); the others get 0. For stamps another parser has read."""
+    labels = np.asarray(labels, dtype="datetime64[ns]")
+    ok = labels >= _FIRST_UTC_DT64
+    tai = np.zeros(len(labels), dtype=np.int64)
+    if ok.any():
+        tai[ok] = Time._from_utc_labels(labels[ok], np.zeros(int(ok.sum()), dtype=bool)).tai_ns
+    return tai, ok
+
+
 def _mjd_iso(mjd: float) -> str:
     return str(np.datetime64("1858-11-17", "D") + np.timedelta64(int(mjd), "D"))
 
