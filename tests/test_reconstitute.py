@@ -118,6 +118,28 @@ def test_nees_is_consistent_over_twenty_seeds(tmp_path):
     assert low <= np.mean(values) <= high, values
 
 
+# An inertia error the filter must not invent: two sigma of its own. With the disturbance
+# torque acting through the estimated inertia, the walk drove the diagonal 3.3 sigma (5 %)
+# along its unobservable common scale over these two orbits.
+INERTIA_SCALE_BOUND_SIGMAS = 2.0
+
+
+def test_the_inertia_scale_does_not_drift_with_the_torque_walk(tmp_path):
+    """The truth's inertia is the nominal and no unmodelled torque acts; the ground opens the
+    inertia prior to 3 % and keeps its torque walk. The inertia's overall scale is seen by no
+    measurement, so the filter's diagonal must stay where the prior put it."""
+    text = PERFECT.replace("[ground]", "[ground]\ninertia_prior_fraction = 0.03")
+    text = text.replace("[truth.spacecraft]", "[truth.spacecraft]\nnutation_half_cone_deg = 0.0")
+    solution, truth = _run(_scenario(tmp_path, text), tmp_path, 11_963.0, seed=4)
+    nominal = load_scenario("alexis").spacecraft.inertia_kg_m2
+    for axis, element in (("xx", (0, 0)), ("yy", (1, 1)), ("zz", (2, 2))):
+        name = f"d_inertia_{axis}_body_kg_m2"
+        true_error = (np.array(truth.parameters["inertia_kg_m2"]) - nominal)[element]
+        error = solution.parameters[name][-1] - true_error
+        sigma = solution.parameters[f"sigma_{name}"][-1]
+        assert abs(error) < INERTIA_SCALE_BOUND_SIGMAS * sigma, (axis, error, sigma)
+
+
 def test_the_estimator_needs_no_truth_and_refuses_it(tmp_path):
     scenario = load_scenario("alexis")
     simulate(scenario, tmp_path / "sim", duration_s=200.0, seed=3)

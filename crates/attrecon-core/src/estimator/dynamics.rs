@@ -245,6 +245,8 @@ pub struct FilterDynamics<'a> {
     coils: &'a CoilSchedule,
     /// The nominal inertia; the estimated error adds to it ([`BodyInertia::with_error`]).
     inertia_body_kg_m2: Matrix3<f64>,
+    /// Its inverse, which turns the disturbance torque into angular acceleration.
+    nominal_inverse: Matrix3<f64>,
     options: Dop853Options,
     field_error: FieldErrorModel,
 }
@@ -278,7 +280,7 @@ impl<'a> FilterDynamics<'a> {
     ) -> Result<Self, EstimatorError> {
         config.validate()?;
         let inertia = (config.inertia_body_kg_m2 + config.inertia_body_kg_m2.transpose()) * 0.5;
-        inertia
+        let nominal_inverse = inertia
             .try_inverse()
             .ok_or_else(|| EstimatorError::Config {
                 name: "inertia_body_kg_m2",
@@ -294,6 +296,7 @@ impl<'a> FilterDynamics<'a> {
             environment,
             coils,
             inertia_body_kg_m2: inertia,
+            nominal_inverse,
             options,
             field_error: config.field_error(),
         })
@@ -310,6 +313,11 @@ impl<'a> FilterDynamics<'a> {
 
     pub fn inertia_body_kg_m2(&self) -> &Matrix3<f64> {
         &self.inertia_body_kg_m2
+    }
+
+    /// `∂ω̇/∂n_d`: the nominal inertia's inverse.
+    pub fn disturbance_gain(&self) -> &Matrix3<f64> {
+        &self.nominal_inverse
     }
 
     /// Replaces the integrator tolerances and step limits (the tests integrate with fixed
@@ -343,9 +351,13 @@ impl<'a> FilterDynamics<'a> {
         let h_body = inertia * omega;
         let torque = gravity_gradient_torque_body_N_m(&r_body_m, inertia)
             + eddy_current_torque_body_N_m(omega, &b_body_T, k_e_N_m_s_T2)
-            + magnetic_dipole_torque_body_N_m(coil_dipole_body_A_m2, &b_body_T)
-            + n_d_body_N_m;
-        let omega_dot = inv * (torque - omega.cross(&h_body));
+            + magnetic_dipole_torque_body_N_m(coil_dipole_body_A_m2, &b_body_T);
+        // The modelled torques act on the estimated inertia; the disturbance torque, a random
+        // walk standing for what is not modelled, on the nominal one. Through the estimated
+        // inertia, the walk coupled into the inertia's scale (which no data see without coils)
+        // and drove it off by 5 % over two orbits (docs/design.md §24).
+        let omega_dot_modelled = inv * (torque - omega.cross(&h_body));
+        let omega_dot = omega_dot_modelled + self.nominal_inverse * n_d_body_N_m;
         if !with_jacobian {
             return Ok((omega_dot, None));
         }
@@ -370,11 +382,11 @@ impl<'a> FilterDynamics<'a> {
             d_theta += (skew_n * inertia - skew(&(inertia * n))) * skew_n * c;
         }
         let d_k_e = omega.cross(b).cross(b);
-        // I ω̇ = τ(I) − ω × I ω: ∂ω̇/∂I_k = I⁻¹ (c n × E_k n − ω × E_k ω − E_k ω̇).
+        // I ω̇_m = τ(I) − ω × I ω: ∂ω̇/∂I_k = I⁻¹ (c n × E_k n − ω × E_k ω − E_k ω̇_m).
         let mut d_inertia = SMatrix::<f64, 3, INERTIA_ERROR_LEN>::zeros();
         for k in 0..INERTIA_ERROR_LEN {
-            let mut column =
-                -omega.cross(&inertia_basis_times(k, omega)) - inertia_basis_times(k, &omega_dot);
+            let mut column = -omega.cross(&inertia_basis_times(k, omega))
+                - inertia_basis_times(k, &omega_dot_modelled);
             if let Some((n, c)) = gravity {
                 column += n.cross(&inertia_basis_times(k, &n)) * c;
             }
@@ -560,7 +572,7 @@ impl OdeSystem<7> for PieceOde<'_, '_> {
 
 impl PieceOde<'_, '_> {
     /// `d/dt [Φ_ω; Φ_θ]` at one point of the reference, for the rows `top`:
-    /// `Φ_ω' = J_ω Φ_ω + J_θ Φ_θ + I⁻¹ Φ_n + (dω̇/dk_e) Φ_k + (dω̇/dI) Φ_I` (Φ_n, Φ_k, Φ_I the
+    /// `Φ_ω' = J_ω Φ_ω + J_θ Φ_θ + I₀⁻¹ Φ_n + (dω̇/dk_e) Φ_k + (dω̇/dI) Φ_I` (Φ_n, Φ_k, Φ_I the
     /// constant identity rows of δn_d, δk_e and δI) and `Φ_θ' = Φ_ω − ω × Φ_θ`.
     fn variational_rate(
         &self,
@@ -589,7 +601,7 @@ impl PieceOde<'_, '_> {
         }
         // The constant states' forcing only touches their own columns.
         rate.fixed_view_mut::<3, 3>(0, DX_N_D_LOCAL)
-            .add_assign(&self.inertia.inverse);
+            .add_assign(self.dynamics.disturbance_gain());
         rate.fixed_view_mut::<3, 1>(0, DX_K_E_LOCAL)
             .add_assign(&j.d_k_e);
         rate.fixed_view_mut::<3, INERTIA_ERROR_LEN>(0, DX_D_INERTIA_LOCAL)
