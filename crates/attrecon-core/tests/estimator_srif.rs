@@ -565,3 +565,24 @@ fn sigmas_are_the_root_diagonal_of_the_covariance() {
         assert!((sigma[i] - p[(i, i)].sqrt()).abs() < 1e-13 * sigma[i]);
     }
 }
+
+/// The AVX2 build of the sigmas gives the portable build's numbers bit for bit.
+#[test]
+fn the_avx2_sigmas_are_the_portable_sigmas_bit_for_bit() {
+    use attrecon_core::estimator::srif::sigmas_from_sqrt_info_with;
+    use attrecon_core::householder::Simd;
+    if !Simd::detect().is_avx2() {
+        // Only one build exists on this CPU: there is nothing to compare.
+        eprintln!("no AVX2 on this CPU: the AVX2 build is not compared");
+        return;
+    }
+    let mut rng = SplitMix64::new(106);
+    for _ in 0..20 {
+        let r_dyn = rng.sqrt_info(ERROR_LEN);
+        let r = SqrtInfo::from_fn(|i, j| r_dyn[(i, j)]);
+        let portable = sigmas_from_sqrt_info_with(Simd::PORTABLE, &r).unwrap();
+        let avx2 = sigmas_from_sqrt_info_with(Simd::detect(), &r).unwrap();
+        let bits = |s: &ErrorVector| s.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&avx2), bits(&portable));
+    }
+}

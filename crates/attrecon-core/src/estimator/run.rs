@@ -20,7 +20,7 @@ use super::dynamics::{
 use super::measurements::{horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry};
 use super::offload::{Chunk, Offload};
 use super::srif::{
-    chi_square_quantile, fold_and_reset_with, innovation, sigmas_from_sqrt_info,
+    chi_square_quantile, fold_and_reset_with, innovation, sigmas_from_sqrt_info_with,
     srif_time_update_with_decay, TimeUpdateWork,
 };
 use super::state::{
@@ -725,11 +725,12 @@ pub fn run_filter(
     // reads: a second thread computes them from copies of R while the filter goes on.
     let mut sigmas = Vec::with_capacity(output_t_s.len());
     let mut sigma_error = None;
+    let simd = filter.simd;
     let t_s = std::thread::scope(|scope| {
         let record_len = ERROR_LEN * ERROR_LEN;
         let mut to_sigmas = Offload::spawn(scope, SIGMA_CHUNK, record_len, |chunk: &Chunk<()>| {
             for (_, r) in chunk.records() {
-                match sigmas_from_sqrt_info(&SqrtInfo::from_column_slice(r)) {
+                match sigmas_from_sqrt_info_with(simd, &SqrtInfo::from_column_slice(r)) {
                     Ok(sigma) => sigmas.push(std::array::from_fn(|i| sigma[i])),
                     Err(error) => {
                         sigma_error = Some(error);

@@ -25,7 +25,7 @@
 
 use super::offload::{Chunk, Offload};
 use super::run::{FilterRun, SmootherRecord};
-use super::srif::sigmas_from_sqrt_info;
+use super::srif::sigmas_from_sqrt_info_with;
 use super::state::{
     ErrorVector, ReferenceState, SqrtInfo, DX_B_ERR, DYNAMIC_LEN, ERROR_LEN, ERROR_NAMES,
     FIELD_ERROR_LEN, KINEMATIC_LEN, MULTIPLICATIVE_BLOCKS, STATE_LEN,
@@ -1126,6 +1126,7 @@ struct OutputEpoch<'a> {
     outputs: std::ops::Range<usize>,
     info: &'a [f64],
     layout: Layout,
+    simd: householder::Simd,
 }
 
 impl OutputEpoch<'_> {
@@ -1150,7 +1151,7 @@ fn smoothed_outputs(
     let r_fixed = SqrtInfo::from_fn(|i, j| epoch.info_row(i)[j]);
     let mut dx = ErrorVector::from_fn(|i, _| epoch.info_row(i)[ERROR_LEN]);
     householder::solve_upper_triangular_in_place(&r_fixed, &mut dx)?;
-    let sigma = sigmas_from_sqrt_info(&r_fixed)?;
+    let sigma = sigmas_from_sqrt_info_with(epoch.simd, &r_fixed)?;
     for i in epoch.outputs.clone().rev() {
         let x_ref = &x_rows[i];
         // x ⊕ 0 is x itself, bit for bit (⊕ would renormalize the quaternions).
@@ -1217,6 +1218,7 @@ pub fn smooth_record(
     let mut output_error = None;
     let layout = SweepArray::layout(ERROR_LEN, record.noise_indices.len());
     let record_len = ERROR_LEN * layout.stride;
+    let simd = householder::Simd::detect();
     let sweep_result = std::thread::scope(|scope| {
         let consume = |chunk: &Chunk<std::ops::Range<usize>>| {
             for (outputs, info) in chunk.records() {
@@ -1224,6 +1226,7 @@ pub fn smooth_record(
                     outputs: outputs.clone(),
                     info,
                     layout,
+                    simd,
                 };
                 if let Err(error) = smoothed_outputs(
                     &epoch,

@@ -529,9 +529,37 @@ const RESET_STRIDE: usize = ERROR_LEN.next_multiple_of(householder::ROW_BLOCK);
 
 /// 1-sigma of every error state, `sqrt(diag(R^-1 R^-T))`: the row norms of `R^-1`.
 pub fn sigmas_from_sqrt_info(r: &SqrtInfo) -> Result<ErrorVector, LinalgError> {
+    sigmas_from_sqrt_info_with(householder::Simd::PORTABLE, r)
+}
+
+/// [`sigmas_from_sqrt_info`] run by the build `simd` selects (the same numbers, bit for bit).
+/// The per-output work of the filter and the smoother is mostly this.
+pub fn sigmas_from_sqrt_info_with(
+    simd: householder::Simd,
+    r: &SqrtInfo,
+) -> Result<ErrorVector, LinalgError> {
     if let Some(index) = (0..ERROR_LEN).find(|&i| r[(i, i)] == 0.0 || !r[(i, i)].is_finite()) {
         return Err(LinalgError::Singular { index });
     }
+    #[cfg(target_arch = "x86_64")]
+    if simd.is_avx2() {
+        // SAFETY: a `Simd` that says AVX2 is made only where the CPU has it.
+        return Ok(unsafe { row_norms_of_inverse_avx2(r) });
+    }
+    Ok(row_norms_of_inverse(r))
+}
+
+/// [`row_norms_of_inverse`] compiled for AVX2: the eight-lane sums in two registers instead
+/// of four, the same operations in the same order.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn row_norms_of_inverse_avx2(r: &SqrtInfo) -> ErrorVector {
+    row_norms_of_inverse(r)
+}
+
+/// The row norms of `R^-1` for an `R` with a non-zero finite diagonal.
+#[inline(always)]
+fn row_norms_of_inverse(r: &SqrtInfo) -> ErrorVector {
     // U = R^-1 row by row from the bottom: U[k, c] = (δ_kc − Σ_{m=k+1..=c} R[k, m] U[m, c]) /
     // R[k, k], so each row's norm is ready as soon as the row is. The columns of a row are
     // taken eight at a time with the eight sums kept in registers across the whole m loop (the
@@ -575,5 +603,5 @@ pub fn sigmas_from_sqrt_info(r: &SqrtInfo) -> Result<ErrorVector, LinalgError> {
             .iter()
             .fold(0.0, |sum, v| sum + v * v);
     }
-    Ok(ErrorVector::from_fn(|i, _| variance[i].sqrt()))
+    ErrorVector::from_fn(|i, _| variance[i].sqrt())
 }
