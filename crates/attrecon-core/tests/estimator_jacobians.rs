@@ -328,6 +328,11 @@ fn check_transition_matrix(t0_s: f64, dt_s: f64) -> f64 {
     let mut x = scenario::truth_start();
     x.omega_body_rad_s += rng.vector3() * 1e-3;
     x.b_err_gcrs_nT = Vector3::new(40.0, -25.0, 60.0);
+    // A disturbance torque and an inertia error at the reference, so that the columns of
+    // n_d and of the inertia meet each other (n_d acts through the nominal inertia, the
+    // modelled torques through the estimated one).
+    x.n_d_body_N_m = Vector3::new(3e-5, -2e-5, 1e-6);
+    x.d_inertia_body_kg_m2 = Vector6::new(0.09, -0.1, 0.14, 0.001, -0.001, 0.001);
     let dynamics = FilterDynamics::new(&config, &environment, &coils).unwrap();
     let mut stats = PropagationStats::default();
     let mut hint = None;
