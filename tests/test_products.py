@@ -243,6 +243,60 @@ def test_report_opens_in_a_browser_with_every_figure_loaded(one_orbit, tmp_path)
     assert title.group(1) == f"loaded {len(images)} of {len(images)}"
 
 
+# compare against the solution's own AEM: the 12 printed decimals of a quaternion component
+# (5e-13) are 6e-11 deg of angle; the frame bias round trip adds rounding only.
+AEM_ROUND_TRIP_DEG = 1e-9
+
+
+def test_compare_with_the_truth_gives_evaluates_figures(one_orbit, tmp_path):
+    from attrecon.products.compare import compare, load_history
+
+    metrics = evaluate(Solution.load(one_orbit / "rec"), Truth.load(one_orbit / "sim"))
+    result = compare(load_history(one_orbit / "rec"), load_history(one_orbit / "sim"), 600.0)
+    for ours, theirs in (
+        ("attitude_difference_deg", "attitude_error_deg"),
+        ("spin_axis_difference_deg", "spin_axis_error_deg"),
+        ("spin_phase_difference_deg", "spin_phase_error_deg"),
+    ):
+        assert result[ours] == metrics[theirs]
+    assert result["rate_difference_rel"]["max"] > 0.0
+
+
+def test_compare_reads_aems_and_attitude_tables(one_orbit, tmp_path):
+    from attrecon.products.compare import compare, load_history
+
+    solution = load_history(one_orbit / "rec")
+    own_aem = compare(solution, load_history(one_orbit / "rec" / "attitude.aem"))
+    assert own_aem["epochs"] == len(solution.q_body_gcrs)
+    assert own_aem["attitude_difference_deg"]["max"] < AEM_ROUND_TRIP_DEG
+    assert own_aem["rate_difference_rel"]["max"] < AEM_ROUND_TRIP_DEG
+    # The forward filter against the smoother: two different solutions, the same epochs.
+    filter_ = compare(load_history(one_orbit / "rec" / "attitude_filter.csv"), solution)
+    assert filter_["epochs"] == own_aem["epochs"]
+    assert 0.0 < filter_["attitude_difference_deg"]["rms"] < 1.0
+
+
+def test_compare_without_common_epochs_or_with_a_wrong_file_is_a_clear_error(
+    one_orbit, tmp_path, capsys
+):
+    times = tmp_path / "times.txt"
+    times.write_text("1993-07-15T00:20:00.5Z\n1993-07-15T00:30:00.25Z\n")
+    between = tmp_path / "between.csv"
+    assert (
+        main(["attitude-at", str(one_orbit / "rec"), "--times", str(times), "--out", str(between)])
+        == 0
+    )
+    capsys.readouterr()
+    assert main(["compare", str(between), str(one_orbit / "rec")]) == 2
+    assert "share no epoch" in capsys.readouterr().err
+    assert main(["compare", str(one_orbit / "rec"), str(one_orbit / "sim" / "orbit.tle")]) == 2
+    assert "compare reads" in capsys.readouterr().err
+    out = tmp_path / "compare.json"
+    assert main(["compare", str(one_orbit / "rec"), str(one_orbit / "sim"), "--out", str(out)]) == 0
+    assert "attitude  rms" in capsys.readouterr().out
+    assert out.is_file()
+
+
 def test_parameter_rows_take_the_first_epoch_at_or_after_each_step_and_the_ends():
     # 3 s output epochs from 0.5 s: the marks 10, 20, 30 s fall between epochs.
     t_s = 0.5 + 3.0 * np.arange(12)  # 0.5 .. 33.5

@@ -132,6 +132,24 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     ev.add_argument("--out", required=True, metavar="FILE.json")
 
+    cmp = commands.add_parser(
+        "compare",
+        help="compare two attitude histories (solutions, tables, truths or AEMs)",
+        description="The attitude and rate differences of A from B at the epochs they share. "
+        "A and B are each a solution folder, a simulator's output folder, an attitude table "
+        "(.csv, .parquet) or a CCSDS AEM (.aem).",
+    )
+    cmp.add_argument("a", metavar="A")
+    cmp.add_argument("b", metavar="B")
+    cmp.add_argument(
+        "--after",
+        type=float,
+        default=0.0,
+        metavar="SECONDS",
+        help="statistics from this long after the later of the two starts (default 0)",
+    )
+    cmp.add_argument("--out", metavar="FILE.json", help="also write the figures as JSON")
+
     demo = commands.add_parser(
         "demo",
         help="run the main job on the embedded default scenario",
@@ -285,6 +303,31 @@ def _command_evaluate(args) -> None:
         print(line)
 
 
+def _command_compare(args) -> None:
+    import json
+
+    from attrecon.io import atomic_path
+    from attrecon.products.compare import compare, load_history
+
+    if args.after < 0 or not np.isfinite(args.after):
+        raise AttreconError(f"--after must be a non-negative number of seconds, got {args.after}")
+    result = compare(load_history(args.a), load_history(args.b), after_s=args.after)
+    if args.out:
+        with atomic_path(args.out) as temporary:
+            temporary.write_text(json.dumps(result, indent=2) + "\n")
+    print(f"epochs    {result['epochs']} in common, {result['first_utc']} .. {result['last_utc']}")
+    for label, key in (
+        ("attitude", "attitude_difference_deg"),
+        ("spin axis", "spin_axis_difference_deg"),
+        ("phase", "spin_phase_difference_deg"),
+    ):
+        v = result[key]
+        print(f"{label:<9} rms {v['rms']:.4f}  p99 {v['p99']:.4f}  max {v['max']:.4f} deg")
+    rate = result["rate_difference_rel"]
+    if rate is not None:
+        print(f"rate      rms {rate['rms']:.2e}  max {rate['max']:.2e} of B's rate")
+
+
 def _metric_lines(m: dict) -> list[str]:
     att = m["attitude_error_deg"]
     return [
@@ -354,6 +397,7 @@ def main(argv: list[str] | None = None) -> int:
             "simulate": _command_simulate,
             "reconstitute": _command_reconstitute,
             "evaluate": _command_evaluate,
+            "compare": _command_compare,
             "attitude-at": _command_attitude_at,
             "report": _command_report,
             "demo": _command_demo,

@@ -48,6 +48,16 @@ def _q_frame_gcrs(ref_frame: str) -> np.ndarray:
     return _core.dcm_to_quat(gcrs_from_eme2000.T)
 
 
+def q_body_gcrs_from(q_body_ref: np.ndarray, ref_frame: str) -> np.ndarray:
+    """The attitude from GCRS of quaternions read from an AEM whose REF_FRAME_A is
+    ``ref_frame`` (EME2000 or ICRF): ``q_body_gcrs = q_body_ref ⊗ q_ref_gcrs``."""
+    if ref_frame not in REF_FRAMES:
+        raise AttreconError(
+            f"the AEM's quaternions are from {ref_frame}; expected one of {', '.join(REF_FRAMES)}"
+        )
+    return compose(np.atleast_2d(q_body_ref), _q_frame_gcrs(ref_frame))
+
+
 def _aem_time(time: Time) -> np.ndarray:
     """Time labels as AEM data lines print them: ISO UTC without the ``Z``, as ASCII bytes."""
     return time.utc_iso_bytes(6).astype("S26")  # the 27th byte is the Z

@@ -50,7 +50,8 @@ class Truth:
         )
 
 
-def _statistics(values: np.ndarray) -> dict:
+def statistics(values: np.ndarray) -> dict:
+    """rms, p95, p99 and max of non-negative values (None each when there are none)."""
     if values.size == 0:
         return {"rms": None, "p95": None, "p99": None, "max": None}
     return {
@@ -61,22 +62,26 @@ def _statistics(values: np.ndarray) -> dict:
     }
 
 
+def common_epochs(a: Time, b: Time) -> tuple[np.ndarray, np.ndarray]:
+    """Indices into ``a`` and ``b`` of the epochs they share (to the microsecond), in time
+    order; empty when they share none."""
+    a_us = np.round(np.atleast_1d(a.tai_ns) / 1000).astype(np.int64)
+    b_us = np.round(np.atleast_1d(b.tai_ns) / 1000).astype(np.int64)
+    _, ia, ib = np.intersect1d(a_us, b_us, return_indices=True)
+    return ia, ib
+
+
 def matched_epochs(solution: Solution, truth: Truth) -> tuple[np.ndarray, np.ndarray]:
     """Indices of solution and truth epochs that coincide (to the microsecond)."""
-    a = np.round(np.atleast_1d(solution.times.tai_ns) / 1000).astype(np.int64)
-    b = np.round(np.atleast_1d(truth.times.tai_ns) / 1000).astype(np.int64)
-    _, ia, ib = np.intersect1d(a, b, return_indices=True)
+    ia, ib = common_epochs(solution.times, truth.times)
     if ia.size == 0:
         raise AttreconError("the solution and the truth have no epoch in common")
     return ia, ib
 
 
-def attitude_errors(solution: Solution, truth: Truth):
-    """Per matched epoch: t_s, δθ body (rad), principal angle, spin-axis and spin-phase
-    errors (deg), and the index pairs."""
-    ia, ib = matched_epochs(solution, truth)
-    q_est = solution.q_body_gcrs[ia]
-    q_true = truth.q_body_gcrs[ib]
+def attitude_difference(q_est: np.ndarray, q_true: np.ndarray):
+    """Per row of quaternions (``q_body_ref``): δθ in body axes (rad), the principal angle, the
+    angle between the body +z axes and the twist about +z (deg)."""
     dtheta = error_rotation_vector(q_est, q_true)
     angle = np.degrees(np.linalg.norm(dtheta, axis=1))
     z = np.array([0.0, 0.0, 1.0])
@@ -93,7 +98,17 @@ def attitude_errors(solution: Solution, truth: Truth):
     # Swing-twist: the twist about body +z of the error rotation.
     phase = np.degrees(2.0 * np.arctan2(dq[:, 3], dq[:, 0]))
     phase = (phase + 180.0) % 360.0 - 180.0
-    return solution.t_s[ia], dtheta, angle, spin_axis, np.abs(phase), ia, ib
+    return dtheta, angle, spin_axis, np.abs(phase)
+
+
+def attitude_errors(solution: Solution, truth: Truth):
+    """Per matched epoch: t_s, δθ body (rad), principal angle, spin-axis and spin-phase
+    errors (deg), and the index pairs."""
+    ia, ib = matched_epochs(solution, truth)
+    dtheta, angle, spin_axis, phase = attitude_difference(
+        solution.q_body_gcrs[ia], truth.q_body_gcrs[ib]
+    )
+    return solution.t_s[ia], dtheta, angle, spin_axis, phase, ia, ib
 
 
 #: An epoch is "without horizon crossings" when the nearest crossing is this far [s]: two
@@ -219,15 +234,15 @@ def evaluate(
         "after_s": after_s,
         "epochs": int(late.sum()),
         "init_error_deg": init_error,
-        "attitude_error_deg": _statistics(angle[late]),
-        "attitude_error_deg_without_horizon": _statistics(
+        "attitude_error_deg": statistics(angle[late]),
+        "attitude_error_deg_without_horizon": statistics(
             angle[late & horizon_gap_mask(solution, t_s)]
         ),
-        "spin_axis_error_deg": _statistics(spin_axis[late]),
-        "spin_phase_error_deg": _statistics(phase[late]),
+        "spin_axis_error_deg": statistics(spin_axis[late]),
+        "spin_phase_error_deg": statistics(phase[late]),
         "rate_error_rel_max_after_560s": float(rate_rel[settled].max()) if settled.any() else None,
-        "rate_error_rel_after_560s": _statistics(rate_rel[settled]) if settled.any() else None,
-        "spin_rate_error_rel_after_560s": _statistics(spin_rate_rel[settled])
+        "rate_error_rel_after_560s": statistics(rate_rel[settled]) if settled.any() else None,
+        "spin_rate_error_rel_after_560s": statistics(spin_rate_rel[settled])
         if settled.any()
         else None,
         "mag_bias_error_nT": bias_error.tolist(),
