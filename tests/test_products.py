@@ -243,9 +243,25 @@ def test_report_opens_in_a_browser_with_every_figure_loaded(one_orbit, tmp_path)
     assert title.group(1) == f"loaded {len(images)} of {len(images)}"
 
 
+AT_OWN_EPOCH_QUATERNION = 1e-12
 # compare against the solution's own AEM: the 12 printed decimals of a quaternion component
 # (5e-13) are 6e-11 deg of angle; the frame bias round trip adds rounding only.
 AEM_ROUND_TRIP_DEG = 1e-9
+
+
+def test_the_package_names_its_public_api_and_the_solution_answers_attitude_at(one_orbit):
+    import attrecon
+
+    for name in attrecon.__all__:
+        assert getattr(attrecon, name) is not None, name
+    solution = attrecon.Solution.load(one_orbit / "rec")
+    times = solution.times[[10, 11]]
+    q, omega, sigma = solution.attitude_at(times)
+    # At the solution's own epochs attitude-at propagates for no time: the epochs' attitude
+    # back, to the rounding of reading the table (17 significant digits).
+    assert np.abs(q - solution.q_body_gcrs[[10, 11]]).max() < AT_OWN_EPOCH_QUATERNION
+    assert np.abs(omega - solution.omega_body_rad_s[[10, 11]]).max() < AT_OWN_EPOCH_QUATERNION
+    assert sigma.shape == (2, 3)
 
 
 def test_compare_with_the_truth_gives_evaluates_figures(one_orbit, tmp_path):

@@ -2,6 +2,12 @@
 
 The public functions for users and for checks:
 
+- :func:`load_scenario`, :func:`simulate` — a scenario and its simulated arc (telemetry, orbit,
+  truth, the ground's spacecraft file);
+- :func:`reconstitute` — telemetry and an orbit to an attitude history (a solution folder);
+- :class:`Solution` — a solution folder read back, with :meth:`Solution.attitude_at`;
+- :func:`compare`, :func:`load_history` — two attitude histories (solutions, truths, AEMs)
+  against each other;
 - :func:`sun_gcrs` — apparent geocentric Sun direction in GCRS;
 - :func:`igrf_ned_nT` — IGRF-14 field, geodetic north/east/down, nT;
 - :class:`Time` — the one time type (TAI nanoseconds, UTC at the edges).
@@ -15,8 +21,14 @@ __version__ = "0.1.0"
 
 _PUBLIC = {
     "AttreconError": "attrecon.errors",
+    "Solution": "attrecon.products.solution",
     "Time": "attrecon.times",
+    "compare": "attrecon.products.compare",
     "igrf_ned_nT": "attrecon.environment.magfield",
+    "load_history": "attrecon.products.compare",
+    "load_scenario": "attrecon.scenario",
+    "reconstitute": "attrecon.estimation.reconstitute",
+    "simulate": "attrecon.simulation.run",
     "sun_gcrs": "attrecon.environment.sun",
 }
 

@@ -84,6 +84,14 @@ class Solution:
     def times(self) -> Time:
         return self.epoch + self.t_s
 
+    def attitude_at(self, times: Time):
+        """``(q_body_gcrs (N, 4), omega_body_rad_s (N, 3), sigma_att_body_deg (N, 3))`` at any
+        ``times`` inside the span, propagated from the epoch at or before each (as
+        ``attrecon attitude-at``)."""
+        from attrecon.products.attitude_at import attitude_at
+
+        return attitude_at(self, times)
+
     @classmethod
     def load(cls, folder: str | Path, attitude_file: str = "attitude.csv") -> Solution:
         folder = Path(folder)
