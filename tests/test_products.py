@@ -243,7 +243,8 @@ def test_report_opens_in_a_browser_with_every_figure_loaded(one_orbit, tmp_path)
     assert title.group(1) == f"loaded {len(images)} of {len(images)}"
 
 
-AT_OWN_EPOCH_QUATERNION = 1e-12
+# attitude-at at a solution epoch: the table read back, quaternion components and rad/s alike.
+AT_OWN_EPOCH_ROUNDING = 1e-12
 # compare against the solution's own AEM: the 12 printed decimals of a quaternion component
 # (5e-13) are 6e-11 deg of angle; the frame bias round trip adds rounding only.
 AEM_ROUND_TRIP_DEG = 1e-9
@@ -259,8 +260,8 @@ def test_the_package_names_its_public_api_and_the_solution_answers_attitude_at(o
     q, omega, sigma = solution.attitude_at(times)
     # At the solution's own epochs attitude-at propagates for no time: the epochs' attitude
     # back, to the rounding of reading the table (17 significant digits).
-    assert np.abs(q - solution.q_body_gcrs[[10, 11]]).max() < AT_OWN_EPOCH_QUATERNION
-    assert np.abs(omega - solution.omega_body_rad_s[[10, 11]]).max() < AT_OWN_EPOCH_QUATERNION
+    assert np.abs(q - solution.q_body_gcrs[[10, 11]]).max() < AT_OWN_EPOCH_ROUNDING
+    assert np.abs(omega - solution.omega_body_rad_s[[10, 11]]).max() < AT_OWN_EPOCH_ROUNDING
     assert sigma.shape == (2, 3)
 
 
