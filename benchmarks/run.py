@@ -114,12 +114,53 @@ def bench_reconstitute_day(folder: Path, smooth: bool = False) -> dict:
     return {"seconds": seconds, "epochs": epochs, "us_per_epoch": 1e6 * seconds / epochs}
 
 
+_ORBIT_SOLUTION = Path(tempfile.gettempdir()) / "attrecon-bench-orbit"
+
+#: attitude-at's rate in the benchmark: a payload's event times come far faster than 1 Hz.
+ATTITUDE_AT_STEP_S = 0.01
+
+
+def _orbit_solution() -> Path:
+    """One orbit of the default scenario, simulated and reconstituted once and reused."""
+    from attrecon.estimation.reconstitute import reconstitute
+    from attrecon.scenario import load_scenario
+    from attrecon.simulation.run import simulate
+
+    solution = _ORBIT_SOLUTION / "rec"
+    if not (solution / "summary.json").is_file():
+        scenario = load_scenario("alexis")
+        sim = _ORBIT_SOLUTION / "sim"
+        simulate(scenario, sim, duration_s=scenario.period_s, seed=1)
+        reconstitute(sim / "telemetry.csv", sim / "orbit.tle", solution)
+    return solution
+
+
+def bench_attitude_at_orbit(folder: Path) -> dict:
+    """``attrecon attitude-at`` every 10 ms over one orbit's solution (about 600 000 times),
+    the CSV written."""
+    from attrecon.cli import main
+
+    solution = _orbit_solution()
+    out = folder / "attitude_at.csv"
+    began = time.perf_counter()
+    code = main(
+        ["attitude-at", str(solution), "--step", str(ATTITUDE_AT_STEP_S), "--out", str(out)]
+    )
+    seconds = time.perf_counter() - began
+    if code != 0:
+        raise RuntimeError("the attitude-at command failed")
+    with out.open("rb") as f:
+        times = sum(1 for _ in f) - 1
+    return {"seconds": seconds, "times": times, "us_per_time": 1e6 * seconds / times}
+
+
 BENCHMARKS = {
     "environment_day": bench_environment_day,
     "environment_day_csv": bench_environment_day_csv,
     "simulate_day": bench_simulate_day,
     "reconstitute_day": bench_reconstitute_day,
     "reconstitute_smooth_day": lambda folder: bench_reconstitute_day(folder, smooth=True),
+    "attitude_at_orbit": bench_attitude_at_orbit,
 }
 
 
@@ -133,7 +174,7 @@ def _run_one(name: str) -> dict:
 def _prepare(names) -> None:
     # In a child: a process's peak RSS carries over fork and exec, so simulating the day here
     # would set every later benchmark's figure.
-    if any(name.startswith("reconstitute") for name in names):
+    if any(name.startswith(("reconstitute", "attitude_at")) for name in names):
         subprocess.run([sys.executable, __file__, "--prepare"], check=True)
 
 
@@ -146,6 +187,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.prepare:
         _day_of_telemetry()
+        _orbit_solution()
         return
     if args.child:
         print(json.dumps(_run_one(args.child)))

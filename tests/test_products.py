@@ -15,7 +15,7 @@ from attrecon.estimation.reconstitute import reconstitute
 from attrecon.products.aem import fixed_point, read_aem, write_aem
 from attrecon.products.attitude_at import attitude_at
 from attrecon.products.evaluate import Truth, evaluate, rate_errors
-from attrecon.products.solution import Solution, parameter_rows
+from attrecon.products.solution import Solution, parameter_rows, read_table
 from attrecon.rotations import error_rotation_vector
 from attrecon.scenario import load_scenario
 from attrecon.simulation.run import _hermite_quaternion, quaternion_rate, simulate
@@ -26,6 +26,10 @@ AUTHORITIES = Path(__file__).parent / "authorities" / "ccsds" / "aem"
 # 23 mas frame bias between GCRS and EME2000 (1.1e-7 in a quaternion component).
 AEM_PRINTED = 5e-13
 FRAME_BIAS_COMPONENT = 2e-7
+# attitude-at read from the integrator's dense output against an integration ending at the
+# time: both within the 1e-11 relative tolerance over about a second (quaternion components
+# and rad/s).
+DENSE_OUTPUT_AGREEMENT = 1e-10
 # attitude-at between epochs: within 10 % of the error at the solution's own epochs.
 BETWEEN_EPOCHS_RATIO = 0.10
 
@@ -180,6 +184,38 @@ def test_attitude_between_epochs_is_as_good_as_at_them(one_orbit):
     rms_between = np.sqrt(np.mean(between**2))
     rms_epochs = np.sqrt(np.mean(epochs**2))
     assert abs(rms_between / rms_epochs - 1.0) < BETWEEN_EPOCHS_RATIO
+
+
+def test_attitude_at_in_chunks_and_in_any_order_gives_the_same_rows(
+    one_orbit, tmp_path, monkeypatch
+):
+    """The command writes long requests chunk by chunk and keeps the requested order; each
+    row is what the solution object gives for that time alone, to the integrator's tolerance
+    (alone, the integration ends at that time; in a batch, the time is read from the dense
+    output of a longer step)."""
+    import attrecon.cli
+
+    solution = Solution.load(one_orbit / "rec")
+    rng = np.random.default_rng(5)
+    t_s = rng.uniform(solution.t_s[0], solution.t_s[-1], 50)
+    times = solution.epoch + t_s
+    path = tmp_path / "times.txt"
+    path.write_text("\n".join(times.utc_iso(6)) + "\n")
+    monkeypatch.setattr(attrecon.cli, "ATTITUDE_AT_CHUNK", 7)
+    out = tmp_path / "at.csv"
+    assert (
+        main(["attitude-at", str(one_orbit / "rec"), "--times", str(path), "--out", str(out)]) == 0
+    )
+    rows = read_table(out)
+    stamps = [line.split(",")[0] for line in out.read_text().splitlines()[1:]]
+    assert stamps == list(times.utc_iso(6).astype(str))
+    requested = Time.from_utc(stamps)  # to the microsecond, as the file gave them
+    for i in (0, 6, 7, 49):
+        q, omega, _ = solution.attitude_at(requested[[i]])
+        written_q = np.array([rows[f"q_{c}_body_gcrs"][i] for c in "wxyz"])
+        written_omega = np.array([rows[f"omega_{c}_body_rad_s"][i] for c in "xyz"])
+        assert np.abs(written_q - q[0]).max() < DENSE_OUTPUT_AGREEMENT
+        assert np.abs(written_omega - omega[0]).max() < DENSE_OUTPUT_AGREEMENT
 
 
 def test_attitude_at_refuses_times_outside_the_span(one_orbit, tmp_path, capsys):

@@ -258,11 +258,19 @@ def _solution_lines(summary: dict) -> list[str]:
     return lines
 
 
+#: Times per chunk of ``attitude-at`` (about 40 MB of tables each).
+ATTITUDE_AT_CHUNK = 100_000
+
+
 def _command_attitude_at(args) -> None:
     import numpy as np
 
-    from attrecon.io import write_csv
-    from attrecon.products.attitude_at import attitude_at, attitude_at_columns, read_times_file
+    from attrecon.io import append_csv, atomic_path
+    from attrecon.products.attitude_at import (
+        AttitudePropagator,
+        attitude_at_columns,
+        read_times_file,
+    )
     from attrecon.products.solution import Solution
     from attrecon.times import Time
 
@@ -277,9 +285,15 @@ def _command_attitude_at(args) -> None:
             solution.epoch + float(solution.t_s[-1]),
             args.step,
         )
-    q, omega, sigma = attitude_at(solution, times)
-    write_csv(args.out, attitude_at_columns(times, q, omega, sigma))
-    print(f"wrote     {len(q)} attitudes to {args.out}")
+    propagator = AttitudePropagator(solution)
+    propagator.check_span(times)
+    # In chunks: a day at a payload's event rate is millions of rows.
+    with atomic_path(args.out) as temporary:
+        for first in range(0, len(times), ATTITUDE_AT_CHUNK):
+            chunk = times[first : first + ATTITUDE_AT_CHUNK]
+            columns = attitude_at_columns(chunk, *propagator.at(chunk))
+            append_csv(temporary, columns, header=first == 0)
+    print(f"wrote     {len(times)} attitudes to {args.out}")
 
 
 def _command_report(args) -> None:

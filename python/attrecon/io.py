@@ -142,6 +142,14 @@ def write_csv(path: str | Path, columns: dict[str, np.ndarray]) -> None:
         _core.write_csv_columns(str(temporary), names, arrays)
 
 
+def append_csv(path: str | Path, columns: dict[str, np.ndarray], header: bool) -> None:
+    """Append rows to a CSV file being written (the header line with the first rows): for
+    tables made chunk by chunk inside one :func:`atomic_path`."""
+    names = list(columns)
+    arrays = [_csv_column(columns[name]) for name in names]
+    _core.write_csv_columns(str(path), names, arrays, append=not header)
+
+
 def write_parquet(path: str | Path, columns: dict[str, np.ndarray] | pa.Table) -> None:
     table = columns if isinstance(columns, pa.Table) else table_from_columns(columns)
     # Dictionary encoding finds nothing to share in series of distinct floats and time stamps:

@@ -106,6 +106,25 @@ pub fn write_csv<W: Write>(
     names: &[&str],
     columns: &[Column],
 ) -> Result<(), CsvError> {
+    let rows = checked_rows(names, columns)?;
+    out.write_all(names.join(",").as_bytes())?;
+    out.write_all(b"\n")?;
+    write_rows(out, columns, rows)
+}
+
+/// Writes every row without the header: the continuation of a table written in chunks (the
+/// names are checked as for [`write_csv`]).
+pub fn write_csv_rows<W: Write>(
+    out: &mut W,
+    names: &[&str],
+    columns: &[Column],
+) -> Result<(), CsvError> {
+    let rows = checked_rows(names, columns)?;
+    write_rows(out, columns, rows)
+}
+
+/// The number of rows, once the names and columns are known to make a well-formed table.
+fn checked_rows(names: &[&str], columns: &[Column]) -> Result<usize, CsvError> {
     if names.len() != columns.len() {
         return Err(CsvError::Table(format!(
             "{} names for {} columns; expected one name per column",
@@ -134,8 +153,10 @@ pub fn write_csv<W: Write>(
             }
         }
     }
-    out.write_all(names.join(",").as_bytes())?;
-    out.write_all(b"\n")?;
+    Ok(rows)
+}
+
+fn write_rows<W: Write>(out: &mut W, columns: &[Column], rows: usize) -> Result<(), CsvError> {
     // Each line is built in memory and written whole: one write per row, not per value.
     let mut floats = ryu::Buffer::new();
     let mut line = Vec::with_capacity(32 * columns.len());

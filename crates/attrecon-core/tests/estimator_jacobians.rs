@@ -430,3 +430,37 @@ fn reset_jacobian_is_first_order_exact() {
         assert!((exact - naive).norm() > 10.0 * remainder);
     }
 }
+
+/// The dense-output propagation (the attitude at any time) against one propagation per time,
+/// across a coil switch (30.5 s) and at times on the start and on the switch: the same
+/// states to the integrator's tolerance, far below any attitude knowledge.
+#[test]
+fn propagation_to_many_times_matches_one_propagation_each() {
+    // 1e-11 relative tolerance of the reference's integration, over a few dozen steps.
+    const AGREEMENT: f64 = 1e-9;
+    let environment = scenario::environment(200.0);
+    let coils = scenario::coils();
+    let config = scenario::config();
+    let dynamics = FilterDynamics::new(&config, &environment, &coils).unwrap();
+    let mut x = scenario::truth_start();
+    x.n_d_body_N_m = Vector3::new(3e-5, -2e-5, 1e-6);
+    x.b_err_gcrs_nT = Vector3::new(40.0, -25.0, 60.0);
+    let t0_s = 25.0;
+    let times: Vec<f64> = [25.0, 25.0, 25.01, 26.3, 30.5, 30.5001, 33.7, 40.0]
+        .into_iter()
+        .chain((0..50).map(|k| 40.0 + 0.1 * k as f64))
+        .collect();
+    let mut stats = PropagationStats::default();
+    let dense = dynamics
+        .propagate_to_times(&x, t0_s, &times, &mut stats)
+        .unwrap();
+    assert_eq!(dense.len(), times.len());
+    for (state, &t) in dense.iter().zip(&times) {
+        let one = dynamics.propagate(&x, t0_s, t, &mut stats).unwrap();
+        let difference = state.minus(&one).amax();
+        assert!(difference < AGREEMENT, "at {t} s: {difference:e}");
+    }
+    assert!(dynamics
+        .propagate_to_times(&x, t0_s, &[26.0, 25.5], &mut stats)
+        .is_err());
+}

@@ -17,9 +17,9 @@ use attrecon_core::estimator::state::{
     KINEMATIC_LEN, STATE_LEN, STATE_NAMES,
 };
 use attrecon_core::estimator::{
-    propagate_states, run_filter, smooth_record, CoilCommand, CoilSchedule, EstimatorConfig,
-    EstimatorError, FilterEnvironment, FilterRun, HorizonEdge, Measurement, MeasurementData,
-    ProcessNoise, RecordView, SmoothedRun,
+    propagate_from_epochs, propagate_states, run_filter, smooth_record, CoilCommand, CoilSchedule,
+    EstimatorConfig, EstimatorError, FilterEnvironment, FilterRun, HorizonEdge, Measurement,
+    MeasurementData, ProcessNoise, RecordView, SmoothedRun,
 };
 use attrecon_core::householder::{self, LinalgError};
 use attrecon_core::integrator::{Dop853Options, DEFAULT_ATOL, DEFAULT_RTOL};
@@ -1428,6 +1428,69 @@ fn estimator_propagate<'py>(
     Ok(out)
 }
 
+/// The state at each output time, propagated with the filter's dynamics from the latest
+/// solution epoch at or before it (the attitude at any time).
+///
+/// Grid, config and coil schedule as in estimator_run; epoch_t_s (K,) increasing and
+/// epoch_x (K, 37) the solution's epochs; output_t_s (N,) non-decreasing, none before the
+/// first epoch. Returns x (N, 37).
+#[pyfunction]
+#[pyo3(signature = (
+    grid_t0_s, grid_step_s, r_gcrs_km, v_gcrs_km_s, b_gcrs_nT, b_rate_gcrs_nT_s, config,
+    epoch_t_s, epoch_x, output_t_s, coil_t_s = None, coil_dipole_body_A_m2 = None
+))]
+#[allow(clippy::too_many_arguments, non_snake_case)]
+fn estimator_propagate_from_epochs<'py>(
+    py: Python<'py>,
+    grid_t0_s: f64,
+    grid_step_s: f64,
+    r_gcrs_km: ArrayIn<'py>,
+    v_gcrs_km_s: ArrayIn<'py>,
+    b_gcrs_nT: ArrayIn<'py>,
+    b_rate_gcrs_nT_s: ArrayIn<'py>,
+    config: &Bound<'py, PyDict>,
+    epoch_t_s: ArrayIn<'py>,
+    epoch_x: ArrayIn<'py>,
+    output_t_s: ArrayIn<'py>,
+    coil_t_s: Option<ArrayIn<'py>>,
+    coil_dipole_body_A_m2: Option<ArrayIn<'py>>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let environment = filter_environment(
+        grid_t0_s,
+        grid_step_s,
+        &r_gcrs_km,
+        &v_gcrs_km_s,
+        &b_gcrs_nT,
+        &b_rate_gcrs_nT_s,
+    )?;
+    let config = estimator_config(config)?;
+    let epochs = flat("epoch_t_s", &epoch_t_s, "(K,) of epoch times in s")?;
+    let (x_rows, _) = rows("epoch_x", epoch_x.as_array(), STATE_LEN, "reference state")?;
+    if x_rows.nrows() != epochs.len() {
+        return Err(value_error(format!(
+            "epoch_x has {} rows and epoch_t_s {} times; expected one state per epoch",
+            x_rows.nrows(),
+            epochs.len()
+        )));
+    }
+    let states = x_rows
+        .outer_iter()
+        .enumerate()
+        .map(|(k, row)| {
+            let values: [f64; STATE_LEN] = std::array::from_fn(|i| row[i]);
+            ReferenceState::from_array(&format!("epoch_x[{k}]"), &values)
+                .map_err(|e| value_error(e.to_string()))
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    let outputs = flat("output_t_s", &output_t_s, "(N,) of output times in s")?;
+    let coils = filter_coils(coil_t_s.as_ref(), coil_dipole_body_A_m2.as_ref())?;
+    let states = py
+        .detach(|| propagate_from_epochs(&environment, &coils, &config, &epochs, &states, &outputs))
+        .map_err(estimator_error)?;
+    let x: Vec<[f64; STATE_LEN]> = states.iter().map(|x| x.to_array()).collect();
+    Ok(rows_to_array(&x)?.into_pyarray(py))
+}
+
 /// A model's prediction (P,) and Jacobian (P, 33).
 type ModelOutput<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray2<f64>>);
 
@@ -1815,13 +1878,16 @@ fn estimator_layout(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
 /// in decimal, booleans `true` / `false`, byte strings without their NUL padding. Each column
 /// is a contiguous 1-D numpy array of float64, int64 or bool, or a 2-D uint8 array
 /// (rows, width) holding fixed-width byte strings (numpy `S` viewed as bytes). The GIL is
-/// released while writing.
+/// released while writing. With `append`, the rows go after the file's end and no header is
+/// written (a table written chunk by chunk).
 #[pyfunction]
+#[pyo3(signature = (path, names, columns, append = false))]
 fn write_csv_columns(
     py: Python<'_>,
     path: std::path::PathBuf,
     names: Vec<String>,
     columns: Vec<Bound<'_, PyAny>>,
+    append: bool,
 ) -> PyResult<()> {
     enum Held<'py> {
         F64(numpy::PyReadonlyArray1<'py, f64>),
@@ -1862,9 +1928,17 @@ fn write_csv_columns(
     }
     let names: Vec<&str> = names.iter().map(String::as_str).collect();
     let result = py.detach(|| -> Result<(), CsvError> {
-        let file = std::fs::File::create(&path)?;
+        let file = if append {
+            std::fs::OpenOptions::new().append(true).open(&path)?
+        } else {
+            std::fs::File::create(&path)?
+        };
         let mut out = std::io::BufWriter::with_capacity(1 << 20, file);
-        attrecon_core::csv::write_csv(&mut out, &names, &views)?;
+        if append {
+            attrecon_core::csv::write_csv_rows(&mut out, &names, &views)?;
+        } else {
+            attrecon_core::csv::write_csv(&mut out, &names, &views)?;
+        }
         std::io::Write::flush(&mut out)?;
         Ok(())
     });
@@ -2189,6 +2263,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(truth_propagate, m)?)?;
     m.add_function(wrap_pyfunction!(estimator_run, m)?)?;
     m.add_function(wrap_pyfunction!(estimator_propagate, m)?)?;
+    m.add_function(wrap_pyfunction!(estimator_propagate_from_epochs, m)?)?;
     m.add_function(wrap_pyfunction!(sun_sensor_model, m)?)?;
     m.add_function(wrap_pyfunction!(magnetometer_model, m)?)?;
     m.add_function(wrap_pyfunction!(horizon_model, m)?)?;

@@ -71,64 +71,79 @@ def solution_state(solution: Solution) -> np.ndarray:
     return x
 
 
+class AttitudePropagator:
+    """The attitude at any times inside a solution's span: the orbit, the environment and the
+    epochs' states are set up once, then :meth:`at` answers request after request (a long,
+    high-rate request goes through in chunks)."""
+
+    def __init__(self, solution: Solution):
+        folder = solution.folder
+        orbit_files = sorted(folder.glob(f"{ORBIT_COPY}*"))
+        if not orbit_files or not (folder / SPACECRAFT_COPY).is_file():
+            raise AttreconError(
+                f"{folder} does not hold the orbit and spacecraft files it was made from"
+            )
+        self.solution = solution
+        self.config = filter_config(load_knowledge(folder / SPACECRAFT_COPY))
+        table = EnvironmentTable.build(
+            load_orbit(orbit_files[0]), solution.epoch, solution.epoch + float(solution.t_s[-1])
+        )
+        self.grid = (
+            table.t0_s,
+            table.step_s,
+            table.r_gcrs_km,
+            table.v_gcrs_km_s,
+            table.b_gcrs_nT,
+            table.b_rate_gcrs_nT_s,
+        )
+        coil = solution.summary.get("coils")
+        self.coil_args = {}
+        if coil and len(coil["t_s"]):
+            self.coil_args = {
+                "coil_t_s": np.array(coil["t_s"]),
+                "coil_dipole_body_A_m2": np.array(coil["dipole_body_A_m2"]),
+            }
+        self.states = solution_state(solution)
+
+    def check_span(self, times: Time) -> None:
+        """A clear error for a time outside the solution's span."""
+        solution = self.solution
+        t_s = np.atleast_1d(times.seconds_since(solution.epoch))
+        first, last = solution.t_s[0], solution.t_s[-1]
+        outside = (t_s < first - 1e-9) | (t_s > last + 1e-9)
+        if outside.any():
+            bad = (solution.epoch + t_s[outside][0]).utc_iso(3)
+            raise AttreconError(
+                f"{bad} is outside the solution's span {(solution.epoch + first).utc_iso(3)} .. "
+                f"{(solution.epoch + last).utc_iso(3)}"
+            )
+
+    def at(self, times: Time):
+        """(q_body_gcrs (N, 4), omega_body_rad_s (N, 3), sigma_att_body_deg (N, 3)) at
+        ``times`` (any order)."""
+        self.check_span(times)
+        solution = self.solution
+        t_s = np.atleast_1d(times.seconds_since(solution.epoch))
+        order = np.argsort(t_s, kind="stable")
+        # Within rounding of the first epoch counts as at it.
+        wanted = np.maximum(t_s[order], solution.t_s[0])
+        x = _core.estimator_propagate_from_epochs(
+            *self.grid, self.config, solution.t_s, self.states, wanted, **self.coil_args
+        )
+        q = np.empty((len(t_s), 4))
+        omega = np.empty((len(t_s), 3))
+        q[order] = x[:, X_Q]
+        omega[order] = x[:, X_OMEGA]
+        q = np.where(q[:, :1] < 0.0, -q, q)
+        sigma = np.column_stack(
+            [np.interp(t_s, solution.t_s, solution.sigma_att_body_deg[:, i]) for i in range(3)]
+        )
+        return q, omega, sigma
+
+
 def attitude_at(solution: Solution, times: Time):
     """(q_body_gcrs (N, 4), omega_body_rad_s (N, 3), sigma_att_body_deg (N, 3)) at ``times``."""
-    folder = solution.folder
-    orbit_files = sorted(folder.glob(f"{ORBIT_COPY}*"))
-    if not orbit_files or not (folder / SPACECRAFT_COPY).is_file():
-        raise AttreconError(
-            f"{folder} does not hold the orbit and spacecraft files it was made from"
-        )
-    t_s = np.atleast_1d(times.seconds_since(solution.epoch))
-    first, last = solution.t_s[0], solution.t_s[-1]
-    outside = (t_s < first - 1e-9) | (t_s > last + 1e-9)
-    if outside.any():
-        bad = (solution.epoch + t_s[outside][0]).utc_iso(3)
-        raise AttreconError(
-            f"{bad} is outside the solution's span {(solution.epoch + first).utc_iso(3)} .. "
-            f"{(solution.epoch + last).utc_iso(3)}"
-        )
-    knowledge = load_knowledge(folder / SPACECRAFT_COPY)
-    config = filter_config(knowledge)
-    table = EnvironmentTable.build(
-        load_orbit(orbit_files[0]), solution.epoch, solution.epoch + float(last)
-    )
-    grid = (
-        table.t0_s,
-        table.step_s,
-        table.r_gcrs_km,
-        table.v_gcrs_km_s,
-        table.b_gcrs_nT,
-        table.b_rate_gcrs_nT_s,
-    )
-    coil = solution.summary.get("coils")
-    coil_args = {}
-    if coil and len(coil["t_s"]):
-        coil_args = {
-            "coil_t_s": np.array(coil["t_s"]),
-            "coil_dipole_body_A_m2": np.array(coil["dipole_body_A_m2"]),
-        }
-    states = solution_state(solution)
-    order = np.argsort(t_s, kind="stable")
-    epoch_index = np.clip(
-        np.searchsorted(solution.t_s, t_s[order], side="right") - 1, 0, len(solution.t_s) - 1
-    )
-    q = np.empty((len(t_s), 4))
-    omega = np.empty((len(t_s), 3))
-    boundaries = np.flatnonzero(np.diff(epoch_index)) + 1
-    for group in np.split(np.arange(len(order)), boundaries):
-        k = epoch_index[group[0]]
-        wanted = t_s[order[group]]
-        result = _core.estimator_propagate(
-            *grid, config, states[k], float(solution.t_s[k]), wanted, **coil_args
-        )
-        q[order[group]] = result["x"][:, X_Q]
-        omega[order[group]] = result["x"][:, X_OMEGA]
-    q = np.where(q[:, :1] < 0.0, -q, q)
-    sigma = np.column_stack(
-        [np.interp(t_s, solution.t_s, solution.sigma_att_body_deg[:, i]) for i in range(3)]
-    )
-    return q, omega, sigma
+    return AttitudePropagator(solution).at(times)
 
 
 def attitude_at_columns(times: Time, q, omega, sigma) -> dict[str, np.ndarray]:

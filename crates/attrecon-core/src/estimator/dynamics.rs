@@ -418,6 +418,82 @@ impl<'a> FilterDynamics<'a> {
             .map(|(x, _)| x)
     }
 
+    /// The reference at each of `output_t_s` (non-decreasing, none before `t0_s`), from `x` at
+    /// `t0_s` in one integration read by its dense output: many times within a few steps (the
+    /// attitude at any time, at a payload's event rate) cost one integration, not one each.
+    pub fn propagate_to_times(
+        &self,
+        x: &ReferenceState,
+        t0_s: f64,
+        output_t_s: &[f64],
+        stats: &mut PropagationStats,
+    ) -> Result<Vec<ReferenceState>, EstimatorError> {
+        let mut previous_s = t0_s;
+        for (i, &t) in output_t_s.iter().enumerate() {
+            if !(t >= previous_s && t.is_finite()) {
+                return Err(EstimatorError::Input(format!(
+                    "output_t_s[{i}] is {t} s, before {previous_s} s; expected non-decreasing \
+                     finite times, none before t0_s = {t0_s} s"
+                )));
+            }
+            previous_s = t;
+        }
+        let inertia = BodyInertia::with_error(&self.inertia_body_kg_m2, &x.d_inertia_body_kg_m2)
+            .ok_or_else(|| {
+                EstimatorError::Input(format!(
+                    "the nominal inertia plus the estimated error {:?} kg m^2 is singular; \
+                     expected a small inertia error",
+                    x.d_inertia_body_kg_m2.as_slice()
+                ))
+            })?;
+        let at = |state: &ReferenceState, t_s: f64| ReferenceState {
+            b_err_gcrs_nT: x.b_err_gcrs_nT * self.field_error.transition(t_s - t0_s),
+            ..*state
+        };
+        let mut out = Vec::with_capacity(output_t_s.len());
+        let mut next = output_t_s.partition_point(|&t| t <= t0_s);
+        out.resize(next, *x);
+        let t_end_s = output_t_s.last().copied().unwrap_or(t0_s);
+        let (mut state, mut t_s, mut hint) = (*x, t0_s, None);
+        while next < output_t_s.len() {
+            // Stop at the next coil switch: the dipole jumps there.
+            let piece_end_s = match self.coils.next_switch_after(t_s) {
+                Some(switch_s) if switch_s < t_end_s => switch_s,
+                _ => t_end_s,
+            };
+            let system = PieceOde {
+                dynamics: self,
+                inertia,
+                n_d_body_N_m: state.n_d_body_N_m,
+                k_e_N_m_s_T2: state.k_e_N_m_s_T2,
+                coil_dipole_body_A_m2: self.coils.dipole_at(t_s),
+            };
+            let options = Dop853Options {
+                initial_step_s: hint,
+                ..self.options
+            };
+            let mut stepper = Dop853::new(&system, t_s, initial_reference(&state), options)?;
+            while stepper.t_s() < piece_end_s {
+                stepper.step(&system, piece_end_s)?;
+                let step_end_s = stepper.t_s();
+                if next < output_t_s.len() && output_t_s[next] <= step_end_s {
+                    let dense = stepper.dense_output(&system)?;
+                    while next < output_t_s.len() && output_t_s[next] <= step_end_s {
+                        let t = output_t_s[next];
+                        out.push(at(&finish_reference(&state, &dense.eval(t)), t));
+                        next += 1;
+                    }
+                }
+            }
+            hint = stepper.next_step_s();
+            stats.propagations += 1;
+            stats.add(&stepper.stats());
+            state = finish_reference(&state, stepper.y());
+            t_s = piece_end_s;
+        }
+        Ok(out)
+    }
+
     /// Propagates the reference from `t0_s` to `t1_s >= t0_s` together with the transition
     /// matrix of the dynamic error block. `step_hint_s` carries the integrator's proposed step
     /// from one call to the next (None the first time).

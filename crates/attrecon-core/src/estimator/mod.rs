@@ -27,8 +27,8 @@ pub mod state;
 pub use config::{EstimatorConfig, FieldErrorModel, ProcessNoise};
 pub use dynamics::{CoilCommand, CoilSchedule, FilterDynamics, FilterEnvironment};
 pub use run::{
-    propagate_states, run_filter, FilterRun, HorizonEdge, Measurement, MeasurementData,
-    MeasurementKind, MeasurementStatus, ResidualRecord, SmootherRecord,
+    propagate_from_epochs, propagate_states, run_filter, FilterRun, HorizonEdge, Measurement,
+    MeasurementData, MeasurementKind, MeasurementStatus, ResidualRecord, SmootherRecord,
 };
 pub use smoother::{smooth_record, smooth_run, RecordView, SmoothedRun};
 pub use state::{ErrorVector, ReferenceState, SqrtInfo};

@@ -1020,3 +1020,88 @@ pub fn propagate_states(
     }
     Ok(out)
 }
+
+/// The state at each of `output_t_s` (non-decreasing), each propagated from the latest of
+/// the solution epochs `(epoch_t_s[k], epoch_states[k])` (increasing times) at or before it:
+/// the attitude at any time. Each epoch's outputs come from one integration's dense output,
+/// and the epochs are shared between two threads (they are independent).
+pub fn propagate_from_epochs(
+    environment: &FilterEnvironment,
+    coils: &CoilSchedule,
+    config: &EstimatorConfig,
+    epoch_t_s: &[f64],
+    epoch_states: &[ReferenceState],
+    output_t_s: &[f64],
+) -> Result<Vec<ReferenceState>, EstimatorError> {
+    let dynamics = FilterDynamics::new(config, environment, coils)?;
+    if epoch_t_s.len() != epoch_states.len() || epoch_t_s.is_empty() {
+        return Err(EstimatorError::Input(format!(
+            "{} epoch times and {} epoch states; expected as many of each, at least one",
+            epoch_t_s.len(),
+            epoch_states.len()
+        )));
+    }
+    let increasing = |k: usize| epoch_t_s[k] > epoch_t_s[k - 1] && epoch_t_s[k].is_finite();
+    if let Some(k) = (1..epoch_t_s.len()).find(|&k| !increasing(k)) {
+        return Err(EstimatorError::Input(format!(
+            "epoch_t_s[{k}] = {} s does not follow {} s; expected increasing finite epoch times",
+            epoch_t_s[k],
+            epoch_t_s[k - 1]
+        )));
+    }
+    let in_order = |i: usize| output_t_s[i] >= output_t_s[i - 1] && output_t_s[i].is_finite();
+    if let Some(i) = (1..output_t_s.len()).find(|&i| !in_order(i)) {
+        return Err(EstimatorError::Input(format!(
+            "output_t_s[{i}] = {} s is before {} s; expected non-decreasing finite times",
+            output_t_s[i],
+            output_t_s[i - 1]
+        )));
+    }
+    if let Some(&first) = output_t_s.first() {
+        if !(first >= epoch_t_s[0] && first.is_finite() && epoch_t_s[0].is_finite()) {
+            return Err(EstimatorError::Input(format!(
+                "output time {first} s is before the first epoch at {} s",
+                epoch_t_s[0]
+            )));
+        }
+    }
+    // The outputs by epoch: [start, end) of each epoch's run of outputs.
+    let mut runs: Vec<(usize, usize, usize)> = Vec::new();
+    let mut start = 0;
+    while start < output_t_s.len() {
+        let k = epoch_t_s.partition_point(|&t| t <= output_t_s[start]) - 1;
+        let end = match epoch_t_s.get(k + 1) {
+            Some(&next_epoch_s) => {
+                start + output_t_s[start..].partition_point(|&t| t < next_epoch_s)
+            }
+            None => output_t_s.len(),
+        };
+        runs.push((k, start, end));
+        start = end;
+    }
+    let propagate_runs = |runs: &[(usize, usize, usize)]| {
+        let mut out = Vec::new();
+        let mut stats = PropagationStats::default();
+        for &(k, start, end) in runs {
+            out.extend(dynamics.propagate_to_times(
+                &epoch_states[k],
+                epoch_t_s[k],
+                &output_t_s[start..end],
+                &mut stats,
+            )?);
+        }
+        Ok::<_, EstimatorError>(out)
+    };
+    let (first_half, second_half) = runs.split_at(runs.len() / 2);
+    let (first, rest) = std::thread::scope(|scope| {
+        let second = scope.spawn(|| propagate_runs(second_half));
+        let first = propagate_runs(first_half);
+        let second = second
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        (first, second)
+    });
+    let mut out = first?;
+    out.extend(rest?);
+    Ok(out)
+}
