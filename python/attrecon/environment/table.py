@@ -154,6 +154,18 @@ class EnvironmentTable:
     start_s: float
     stop_s: float
 
+    def filter_grid(self) -> tuple:
+        """The grid as the core's filter and propagators take it: ``(t0_s, step_s,
+        r_gcrs_km, v_gcrs_km_s, b_gcrs_nT, b_rate_gcrs_nT_s)``."""
+        return (
+            self.t0_s,
+            self.step_s,
+            self.r_gcrs_km,
+            self.v_gcrs_km_s,
+            self.b_gcrs_nT,
+            self.b_rate_gcrs_nT_s,
+        )
+
     @property
     def t_s(self) -> np.ndarray:
         return self.t0_s + self.step_s * np.arange(len(self.r_gcrs_km))

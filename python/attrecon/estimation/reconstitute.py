@@ -170,12 +170,7 @@ def run_filter(
     coil_t_s = telemetry.coil_time.seconds_since(epoch) if len(telemetry.coil_time) else None
     try:
         result = _core.estimator_run(
-            table.t0_s,
-            table.step_s,
-            table.r_gcrs_km,
-            table.v_gcrs_km_s,
-            table.b_gcrs_nT,
-            table.b_rate_gcrs_nT_s,
+            *table.filter_grid(),
             filter_config(knowledge),
             stream.t_s,
             stream.kind,

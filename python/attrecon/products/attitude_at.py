@@ -88,14 +88,7 @@ class AttitudePropagator:
         table = EnvironmentTable.build(
             load_orbit(orbit_files[0]), solution.epoch, solution.epoch + float(solution.t_s[-1])
         )
-        self.grid = (
-            table.t0_s,
-            table.step_s,
-            table.r_gcrs_km,
-            table.v_gcrs_km_s,
-            table.b_gcrs_nT,
-            table.b_rate_gcrs_nT_s,
-        )
+        self.grid = table.filter_grid()
         coil = solution.summary.get("coils")
         self.coil_args = {}
         if coil and len(coil["t_s"]):

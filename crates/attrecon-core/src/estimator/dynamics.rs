@@ -418,6 +418,43 @@ impl<'a> FilterDynamics<'a> {
             .map(|(x, _)| x)
     }
 
+    /// The inertia the dynamics use at `x`: the nominal plus the state's error.
+    fn inertia_of(&self, x: &ReferenceState) -> Result<BodyInertia, EstimatorError> {
+        BodyInertia::with_error(&self.inertia_body_kg_m2, &x.d_inertia_body_kg_m2).ok_or_else(
+            || {
+                EstimatorError::Input(format!(
+                    "the nominal inertia plus the estimated error {:?} kg m^2 is singular; \
+                     expected a small inertia error",
+                    x.d_inertia_body_kg_m2.as_slice()
+                ))
+            },
+        )
+    }
+
+    /// The system of one piece between coil switches, from `state` at `t_s`, and its
+    /// integrator (`hint` the step proposed by the previous one).
+    fn piece<'d>(
+        &'d self,
+        inertia: BodyInertia,
+        state: &ReferenceState,
+        t_s: f64,
+        hint: Option<f64>,
+    ) -> Result<(PieceOde<'d, 'a>, Dop853<7>), EstimatorError> {
+        let system = PieceOde {
+            dynamics: self,
+            inertia,
+            n_d_body_N_m: state.n_d_body_N_m,
+            k_e_N_m_s_T2: state.k_e_N_m_s_T2,
+            coil_dipole_body_A_m2: self.coils.dipole_at(t_s),
+        };
+        let options = Dop853Options {
+            initial_step_s: hint,
+            ..self.options
+        };
+        let stepper = Dop853::new(&system, t_s, initial_reference(state), options)?;
+        Ok((system, stepper))
+    }
+
     /// The reference at each of `output_t_s` (non-decreasing, none before `t0_s`), from `x` at
     /// `t0_s` in one integration read by its dense output: many times within a few steps (the
     /// attitude at any time, at a payload's event rate) cost one integration, not one each.
@@ -428,24 +465,8 @@ impl<'a> FilterDynamics<'a> {
         output_t_s: &[f64],
         stats: &mut PropagationStats,
     ) -> Result<Vec<ReferenceState>, EstimatorError> {
-        let mut previous_s = t0_s;
-        for (i, &t) in output_t_s.iter().enumerate() {
-            if !(t >= previous_s && t.is_finite()) {
-                return Err(EstimatorError::Input(format!(
-                    "output_t_s[{i}] is {t} s, before {previous_s} s; expected non-decreasing \
-                     finite times, none before t0_s = {t0_s} s"
-                )));
-            }
-            previous_s = t;
-        }
-        let inertia = BodyInertia::with_error(&self.inertia_body_kg_m2, &x.d_inertia_body_kg_m2)
-            .ok_or_else(|| {
-                EstimatorError::Input(format!(
-                    "the nominal inertia plus the estimated error {:?} kg m^2 is singular; \
-                     expected a small inertia error",
-                    x.d_inertia_body_kg_m2.as_slice()
-                ))
-            })?;
+        check_output_times(output_t_s, t0_s)?;
+        let inertia = self.inertia_of(x)?;
         let at = |state: &ReferenceState, t_s: f64| ReferenceState {
             b_err_gcrs_nT: x.b_err_gcrs_nT * self.field_error.transition(t_s - t0_s),
             ..*state
@@ -461,18 +482,7 @@ impl<'a> FilterDynamics<'a> {
                 Some(switch_s) if switch_s < t_end_s => switch_s,
                 _ => t_end_s,
             };
-            let system = PieceOde {
-                dynamics: self,
-                inertia,
-                n_d_body_N_m: state.n_d_body_N_m,
-                k_e_N_m_s_T2: state.k_e_N_m_s_T2,
-                coil_dipole_body_A_m2: self.coils.dipole_at(t_s),
-            };
-            let options = Dop853Options {
-                initial_step_s: hint,
-                ..self.options
-            };
-            let mut stepper = Dop853::new(&system, t_s, initial_reference(&state), options)?;
+            let (system, mut stepper) = self.piece(inertia, &state, t_s, hint)?;
             while stepper.t_s() < piece_end_s {
                 stepper.step(&system, piece_end_s)?;
                 let step_end_s = stepper.t_s();
@@ -526,32 +536,14 @@ impl<'a> FilterDynamics<'a> {
         let mut state = *x;
         let mut top = TransitionTop::identity();
         let mut t_s = t0_s;
-        let inertia = BodyInertia::with_error(&self.inertia_body_kg_m2, &x.d_inertia_body_kg_m2)
-            .ok_or_else(|| {
-                EstimatorError::Input(format!(
-                    "the nominal inertia plus the estimated error {:?} kg m^2 is singular; \
-                     expected a small inertia error",
-                    x.d_inertia_body_kg_m2.as_slice()
-                ))
-            })?;
+        let inertia = self.inertia_of(x)?;
         while t_s < t1_s {
             // Stop at the next coil switch: the dipole jumps there.
             let piece_end_s = match self.coils.next_switch_after(t_s) {
                 Some(switch_s) if switch_s < t1_s => switch_s,
                 _ => t1_s,
             };
-            let system = PieceOde {
-                dynamics: self,
-                inertia,
-                n_d_body_N_m: state.n_d_body_N_m,
-                k_e_N_m_s_T2: state.k_e_N_m_s_T2,
-                coil_dipole_body_A_m2: self.coils.dipole_at(t_s),
-            };
-            let options = Dop853Options {
-                initial_step_s: *step_hint_s,
-                ..self.options
-            };
-            let mut stepper = Dop853::new(&system, t_s, initial_reference(&state), options)?;
+            let (system, mut stepper) = self.piece(inertia, &state, t_s, *step_hint_s)?;
             while stepper.t_s() < piece_end_s {
                 stepper.step(&system, piece_end_s)?;
                 if with_transition {
@@ -752,6 +744,21 @@ fn finish_reference(x: &ReferenceState, y: &SVector<f64, 7>) -> ReferenceState {
         q_body_gcrs: q.normalize().unwrap_or(q),
         ..*x
     }
+}
+
+/// An error unless `output_t_s` is non-decreasing, finite and none before `t0_s`.
+pub fn check_output_times(output_t_s: &[f64], t0_s: f64) -> Result<(), EstimatorError> {
+    let mut previous_s = t0_s;
+    for (i, &t) in output_t_s.iter().enumerate() {
+        if !(t >= previous_s && t.is_finite()) {
+            return Err(EstimatorError::Input(format!(
+                "output_t_s[{i}] is {t} s, before {previous_s} s; expected non-decreasing \
+                 finite times, none before t0_s = {t0_s} s"
+            )));
+        }
+        previous_s = t;
+    }
+    Ok(())
 }
 
 /// `Φ^-1` of a dynamic-block transition matrix, from its structure

@@ -15,7 +15,8 @@
 
 use super::config::EstimatorConfig;
 use super::dynamics::{
-    invert_dynamic_transition, CoilSchedule, FilterDynamics, FilterEnvironment, PropagationStats,
+    check_output_times, invert_dynamic_transition, CoilSchedule, FilterDynamics, FilterEnvironment,
+    PropagationStats,
 };
 use super::measurements::{horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry};
 use super::offload::{Chunk, Offload};
@@ -591,16 +592,7 @@ pub fn run_filter(
             grid.t_last_s()
         )));
     }
-    let mut previous_s = t0_s;
-    for (i, &t) in output_t_s.iter().enumerate() {
-        if !(t >= previous_s && t.is_finite()) {
-            return Err(EstimatorError::Input(format!(
-                "output_t_s[{i}] is {t} s, before {previous_s} s; expected non-decreasing \
-                 finite times, none before t0_s = {t0_s} s"
-            )));
-        }
-        previous_s = t;
-    }
+    check_output_times(output_t_s, t0_s)?;
     check_measurements(measurements)?;
     let t_end_s = output_t_s
         .last()
@@ -998,17 +990,12 @@ pub fn propagate_states(
     output_t_s: &[f64],
 ) -> Result<Vec<(ReferenceState, DynamicTransition)>, EstimatorError> {
     let dynamics = FilterDynamics::new(config, environment, coils)?;
+    check_output_times(output_t_s, t0_s)?;
     let mut out = Vec::with_capacity(output_t_s.len());
     let (mut x, mut t_s, mut phi) = (*x0, t0_s, DynamicTransition::identity());
     let mut hint = None;
     let mut stats = PropagationStats::default();
-    for (i, &t) in output_t_s.iter().enumerate() {
-        if !(t >= t_s && t.is_finite()) {
-            return Err(EstimatorError::Input(format!(
-                "output_t_s[{i}] is {t} s, before {t_s} s; expected non-decreasing finite \
-                 times, none before t0_s = {t0_s} s"
-            )));
-        }
+    for &t in output_t_s {
         if t > t_s {
             let (x_next, step_phi) =
                 dynamics.propagate_with_transition(&x, t_s, t, &mut hint, &mut stats)?;
@@ -1049,22 +1036,13 @@ pub fn propagate_from_epochs(
             epoch_t_s[k - 1]
         )));
     }
-    let in_order = |i: usize| output_t_s[i] >= output_t_s[i - 1] && output_t_s[i].is_finite();
-    if let Some(i) = (1..output_t_s.len()).find(|&i| !in_order(i)) {
+    if !epoch_t_s[0].is_finite() {
         return Err(EstimatorError::Input(format!(
-            "output_t_s[{i}] = {} s is before {} s; expected non-decreasing finite times",
-            output_t_s[i],
-            output_t_s[i - 1]
+            "epoch_t_s[0] is {} s; expected finite epoch times",
+            epoch_t_s[0]
         )));
     }
-    if let Some(&first) = output_t_s.first() {
-        if !(first >= epoch_t_s[0] && first.is_finite() && epoch_t_s[0].is_finite()) {
-            return Err(EstimatorError::Input(format!(
-                "output time {first} s is before the first epoch at {} s",
-                epoch_t_s[0]
-            )));
-        }
-    }
+    check_output_times(output_t_s, epoch_t_s[0])?;
     // The outputs by epoch: [start, end) of each epoch's run of outputs.
     let mut runs: Vec<(usize, usize, usize)> = Vec::new();
     let mut start = 0;
