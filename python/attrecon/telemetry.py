@@ -251,7 +251,8 @@ PLAIN_UTC_PATTERN = r"^\d{4}-\d\d-\d\dT\d\d:\d\d:[0-5]\d(\.\d{1,9})?Z$"
 
 def _time_column(column: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
     """TAI nanoseconds of the ``time_utc`` cells and the mask of those that could be read.
-    Arrow parses the plain stamps (seven times faster than Python objects through numpy)."""
+    Arrow parses the plain stamps (about five times faster than Python objects through
+    numpy: 0.02 against 0.11 s for a day)."""
     if not pa.types.is_string(column.type):
         return parse_utc_lenient(np.array(column.to_pylist(), dtype=object))
     plain = pa_compute.match_substring_regex(column, PLAIN_UTC_PATTERN).fill_null(False)
