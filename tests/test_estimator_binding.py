@@ -696,6 +696,17 @@ def test_closed_loop_converges_and_reports_its_layout(scenario):
     assert np.max(np.abs(result["res_postfit"][late] / result["res_sigma"][late])) < 1e-2
 
 
+# 10 s lumps over 1 s updates leave nine quiet updates in ten (fewer where a gap's pieces
+# each start a lump).
+QUIET_UPDATE_FRACTION = (0.8, 0.95)
+# Lumped against per-update noise: the attitude within 2 % of its sigma, the sigmas within
+# 10 % (measured 0.2 % and 2.5 % for the filter, 0.02 % and 7.4 % for the smoother).
+LUMPED_ATTITUDE_SIGMAS = 0.02
+LUMPED_SIGMA_RTOL = 0.1
+# The smoother is never less certain than the filter, up to rounding.
+SIGMA_ROUNDING = 1e-9
+
+
 def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenario):
     env, t, c, _, meas = scenario
 
@@ -724,7 +735,7 @@ def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenari
     noisy = span > 0
     # A lump at the first update and at every first update of a new 10 s span: the 1 s updates
     # between carry none, and the lumps cover the whole arc without overlap.
-    assert noisy[0] and 0.8 < np.mean(~noisy) < 0.95
+    assert noisy[0] and QUIET_UPDATE_FRACTION[0] < np.mean(~noisy) < QUIET_UPDATE_FRACTION[1]
     np.testing.assert_allclose(np.diff(start[noisy]), span[noisy][:-1], atol=1e-6)
     assert start[noisy][-1] + span[noisy][-1] >= end[-1]
     np.testing.assert_array_equal(span[noisy], np.maximum(10.0, (end - start)[noisy]))
@@ -736,10 +747,10 @@ def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenari
     for a, b in ((every, lumped), (_core.estimator_smooth(every), _core.estimator_smooth(lumped))):
         difference_deg = _core.quat_angle_deg(a["x"][:, 3:7], b["x"][:, 3:7])
         sigma_deg = np.degrees(np.linalg.norm(a["sigma"][:, 3:6], axis=1))
-        assert np.max(difference_deg / sigma_deg) < 0.02
-        np.testing.assert_allclose(b["sigma"][:, 3:6], a["sigma"][:, 3:6], rtol=0.1)
+        assert np.max(difference_deg / sigma_deg) < LUMPED_ATTITUDE_SIGMAS
+        np.testing.assert_allclose(b["sigma"][:, 3:6], a["sigma"][:, 3:6], rtol=LUMPED_SIGMA_RTOL)
     smoothed = _core.estimator_smooth(lumped)
-    assert np.all(smoothed["sigma"][:, :6] <= lumped["sigma"][:, :6] * (1 + 1e-9))
+    assert np.all(smoothed["sigma"][:, :6] <= lumped["sigma"][:, :6] * (1 + SIGMA_ROUNDING))
 
 
 def test_a_grossly_wrong_measurement_is_rejected_and_the_rest_unaffected(scenario):

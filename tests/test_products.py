@@ -281,6 +281,9 @@ def test_report_opens_in_a_browser_with_every_figure_loaded(one_orbit, tmp_path)
 
 # attitude-at at a solution epoch: the table read back, quaternion components and rad/s alike.
 AT_OWN_EPOCH_ROUNDING = 1e-12
+# The forward filter and the smoother of one orbit differ, but by tenths of a degree (the
+# filter's rms is about 0.1 deg), never by a degree.
+FILTER_SMOOTHER_DIFFERENCE_DEG = 1.0
 # compare against the solution's own AEM: the 12 printed decimals of a quaternion component
 # (5e-13) are 6e-11 deg of angle; the frame bias round trip adds rounding only.
 AEM_ROUND_TRIP_DEG = 1e-9
@@ -326,7 +329,7 @@ def test_compare_reads_aems_and_attitude_tables(one_orbit, tmp_path):
     # The forward filter against the smoother: two different solutions, the same epochs.
     filter_ = compare(load_history(one_orbit / "rec" / "attitude_filter.csv"), solution)
     assert filter_["epochs"] == own_aem["epochs"]
-    assert 0.0 < filter_["attitude_difference_deg"]["rms"] < 1.0
+    assert 0.0 < filter_["attitude_difference_deg"]["rms"] < FILTER_SMOOTHER_DIFFERENCE_DEG
 
 
 def test_compare_without_common_epochs_or_with_a_wrong_file_is_a_clear_error(
