@@ -117,6 +117,32 @@ def main() -> None:
             )
             + f" | {m['common_misalignment_deg']['spin_phase_deg']:.3f} |"
         )
+    print()
+    # What each solution's own 1-sigma claims beside what it achieved (docs/products.md): a
+    # criterion below the claimed figure of a consistent estimator is met only by luck.
+    print(
+        "| seed | filter rms / claimed | filter p99 / p99 of the claimed σ | smoother rms / "
+        "claimed | smoother mean error x y z | smoother median σ x y z | rate rel max / claimed "
+        "rms (filter) | (smoother) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for seed, f, m in gaps:
+        claimed = {k: e["attitude_sigma_deg"] for k, e in (("f", f), ("m", m))}
+        print(
+            f"| {seed} | {f['attitude_error_deg']['rms']:.3f} / {claimed['f']['rms']:.3f} | "
+            f"{f['attitude_error_deg']['p99']:.3f} / {claimed['f']['p99']:.3f} | "
+            f"{m['attitude_error_deg']['rms']:.3f} / {claimed['m']['rms']:.3f} | "
+            + " ".join(f"{v:+.3f}" for v in m["attitude_error_body_mean_deg"])
+            + " | "
+            + " ".join(f"{v:.3f}" for v in m["attitude_sigma_body_median_deg"])
+            + " | "
+            + " | ".join(
+                f"{e['rate_error_rel_max_after_560s']:.1e} / "
+                f"{e['rate_sigma_rel_after_560s']['rms']:.1e}"
+                for e in (f, m)
+            )
+            + " |"
+        )
     if args.attitude_at:
         print()
         print("| seed | attitude-at 10 Hz rms deg | at the epochs rms deg | ratio | times |")

@@ -56,6 +56,46 @@ def test_rate_error_splits_into_spin_rate_and_direction():
     np.testing.assert_allclose(spin, 1e-4, rtol=1e-9)
 
 
+# A constant body rotation of a few hundredths of a degree read back as the mean error: the
+# small-angle composition is exact to its square, (1e-3 rad)² ~ 1e-6 of the angle.
+BODY_OFFSET_DEG = np.array([0.01, -0.02, 0.05])
+BODY_OFFSET_READBACK_DEG = 1e-6
+
+
+def test_evaluate_reports_the_offset_and_what_the_sigmas_claim(one_orbit):
+    from dataclasses import replace
+
+    from attrecon.rotations import compose, from_rotation_vector
+
+    truth = Truth.load(one_orbit / "sim")
+    solution = Solution.load(one_orbit / "rec")
+    index = np.searchsorted(truth.times.seconds_since(solution.epoch), solution.t_s - 1e-6)
+    q_true = truth.q_body_gcrs[index]
+    n = len(solution.t_s)
+    offset = from_rotation_vector(np.tile(np.radians(BODY_OFFSET_DEG), (n, 1)))
+    sigma_deg = np.tile([0.03, 0.04, 0.12], (n, 1))
+    rate = np.linalg.norm(truth.omega_body_rad_s[index], axis=1)
+    made = replace(
+        solution,
+        q_body_gcrs=compose(offset, q_true),
+        omega_body_rad_s=truth.omega_body_rad_s[index],
+        sigma_att_body_deg=sigma_deg,
+        sigma_omega_body_rad_s=np.tile([3e-5, 4e-5, 0.0], (n, 1)),
+    )
+    metrics = evaluate(made, truth)
+    np.testing.assert_allclose(
+        metrics["attitude_error_body_mean_deg"], BODY_OFFSET_DEG, atol=BODY_OFFSET_READBACK_DEG
+    )
+    np.testing.assert_allclose(metrics["attitude_sigma_deg"]["rms"], 0.13, rtol=1e-12)
+    assert metrics["attitude_sigma_body_median_deg"] == pytest.approx([0.03, 0.04, 0.12])
+    settled = solution.t_s >= solution.summary["start"]["t_s"] + 560.0
+    expected = 5e-5 / rate[settled]
+    assert metrics["rate_sigma_rel_after_560s"]["max"] == pytest.approx(expected.max())
+    assert metrics["rate_sigma_rel_after_560s"]["rms"] == pytest.approx(
+        np.sqrt(np.mean(expected**2))
+    )
+
+
 # The CO2 profile after one orbit: its error within 3 sigma (consistent), and its sigmas below a
 # tenth of the alexis priors (learned from the data, not left at the prior).
 CO2_CONSISTENT_SIGMAS = 3.0

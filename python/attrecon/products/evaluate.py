@@ -197,6 +197,27 @@ def common_misalignment_deg(solution: Solution, truth: Truth) -> dict | None:
     }
 
 
+def claimed_accuracy(solution: Solution, ia: np.ndarray, late: np.ndarray, settled: np.ndarray):
+    """What the solution's own 1-sigma promises over the same epochs as the errors: the
+    statistics of the attitude sigma's magnitude (a consistent solution's
+    ``attitude_error_deg`` has about these), the median sigma about each body axis, and the
+    rate's 1-sigma magnitude relative to the rate. Where these exceed a criterion, no estimator
+    with the same information can be expected to meet it (the filter is the best causal one,
+    the smoother uses all the data)."""
+    sigma_deg = solution.sigma_att_body_deg[ia]
+    sigma_rate = np.linalg.norm(solution.sigma_omega_body_rad_s[ia], axis=1)
+    rate = np.linalg.norm(solution.omega_body_rad_s[ia], axis=1)
+    return {
+        "attitude_sigma_deg": statistics(np.linalg.norm(sigma_deg[late], axis=1)),
+        "attitude_sigma_body_median_deg": np.median(sigma_deg[late], axis=0).tolist()
+        if late.any()
+        else None,
+        "rate_sigma_rel_after_560s": statistics(sigma_rate[settled] / rate[settled])
+        if settled.any()
+        else None,
+    }
+
+
 def evaluate(
     solution: Solution, truth: Truth, after_s: float = DEFAULT_AFTER_S, final_key: str = "final"
 ) -> dict:
@@ -253,6 +274,10 @@ def evaluate(
         "co2_height_error_sigmas": co2_sigmas,
         "misalignment_error_deg": misalignment,
         "common_misalignment_deg": common_misalignment_deg(solution, truth),
+        "attitude_error_body_mean_deg": np.degrees(dtheta[late].mean(axis=0)).tolist()
+        if late.any()
+        else None,
+        **claimed_accuracy(solution, ia, late, settled),
         "fraction_outside_3sigma": float(np.mean(nees[late] > CHI2_3DOF_3SIGMA))
         if late.any()
         else None,
