@@ -6,13 +6,14 @@ with ERFA doing the astronomy:
     x_itrs = W(xp, yp, s') R3(ERA) C(X, Y, s) x_gcrs
 
 * ``C(X, Y, s)`` from the CIP coordinates X, Y and the CIO locator s (``erfa.xys06a``). These
-  change slowly, so they are evaluated on a 60 s grid of TT instants and interpolated with a
+  change slowly, so they are evaluated on a 30 min grid of TT instants and interpolated with a
   4-point (cubic) Lagrange polynomial. Interpolation error: for a series term of amplitude A and
-  period P the cubic's error is at most (3/128) A (2 pi h / P)^4 with h = 60 s. The shortest
+  period P the cubic's error is at most (3/128) A (2 pi h / P)^4 with h = 1800 s. The shortest
   periods in X and Y are a few days (shorter ones belong to polar motion by the CIP's
-  definition) with amplitudes under 0.1 arcsec, so the bound is below 1e-13 arcsec, and what
-  remains is float rounding: under 1e-15 rad (2e-10 arcsec) measured against direct ERFA calls
-  in the tests, far below the 1 mas the design allows.
+  definition) with amplitudes under 0.1 arcsec, so the bound is below 1e-8 arcsec; measured
+  against direct ERFA calls every 37 s over 30 days the error is float rounding, 4e-16 rad, as
+  with a 60 s grid (1 h nodes give 3e-15 rad, 6 h 3e-12 rad), far below the 1 mas the design
+  allows. A day needs 50 evaluations of the series rather than 1 440.
 * ``ERA`` the Earth rotation angle from UT1 at each time exactly (``erfa.era00``).
 * ``W`` polar motion with the TIO locator s' (``erfa.pom00``, ``erfa.sp00``).
 
@@ -46,7 +47,7 @@ from attrecon.times import NS_PER_S, Time
 #: TIRS/PEF about the CIP used in the ``omega x r`` velocity term (Vallado et al. 2006 use it).
 OMEGA_ERA_RAD_S = 2.0 * np.pi * 1.00273781191135448 / 86400.0
 #: Spacing of the TT grid on which X, Y and s are evaluated before interpolation [s].
-CIP_GRID_STEP_S = 60
+CIP_GRID_STEP_S = 1800
 _CIP_GRID_STEP_NS = CIP_GRID_STEP_S * NS_PER_S
 _SECONDS_PER_DAY = 86400.0
 
@@ -150,7 +151,7 @@ def _omega_cross(r_km: np.ndarray) -> np.ndarray:
 # CIP values at grid nodes already computed, by node time (TAI ns): the orbit's TEME -> GCRS
 # step and the environment table's GCRS -> ITRS matrix ask for the same nodes.
 _XYS_CACHE: dict[int, tuple[float, float, float]] = {}
-_XYS_CACHE_MAX_NODES = 500_000  # about a year of 60 s nodes
+_XYS_CACHE_MAX_NODES = 20_000  # about a year of 30 min nodes
 
 
 def _xys_nodes(node_tai_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -166,11 +167,11 @@ def _xys_nodes(node_tai_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 def _cip_xys(time: Time) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """CIP X, Y and CIO locator s [rad], interpolated from a 60 s TT grid."""
+    """CIP X, Y and CIO locator s [rad], interpolated from a 30 min TT grid."""
     tai_ns = time.tai_ns
     if tai_ns.size == 0:
         return np.empty(0), np.empty(0), np.empty(0)
-    # The grid is aligned on TAI multiples of 60 s (TT is TAI + 32.184 s, a constant); only the
+    # The grid is aligned on TAI multiples of its step (TT is TAI + 32.184 s, a constant); only the
     # nodes that some time needs are evaluated, so sparse times over years stay cheap.
     base_ns = (int(tai_ns.min()) // _CIP_GRID_STEP_NS) * _CIP_GRID_STEP_NS
     offset = tai_ns - base_ns
@@ -220,7 +221,7 @@ def _chain(time: Time, eop):
 
 def cip_xys(time: Time) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CIP coordinates X, Y and CIO locator s [rad] (IAU 2006/2000A) as used by this module:
-    interpolated from the 60 s grid. Shape (N,), or scalars for a scalar time."""
+    interpolated from the 30 min grid. Shape (N,), or scalars for a scalar time."""
     t = _as_1d_time(time)
     x, y, s = _cip_xys(t)
     if time.is_scalar:
