@@ -56,10 +56,10 @@ def test_rate_error_splits_into_spin_rate_and_direction():
     np.testing.assert_allclose(spin, 1e-4, rtol=1e-9)
 
 
-# A constant body rotation of a few hundredths of a degree read back as the mean error: the
-# small-angle composition is exact to its square, (1e-3 rad)² ~ 1e-6 of the angle.
+# A constant body rotation composed onto the truth is read back as the mean error to float
+# rounding: 1e-12 deg bounds the quaternion products' rounding, 1e-16 of a turn.
 BODY_OFFSET_DEG = np.array([0.01, -0.02, 0.05])
-BODY_OFFSET_READBACK_DEG = 1e-6
+BODY_OFFSET_READBACK_DEG = 1e-12
 
 
 def test_evaluate_reports_the_offset_and_what_the_sigmas_claim(one_orbit):

@@ -200,7 +200,7 @@ def common_misalignment_deg(solution: Solution, truth: Truth) -> dict | None:
 def claimed_accuracy(solution: Solution, ia: np.ndarray, late: np.ndarray, settled: np.ndarray):
     """What the solution's own 1-sigma promises over the same epochs as the errors: the
     statistics of the attitude sigma's magnitude (a consistent solution's
-    ``attitude_error_deg`` has about these), the median sigma about each body axis, and the
+    ``attitude_error_deg`` has about its rms), the median sigma about each body axis, and the
     rate's 1-sigma magnitude relative to the rate. Where these exceed a criterion, no estimator
     with the same information can be expected to meet it (the filter is the best causal one,
     the smoother uses all the data)."""
