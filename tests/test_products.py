@@ -276,6 +276,24 @@ def test_attitude_at_refuses_times_outside_the_span(one_orbit, tmp_path, capsys)
     assert not (tmp_path / "at.csv").exists()
 
 
+def test_residuals_carry_the_innovation_sigma_and_the_figure_counts_them(one_orbit):
+    from attrecon.products import figures
+
+    residuals = read_table(one_orbit / "rec" / "residuals.csv")
+    used = np.asarray(residuals["used"]).astype(bool)
+    # The innovation's variance is the noise's plus the state's share, never less.
+    assert np.all(residuals["innovation_sigma"][used] >= residuals["sigma"][used])
+    np.testing.assert_allclose(
+        residuals["whitened"][used], residuals["prefit"][used] / residuals["sigma"][used]
+    )
+    residuals["used"] = used
+    residuals["sensor"] = np.asarray(residuals["sensor"]).astype(str)
+    fig = figures.residuals_figure(residuals)
+    for ax, sensor in zip(fig.axes, ("sun", "mag", "horizon"), strict=True):
+        count = int(np.sum(used & (residuals["sensor"] == sensor)))
+        assert ax.get_legend().get_texts()[0].get_text() == f"{sensor} ({count} used)"
+
+
 def test_report_opens_in_a_browser_with_every_figure_loaded(one_orbit, tmp_path):
     out = tmp_path / "report.html"
     assert (

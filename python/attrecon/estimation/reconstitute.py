@@ -166,7 +166,8 @@ def run_filter(
     x0, r0 = prior(knowledge, start)
     step = knowledge.ground.output_step_s
     # Output epochs on whole multiples of the step from the arc's epoch.
-    output_t_s = np.arange(np.ceil(start.t_s / step - 1e-9) * step, span_s + 1e-9, step)
+    # (+ 0.0: a start at 0 would otherwise give the first epoch as -0.0.)
+    output_t_s = np.arange(np.ceil(start.t_s / step - 1e-9) * step + 0.0, span_s + 1e-9, step)
     coil_t_s = telemetry.coil_time.seconds_since(epoch) if len(telemetry.coil_time) else None
     try:
         result = _core.estimator_run(
@@ -271,6 +272,7 @@ def residual_columns(epoch: Time, result: dict) -> dict[str, np.ndarray]:
         "prefit": np.asarray(result["res_prefit"]) * scale,
         "postfit": np.asarray(result["res_postfit"]) * scale,
         "sigma": np.asarray(result["res_sigma"]) * scale,
+        "innovation_sigma": np.asarray(result["res_innovation_sigma"]) * scale,
         "whitened": np.asarray(result["res_prefit_whitened"]),
         "used": status == 0,
         "reason": _REASONS[status],

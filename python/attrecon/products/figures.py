@@ -128,40 +128,45 @@ def availability_figure(t_start_s, t_stop_s, sensor_times: dict[str, np.ndarray]
 
 
 def residuals_figure(residuals: dict[str, np.ndarray]):
-    """Whitened prefit residuals per sensor; rejected measurements in grey."""
+    """Prefit residuals per sensor over their innovation's standard deviation (state
+    uncertainty included: about N(0, 1) when the filter is consistent); rejected measurements
+    in grey."""
     sensors = [s for s in ("sun", "mag", "horizon") if np.any(residuals["sensor"] == s)]
+    normalized = residuals["prefit"] / residuals["innovation_sigma"]
     fig, axes = _figure(max(len(sensors), 1), 2.2)
     for ax, sensor in zip(axes, sensors, strict=False):
         rows = residuals["sensor"] == sensor
-        used = np.flatnonzero(rows & residuals["used"])
-        used = used[_stride(len(used))]
-        rejected = rows & ~residuals["used"]
+        used_rows = rows & residuals["used"]
+        shown = np.flatnonzero(used_rows)
+        shown = shown[_stride(len(shown))]
+        # Rows before the start have no prefit: neither used nor rejected.
+        rejected = rows & ~residuals["used"] & np.isfinite(normalized)
         ax.plot(
-            _minutes(residuals["t_s"][used]),
-            residuals["whitened"][used],
+            _minutes(residuals["t_s"][shown]),
+            normalized[shown],
             ".",
             ms=1.0,
             color=_SENSOR_COLOURS[sensor],
-            label=f"{sensor} ({used.sum()} used)",
+            label=f"{sensor} ({int(used_rows.sum())} used)",
         )
         if rejected.any():
             ax.plot(
                 _minutes(residuals["t_s"][rejected]),
-                residuals["whitened"][rejected],
+                normalized[rejected],
                 "x",
                 ms=3,
                 color="0.4",
-                label=f"rejected ({rejected.sum()})",
+                label=f"rejected ({int(rejected.sum())})",
             )
         ax.axhline(3, color="0.6", lw=0.5)
         ax.axhline(-3, color="0.6", lw=0.5)
-        finite = residuals["whitened"][used]
+        finite = normalized[shown]
         bound = max(np.percentile(np.abs(finite), 99.9) * 1.2, 4.0) if finite.size else 4.0
         ax.set_ylim(-bound, bound)
-        ax.set_ylabel("whitened")
+        ax.set_ylabel("prefit / σ_innovation")
         ax.legend(loc="upper right", fontsize=8)
         ax.grid(alpha=0.3)
-    axes[0].set_title("Prefit residuals, whitened by the innovation's standard deviation")
+    axes[0].set_title("Prefit residuals over the innovation's standard deviation")
     axes[-1].set_xlabel("time since start [min]")
     fig.tight_layout()
     return fig

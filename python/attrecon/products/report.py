@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from attrecon.errors import AttreconError
 from attrecon.io import atomic_path
 from attrecon.products import figures
 from attrecon.products.evaluate import Truth, attitude_errors, evaluate
@@ -54,6 +55,10 @@ def _fmt(value, digits=4) -> str:
     return str(value)
 
 
+#: The residual columns the figures read.
+RESIDUAL_COLUMNS = ("t_s", "sensor", "prefit", "innovation_sigma", "used")
+
+
 def make_report(
     solution_dir: str | Path, out: str | Path, truth_dir: str | Path | None = None
 ) -> Path:
@@ -61,6 +66,12 @@ def make_report(
     out = Path(out)
     figure_dir = out.parent / f"{out.stem}_figures"
     residuals = read_table(solution.folder / "residuals.csv")
+    missing = [c for c in RESIDUAL_COLUMNS if c not in residuals]
+    if missing:
+        raise AttreconError(
+            f"{solution.folder / 'residuals.csv'} has no column {missing[0]} (written by an "
+            "older attrecon?); reconstitute again"
+        )
     residuals["used"] = np.asarray(residuals["used"]).astype(bool)
     residuals["sensor"] = np.asarray(residuals["sensor"]).astype(str)
     filter_solution = None
