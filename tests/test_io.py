@@ -95,3 +95,27 @@ def test_csv_refuses_a_value_that_would_break_the_format(tmp_path):
     with pytest.raises(ValueError, match="comma"):
         write_csv(tmp_path / "bad.csv", {"reason": np.array(["a,b"], dtype="S")})
     assert not (tmp_path / "bad.csv").exists()
+
+
+def test_products_get_the_mode_of_any_new_file(tmp_path):
+    import os
+    import stat
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    write_csv(tmp_path / "product.csv", {"a": np.arange(3.0)})
+    mode = stat.S_IMODE(os.stat(tmp_path / "product.csv").st_mode)
+    assert mode == stat.S_IMODE(os.stat(plain).st_mode)
+
+
+def test_a_rerun_into_a_folder_removes_the_earlier_runs_products_only(tmp_path):
+    out = tmp_path / "out"
+    with staged_folder(out, ("a.csv", "b.csv", "copy.*")) as staging:
+        for name in ("a.csv", "b.csv", "copy.tle"):
+            (staging / name).write_text("first")
+    (out / "notes.txt").write_text("the user's")
+    with staged_folder(out, ("a.csv", "b.csv", "copy.*")) as staging:
+        (staging / "a.csv").write_text("second")
+        (staging / "copy.oem").write_text("second")
+    assert sorted(p.name for p in out.iterdir()) == ["a.csv", "copy.oem", "notes.txt"]
+    assert (out / "a.csv").read_text() == "second"

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from attrecon.cli import main
+from attrecon.errors import AttreconError
 from attrecon.estimation.reconstitute import reconstitute
 from attrecon.products.aem import fixed_point, read_aem, write_aem
 from attrecon.products.attitude_at import attitude_at
@@ -421,3 +422,85 @@ def test_parameter_rows_take_the_first_epoch_at_or_after_each_step_and_the_ends(
     # Epochs on the marks are kept themselves, despite rounding in t_s.
     t_s = np.arange(0.0, 30.01, 0.1)
     assert np.allclose(t_s[parameter_rows(t_s, 10.0)], [0.0, 10.0, 20.0, 30.0])
+
+
+def test_bad_requests_on_a_solution_are_clear_errors_that_write_nothing(one_orbit, tmp_path):
+    rec, sim = str(one_orbit / "rec"), str(one_orbit / "sim")
+    out = tmp_path / "e.json"
+    assert main(["evaluate", rec, sim, "--after", "1e6", "--out", str(out)]) == 2
+    assert main(["evaluate", rec, sim, "--after", "-100", "--out", str(out)]) == 2
+    assert not out.exists()
+    assert main(["attitude-at", rec, "--step", "1e-9", "--out", str(tmp_path / "a.csv")]) == 2
+    assert main(["report", rec, "--out", str(tmp_path)]) == 2
+    assert not (tmp_path.parent / f"{tmp_path.name}_figures").exists()
+
+
+def test_compare_sorts_a_table_and_refuses_a_corrupt_one(one_orbit, tmp_path):
+    from attrecon.io import write_csv
+    from attrecon.products.compare import compare, load_history
+
+    table = read_table(one_orbit / "rec" / "attitude.csv")
+    reversed_path = tmp_path / "reversed.csv"
+    write_csv(reversed_path, {k: v[::-1] for k, v in table.items()})
+    result = compare(load_history(reversed_path), load_history(one_orbit / "sim"))
+    assert result["epochs"] == len(table["t_s"])
+    table["q_w_body_gcrs"][7] = np.nan
+    write_csv(tmp_path / "nan.csv", table)
+    with pytest.raises(AttreconError, match="data row 8 holds a quaternion of norm nan"):
+        load_history(tmp_path / "nan.csv")
+    (tmp_path / "empty.csv").write_text("")
+    with pytest.raises(AttreconError, match="not a readable table"):
+        load_history(tmp_path / "empty.csv")
+
+
+def test_the_spacecraft_file_needs_noise_and_utf8(one_orbit, tmp_path):
+    from attrecon.scenario import load_knowledge
+
+    text = (one_orbit / "sim" / "spacecraft.toml").read_text()
+    quiet = tmp_path / "quiet.toml"
+    quiet.write_text(re.sub(r"noise_nT = [0-9.e+-]+", "noise_nT = 0.0", text))
+    with pytest.raises(AttreconError, match=r"magnetometer\.noise_nT = 0\.0"):
+        load_knowledge(quiet)
+    garbled = tmp_path / "garbled.toml"
+    garbled.write_bytes(text.encode().replace(b"[ground]", b"[gr\xffund]"))
+    with pytest.raises(AttreconError, match=r"garbled\.toml is not UTF-8 text: byte 0xff on line"):
+        load_knowledge(garbled)
+
+
+def test_an_element_set_far_from_the_arc_is_warned_of_or_refused():
+    from types import SimpleNamespace
+
+    from attrecon.errors import AttreconWarning
+    from attrecon.estimation.reconstitute import _check_element_set_age
+
+    first = Time.from_utc("1993-07-15T00:00:00Z")
+    last = first + 86400.0
+
+    def orbit(days):
+        return SimpleNamespace(element_sets=[SimpleNamespace(epoch=first + days * 86400.0)])
+
+    _check_element_set_age(orbit(1.0), first, last)  # inside the arc: silent
+    with pytest.warns(AttreconWarning, match="30 days from the telemetry"):
+        _check_element_set_age(orbit(-30.0), first, last)
+    with pytest.raises(AttreconError, match="4000 days from the telemetry"):
+        _check_element_set_age(orbit(4001.0), first, last)
+
+
+def test_an_arc_longer_than_a_week_is_refused_before_any_work(one_orbit, tmp_path):
+    from attrecon.errors import TelemetryError
+
+    start = Time.from_utc("1993-07-15T00:00:00Z")
+    stamps = (start + np.arange(0.0, 8 * 86400.0, 1800.0)).utc_iso(0)
+    path = tmp_path / "telemetry.csv"
+    path.write_text(
+        "time_utc,kind,mag_x_nT,mag_y_nT,mag_z_nT\n"
+        + "".join(f"{stamp},mag,1000,2000,3000\n" for stamp in stamps)
+    )
+    with pytest.raises(TelemetryError, match="more than 7; reconstitute the archive in arcs"):
+        reconstitute(
+            path,
+            one_orbit / "sim" / "orbit.tle",
+            tmp_path / "rec",
+            spacecraft_path=one_orbit / "sim" / "spacecraft.toml",
+        )
+    assert not (tmp_path / "rec").exists()

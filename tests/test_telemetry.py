@@ -125,3 +125,32 @@ def test_time_stamps_read_by_arrow_agree_with_the_careful_parser():
     tai_ns, ok = _time_column(pa.chunked_array([pa.array(cells, type=pa.string())]))
     np.testing.assert_array_equal(ok, parse_utc_lenient(np.array(cells, dtype=object))[1])
     assert not ok[1]
+
+
+def test_a_row_that_is_not_utf8_is_dropped_and_counted(tmp_path):
+    rows = [_row(f"1993-07-15T00:00:{s:02d}Z", "mag", mag=(1.0, 2.0, 3.0)) for s in range(20)]
+    path = tmp_path / "t.csv"
+    lines = [HEADER.encode(), *(r.encode() for r in rows)]
+    lines[5] = b"1993-07-15T00:00:04Z,m\xffg,,,1,2,3,,,,"
+    path.write_bytes(b"\n".join(lines) + b"\n")
+    t = read_telemetry(path)
+    assert t.counts()["mag"] == 19
+    assert t.rejected == {"unreadable row (not UTF-8 text)": 1}
+
+
+def test_a_stray_time_stamp_far_from_the_rest_is_dropped_and_counted(tmp_path):
+    rows = [_row(f"1993-07-15T00:00:{s:02d}Z", "mag", mag=(1.0, 2.0, 3.0)) for s in range(20)]
+    rows.append(_row("1993-07-16T00:00:00Z", "mag", mag=(1.0, 2.0, 3.0)))
+    t = read_telemetry(_write(tmp_path, rows))
+    assert t.span()[1].utc_iso(0) == "1993-07-15T00:00:19Z"
+    assert t.rejected == {"isolated time (no other row within 1 h)": 1}
+
+
+def test_rows_of_a_kind_without_its_columns_name_the_missing_column(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_text(
+        "time_utc,kind,mag_x_nt,mag_y_nT,mag_z_nT\n1993-07-15T00:00:00Z,mag,1,2,3\n"
+        "1993-07-15T00:00:01Z,mag,1,2,3\n"
+    )
+    with pytest.raises(TelemetryError, match="mag rows but no mag_x_nT column"):
+        read_telemetry(path)

@@ -260,6 +260,8 @@ def _solution_lines(summary: dict) -> list[str]:
 
 #: Times per chunk of ``attitude-at`` (about 40 MB of tables each).
 ATTITUDE_AT_CHUNK = 100_000
+#: The longest table ``attitude-at --step`` makes: a day at 500 Hz, about 15 GB of CSV.
+MAX_ATTITUDE_AT_ROWS = 50_000_000
 
 
 def _command_attitude_at(args) -> None:
@@ -280,6 +282,13 @@ def _command_attitude_at(args) -> None:
     else:
         if not np.isfinite(args.step) or args.step <= 0:
             raise AttreconError(f"--step must be a positive number of seconds, got {args.step}")
+        span_s = float(solution.t_s[-1] - solution.t_s[0])
+        rows = int(span_s / args.step) + 1
+        if rows > MAX_ATTITUDE_AT_ROWS:
+            raise AttreconError(
+                f"--step {args.step:g} s over the solution's {span_s:.0f} s would be {rows:,} "
+                f"rows, more than {MAX_ATTITUDE_AT_ROWS:,}; give a longer step or --times"
+            )
         times = Time.grid(
             solution.epoch + float(solution.t_s[0]),
             solution.epoch + float(solution.t_s[-1]),
@@ -310,10 +319,13 @@ def _command_evaluate(args) -> None:
     from attrecon.products.evaluate import Truth, evaluate
     from attrecon.products.solution import Solution
 
+    if args.after < 0 or not np.isfinite(args.after):
+        raise AttreconError(f"--after must be a non-negative number of seconds, got {args.after}")
     metrics = evaluate(Solution.load(args.solution), Truth.load(args.truth), after_s=args.after)
+    lines = _metric_lines(metrics)
     with atomic_path(args.out) as temporary:
         temporary.write_text(json.dumps(metrics, indent=2) + "\n")
-    for line in _metric_lines(metrics):
+    for line in lines:
         print(line)
 
 
@@ -350,7 +362,12 @@ def _metric_lines(m: dict) -> list[str]:
         f"(after {m['after_s']:.0f} s)",
         f"spin axis rms {m['spin_axis_error_deg']['rms']:.4f} deg; spin phase rms "
         f"{m['spin_phase_error_deg']['rms']:.4f} deg",
-        f"rate      max relative error after 560 s {m['rate_error_rel_max_after_560s']:.2e}",
+        "rate      max relative error after 560 s "
+        + (
+            f"{m['rate_error_rel_max_after_560s']:.2e}"
+            if m["rate_error_rel_max_after_560s"] is not None
+            else "n/a (the solution ends before)"
+        ),
         "mag bias  error " + ", ".join(f"{v:+.1f}" for v in m["mag_bias_error_nT"]) + " nT",
         f"eddy      relative error {m['eddy_factor_rel_error']:+.3f}",
         f"3-sigma   {m['fraction_outside_3sigma']:.4f} of epochs outside; mean NEES "

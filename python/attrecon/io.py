@@ -22,6 +22,12 @@ import pyarrow.parquet as pa_parquet
 from attrecon import _core
 from attrecon.errors import AttreconError
 
+# The process's umask, read once (setting it is the only way to read it): a temporary file is
+# made private (0600), and a product should get the mode any other file would.
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+_FILE_MODE = 0o666 & ~_UMASK
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
@@ -38,6 +44,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     os.close(handle)
     try:
         yield Path(temporary)
+        os.chmod(temporary, _FILE_MODE)
         os.replace(temporary, target)
     finally:
         with contextlib.suppress(FileNotFoundError):
@@ -45,10 +52,12 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
 
 
 @contextlib.contextmanager
-def staged_folder(out_dir: str | Path) -> Iterator[Path]:
+def staged_folder(out_dir: str | Path, products: tuple[str, ...] = ()) -> Iterator[Path]:
     """A staging folder beside ``out_dir``: what the block writes into it moves into
     ``out_dir`` (each file by an atomic rename) only when the whole block has succeeded, so a
-    failed run leaves ``out_dir`` as it was."""
+    failed run leaves ``out_dir`` as it was. Files in ``out_dir`` matching one of the
+    ``products`` patterns that this run did not write are then removed: they are an earlier
+    run's, and a later command would read them as this one's. Other files are left alone."""
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise AttreconError(f"the output {out_dir} exists and is not a folder")
@@ -60,9 +69,15 @@ def staged_folder(out_dir: str | Path) -> Iterator[Path]:
     try:
         yield staging
         out_dir.mkdir(exist_ok=True)
+        written = set()
         for item in staging.iterdir():
+            written.add(item.name)
             with atomic_path(out_dir / item.name) as temporary:
                 shutil.move(str(item), temporary)
+        for pattern in products:
+            for stale in out_dir.glob(pattern):
+                if stale.name not in written and stale.is_file():
+                    stale.unlink()
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 

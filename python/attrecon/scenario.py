@@ -24,6 +24,7 @@ import numpy as np
 
 from attrecon.errors import ConfigError
 from attrecon.orbit.synthetic import raan_for_beta_deg, synthetic_tle
+from attrecon.textfiles import read_text
 from attrecon.times import Time
 
 DEFAULT_SCENARIO = "alexis"
@@ -67,7 +68,7 @@ def _read_one_toml(name_or_path: str | Path) -> tuple[dict, str, str]:
     if path.suffix == ".toml" or path.exists():
         if not path.is_file():
             raise ConfigError(f"scenario file {path} does not exist")
-        text, source = path.read_text(), str(path)
+        text, source = read_text(path), str(path)
     else:
         resource = resources.files("attrecon") / "scenarios" / f"{name_or_path}.toml"
         if not resource.is_file():
@@ -517,7 +518,7 @@ def load_knowledge(path: str | Path) -> Knowledge:
     if not path.is_file():
         raise ConfigError(f"the spacecraft file {path} does not exist")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(read_text(path))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path} is not valid TOML: {exc}") from exc
     if "truth" in data:
@@ -525,7 +526,25 @@ def load_knowledge(path: str | Path) -> Knowledge:
             f"{path} holds a [truth] table; a spacecraft file carries only what the ground knows"
         )
     check_tables(data, _KNOWLEDGE_TABLES, str(path))
-    return read_knowledge(data, str(path))
+    knowledge = read_knowledge(data, str(path))
+    # The filter weights each measurement by its noise: a simulation may fly without noise,
+    # but the ground must give every sensor it uses a positive one.
+    for sensor, table, key, noise in (
+        (knowledge.sun_sensor, "sun_sensor", "noise_deg", knowledge.sun_sensor.noise_deg),
+        (knowledge.magnetometer, "magnetometer", "noise_nT", knowledge.magnetometer.noise_nT),
+        (
+            knowledge.horizon_sensor,
+            "horizon_sensor",
+            "timing_noise_s",
+            knowledge.horizon_sensor.timing_noise_s,
+        ),
+    ):
+        if sensor.available and not noise > 0.0:
+            raise ConfigError(
+                f"{path}: {table}.{key} = {noise!r}; the estimator needs a positive noise for "
+                f"every sensor it uses (or {table}.available = false)"
+            )
+    return knowledge
 
 
 def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:

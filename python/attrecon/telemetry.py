@@ -177,6 +177,24 @@ def write_telemetry(path: str | Path, telemetry: Telemetry) -> None:
 TELEMETRY_CSV_BLOCK_BYTES = 1 << 20
 
 
+def _utf8_lines(data: bytes, rejected: Counter) -> bytes:
+    """The file's bytes without the lines that are not UTF-8 text (each dropped and counted):
+    the reader takes text columns as UTF-8, and one corrupt byte would refuse the file."""
+    try:
+        data.decode("utf-8")
+        return data
+    except UnicodeDecodeError:
+        pass
+    kept = []
+    for line in data.split(b"\n"):
+        try:
+            line.decode("utf-8")
+            kept.append(line)
+        except UnicodeDecodeError:
+            rejected["unreadable row (not UTF-8 text)"] += 1
+    return b"\n".join(kept)
+
+
 def _read_table(path: Path, rejected: Counter) -> pa.Table:
     if not path.is_file():
         raise TelemetryError(f"the telemetry file {path} does not exist")
@@ -185,6 +203,8 @@ def _read_table(path: Path, rejected: Counter) -> pa.Table:
             return pa_parquet.read_table(path)
         except (pa.ArrowInvalid, OSError) as exc:
             raise TelemetryError(f"{path} is not a readable Parquet file: {exc}") from exc
+
+    data = _utf8_lines(path.read_bytes(), rejected)
 
     def read(numbers: pa.DataType) -> tuple[pa.Table, Counter]:
         skipped: Counter = Counter()
@@ -196,7 +216,7 @@ def _read_table(path: Path, rejected: Counter) -> pa.Table:
         types = {name: pa.string() for name in COLUMNS}
         types.update({name: numbers for names in VALUE_COLUMNS.values() for name in names})
         table = pa_csv.read_csv(
-            path,
+            pa.BufferReader(data),
             read_options=pa_csv.ReadOptions(block_size=TELEMETRY_CSV_BLOCK_BYTES),
             parse_options=pa_csv.ParseOptions(invalid_row_handler=skip),
             convert_options=pa_csv.ConvertOptions(column_types=types, strings_can_be_null=True),
@@ -271,6 +291,23 @@ def _time_column(column: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
     return tai_ns, ok
 
 
+#: A row with no other row this close on either side is taken for a corrupt time stamp: the
+#: sensors sample every second, and one stray stamp would stretch the arc over the gap.
+ISOLATED_ROW_S = 3600.0
+
+
+def _isolated(tai_ns: np.ndarray, usable: np.ndarray) -> np.ndarray:
+    """The usable rows whose time has no other row's time within ``ISOLATED_ROW_S``."""
+    times = np.unique(tai_ns[usable])
+    if times.size < 2:
+        return np.zeros(len(tai_ns), dtype=bool)
+    gap = np.diff(times)
+    before = np.concatenate(([np.iinfo(np.int64).max], gap))
+    after = np.concatenate((gap, [np.iinfo(np.int64).max]))
+    alone = times[np.minimum(before, after) > round(ISOLATED_ROW_S * 1e9)]
+    return usable & np.isin(tai_ns, alone)
+
+
 def _codes(column: pa.ChunkedArray, values: tuple[str, ...]) -> np.ndarray:
     """Each cell's index in ``values``, -1 where it is none of them (or empty)."""
     index = pa_compute.index_in(column.cast(pa.string()), value_set=pa.array(values))
@@ -287,6 +324,7 @@ def read_telemetry(path: str | Path) -> Telemetry:
         raise TelemetryError(
             f"{path} has no {missing[0]} column; the telemetry columns are {', '.join(COLUMNS)}"
         )
+    header = set(table.column_names)
     for name in COLUMNS:
         if name not in table.column_names:
             table = table.append_column(name, pa.nulls(table.num_rows, type=pa.string()))
@@ -295,6 +333,16 @@ def read_telemetry(path: str | Path) -> Telemetry:
 
     tai_ns, time_ok = _time_column(table.column("time_utc"))
     kinds = _codes(table.column("kind"), KINDS)
+    # Rows of a kind whose value columns the header lacks (a misspelt name): not a bad row
+    # each, but a file that does not follow the format.
+    for kind, names in {**VALUE_COLUMNS, "horizon": ("horizon_edge",)}.items():
+        absent = [name for name in names if name not in header]
+        if absent and np.any(kinds == KINDS.index(kind)):
+            raise TelemetryError(
+                f"{path} has {kind} rows but no {absent[0]} column (its header: "
+                f"{', '.join(table.column_names[: len(header)])}); the telemetry columns are "
+                f"{', '.join(COLUMNS)}"
+            )
     known_kind = kinds >= 0
     for reason, count in (
         ("unreadable time", int(np.sum(~time_ok))),
@@ -303,6 +351,12 @@ def read_telemetry(path: str | Path) -> Telemetry:
         if count:
             rejected[reason] += count
     usable = time_ok & known_kind
+    isolated = _isolated(tai_ns, usable)
+    if isolated.any():
+        rejected[f"isolated time (no other row within {ISOLATED_ROW_S / 3600:g} h)"] += int(
+            isolated.sum()
+        )
+        usable &= ~isolated
 
     telemetry = Telemetry.empty()
     telemetry.rejected = rejected

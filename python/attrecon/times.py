@@ -26,6 +26,7 @@ import erfa
 import numpy as np
 
 from attrecon.errors import AttreconWarning, EarthOrientationRangeError, TimeError
+from attrecon.textfiles import read_text
 
 NS_PER_S = 1_000_000_000
 NS_PER_DAY = 86_400 * NS_PER_S
@@ -130,7 +131,7 @@ class EarthOrientationTable:
 
 def _parse_finals(path: Path) -> EarthOrientationTable:
     mjd, xp, yp, dut1 = [], [], [], []
-    for line_number, line in enumerate(path.read_text().splitlines(), start=1):
+    for line_number, line in enumerate(read_text(path).splitlines(), start=1):
         if len(line) < 68 or not line[58:68].strip():
             continue  # a future day without prediction
         try:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import warnings
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -21,7 +22,7 @@ import numpy as np
 
 from attrecon import __version__, _core
 from attrecon.environment.table import EnvironmentTable
-from attrecon.errors import AttreconError, TelemetryError
+from attrecon.errors import AttreconError, AttreconWarning, TelemetryError
 from attrecon.estimation.layout import (
     DX_THETA,
     STATE_NAMES,
@@ -52,6 +53,20 @@ from attrecon.telemetry import Telemetry, read_telemetry
 from attrecon.times import Time
 
 STATUS_REASONS = ("", "gate", "geometry", "edge", "before start")
+#: What a solution folder holds (docs/products.md): a rerun into the folder removes those of
+#: an earlier run that it does not write itself (a smoothed run's filter table, another orbit
+#: file's copy).
+SOLUTION_PRODUCTS = (
+    "attitude.csv",
+    "attitude.parquet",
+    "attitude.aem",
+    "attitude_filter.csv",
+    "parameters.csv",
+    "residuals.csv",
+    "summary.json",
+    f"{ORBIT_COPY}.*",
+    SPACECRAFT_COPY,
+)
 COMPONENT_NAMES = {0: ("alpha", "beta"), 1: ("x", "y", "z"), 2: ("g",)}
 
 
@@ -84,6 +99,40 @@ def filter_config(knowledge: Knowledge) -> dict:
         "gate_probability": g.gate_probability,
         "process_noise_interval_s": g.process_noise_interval_s,
     }
+
+
+#: The longest arc one run takes [s]: its memory grows with the span (about 0.5 GB a day
+#: smoothed), and a longer archive is reprocessed arc by arc.
+MAX_ARC_S = 7 * 86400.0
+#: An element set this far from the arc gives positions off by tens of kilometres [days]:
+#: warned of. Beyond a year it is refused: SGP4 does not extrapolate that far meaningfully.
+ELEMENT_SET_WARN_DAYS = 14.0
+ELEMENT_SET_REFUSE_DAYS = 365.0
+
+
+def _check_element_set_age(orbit, first: Time, last: Time) -> None:
+    """Warn of (or refuse) element sets whose nearest epoch lies far outside the arc."""
+    sets = getattr(orbit, "element_sets", None)
+    if not sets:
+        return
+    epochs_ns = np.array([int(s.epoch.tai_ns) for s in sets])
+    lo, hi = int(first.tai_ns), int(last.tai_ns)
+    distance_days = float(np.min(np.maximum(np.maximum(lo - epochs_ns, epochs_ns - hi), 0))) / (
+        86400e9
+    )
+    if distance_days > ELEMENT_SET_REFUSE_DAYS:
+        raise AttreconError(
+            f"the nearest element set's epoch is {distance_days:.0f} days from the telemetry's "
+            f"span ({first.utc_iso(0)} .. {last.utc_iso(0)}); give element sets from within "
+            f"{ELEMENT_SET_WARN_DAYS:g} days of it"
+        )
+    if distance_days > ELEMENT_SET_WARN_DAYS:
+        warnings.warn(
+            f"the nearest element set's epoch is {distance_days:.0f} days from the telemetry's "
+            "span: SGP4 positions that far from the epoch are off by tens of kilometres",
+            AttreconWarning,
+            stacklevel=2,
+        )
 
 
 def inertia_elements(inertia_kg_m2) -> np.ndarray:
@@ -152,6 +201,13 @@ def run_filter(
     span_s = last - first
     if span_s < 10.0:
         raise TelemetryError(f"the telemetry spans only {span_s:.1f} s; at least 10 s are needed")
+    if span_s > MAX_ARC_S:
+        raise TelemetryError(
+            f"the telemetry spans {span_s / 86400:.1f} days ({first.utc_iso(0)} .. "
+            f"{last.utc_iso(0)}), more than {MAX_ARC_S / 86400:g}; reconstitute the archive in "
+            "arcs of at most that (a day each is the usual)"
+        )
+    _check_element_set_age(orbit, first, last)
     table = EnvironmentTable.build(orbit, epoch, last)
     progress.stage(f"environment table built ({span_s:.0f} s)")
     stream = build_stream(
@@ -401,7 +457,7 @@ def reconstitute(
     # The products are staged beside the folder and moved in when all are complete. The
     # smoother runs on a second thread (the core releases the GIL) while the residuals and the
     # filter's attitude are written.
-    with staged_folder(Path(out_dir)) as staging:
+    with staged_folder(Path(out_dir), SOLUTION_PRODUCTS) as staging:
         smoothed = None
         if smooth:
             from attrecon.estimation.smoother import smooth_run

@@ -31,6 +31,7 @@ from attrecon.errors import AttreconError
 from attrecon.frames import eme2000_to_gcrs_matrix
 from attrecon.io import atomic_path, table_from_columns
 from attrecon.rotations import compose
+from attrecon.textfiles import read_text
 from attrecon.times import Time
 
 REF_FRAMES = ("EME2000", "ICRF")
@@ -185,7 +186,7 @@ def read_aem(path: str | Path) -> list[AemSegment]:
     path = Path(path)
     if not path.is_file():
         raise AttreconError(f"the AEM file {path} does not exist")
-    lines = [line.strip() for line in path.read_text().splitlines()]
+    lines = [line.strip() for line in read_text(path).splitlines()]
     version = None
     segments, metadata, rows, state = [], {}, [], "header"
     for number, line in enumerate(lines, start=1):

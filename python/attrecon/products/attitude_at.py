@@ -36,6 +36,7 @@ from attrecon.estimation.reconstitute import filter_config
 from attrecon.orbit import load_orbit
 from attrecon.products.solution import ORBIT_COPY, SPACECRAFT_COPY, Solution
 from attrecon.scenario import load_knowledge
+from attrecon.textfiles import read_text
 from attrecon.times import Time
 
 
@@ -156,7 +157,7 @@ def read_times_file(path: str | Path) -> Time:
     path = Path(path)
     if not path.is_file():
         raise AttreconError(f"the times file {path} does not exist")
-    lines = [line.strip() for line in path.read_text().splitlines()]
+    lines = [line.strip() for line in read_text(path).splitlines()]
     lines = [line for line in lines if line and not line.startswith("#")]
     if lines and lines[0].split(",")[0] == "time_utc":
         lines = [line.split(",")[0] for line in lines[1:]]

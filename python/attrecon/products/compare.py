@@ -78,9 +78,40 @@ def _from_aem(path: Path) -> AttitudeHistory:
     )
 
 
+#: How far a quaternion read back may be from unit norm: the tables' 17 digits and an AEM's
+#: printed ones are far inside it; anything outside is a corrupt row.
+UNIT_NORM_TOLERANCE = 1e-6
+
+
+def _checked(history: AttitudeHistory) -> AttitudeHistory:
+    """The history with every quaternion checked and the epochs in time order (a table may
+    come sorted otherwise; the common epochs are found on sorted times)."""
+    norm = np.linalg.norm(history.q_body_gcrs, axis=1)
+    bad = np.flatnonzero(~(np.abs(norm - 1.0) <= UNIT_NORM_TOLERANCE))
+    if bad.size:
+        raise AttreconError(
+            f"{history.source}: data row {bad[0] + 1} holds a quaternion of norm "
+            f"{norm[bad[0]]:.6g}; expected unit quaternions (within {UNIT_NORM_TOLERANCE:g})"
+        )
+    tai_ns = np.atleast_1d(history.times.tai_ns)
+    if np.all(np.diff(tai_ns) >= 0):
+        return history
+    order = np.argsort(tai_ns, kind="stable")
+    omega = history.omega_body_rad_s
+    return AttitudeHistory(
+        source=history.source,
+        times=Time(tai_ns[order]),
+        q_body_gcrs=history.q_body_gcrs[order],
+        omega_body_rad_s=None if omega is None else omega[order],
+    )
+
+
 def load_history(path: str | Path) -> AttitudeHistory:
     """An attitude history from a solution or simulator folder, an attitude table or an AEM."""
-    path = Path(path)
+    return _checked(_load_history(Path(path)))
+
+
+def _load_history(path: Path) -> AttitudeHistory:
     if path.is_dir():
         for name in ("attitude.csv", "truth.csv"):
             if (path / name).is_file():

@@ -18,6 +18,7 @@ from attrecon import _core
 from attrecon.errors import AttreconError
 from attrecon.products.solution import Solution, read_table
 from attrecon.rotations import compose, conjugate, error_rotation_vector
+from attrecon.textfiles import read_text
 from attrecon.times import Time
 
 #: The paper's rate criterion applies from this long after the start [s].
@@ -46,7 +47,7 @@ class Truth:
             times=Time.from_utc(table["time_utc"].astype(str)),
             q_body_gcrs=np.column_stack([table[f"q_{a}_body_gcrs"] for a in "wxyz"]),
             omega_body_rad_s=np.column_stack([table[f"omega_{a}_body_rad_s"] for a in "xyz"]),
-            parameters=json.loads(parameters_path.read_text()),
+            parameters=json.loads(read_text(parameters_path)),
         )
 
 
@@ -226,6 +227,12 @@ def evaluate(
     t_s, dtheta, angle, spin_axis, phase, ia, ib = attitude_errors(solution, truth)
     start_s = float(solution.summary["start"]["t_s"])
     late = t_s >= start_s + after_s
+    if not late.any():
+        raise AttreconError(
+            f"no epoch the solution and the truth share is {after_s:g} s or more after the "
+            f"start (the solution runs {float(solution.t_s[-1]) - start_s:.0f} s from it); "
+            "give a smaller --after"
+        )
     sigma_rad = np.radians(solution.sigma_att_body_deg[ia])
     nees = np.sum((dtheta / sigma_rad) ** 2, axis=1)
 

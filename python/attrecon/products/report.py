@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from attrecon.errors import AttreconError
-from attrecon.io import atomic_path
+from attrecon.io import atomic_path, staged_folder
 from attrecon.products import figures
 from attrecon.products.evaluate import Truth, attitude_errors, evaluate
 from attrecon.products.solution import Solution, read_table
@@ -55,6 +55,8 @@ def _fmt(value, digits=4) -> str:
     return str(value)
 
 
+#: What the figure folder beside a report holds.
+FIGURE_PRODUCTS = ("*.png", "*.svg")
 #: The residual columns the figures read.
 RESIDUAL_COLUMNS = ("t_s", "sensor", "prefit", "innovation_sigma", "used")
 
@@ -62,8 +64,10 @@ RESIDUAL_COLUMNS = ("t_s", "sensor", "prefit", "innovation_sigma", "used")
 def make_report(
     solution_dir: str | Path, out: str | Path, truth_dir: str | Path | None = None
 ) -> Path:
-    solution = Solution.load(solution_dir)
     out = Path(out)
+    if out.is_dir():
+        raise AttreconError(f"the output {out} is a folder; give a file name (report.html)")
+    solution = Solution.load(solution_dir)
     figure_dir = out.parent / f"{out.stem}_figures"
     residuals = read_table(solution.folder / "residuals.csv")
     missing = [c for c in RESIDUAL_COLUMNS if c not in residuals]
@@ -105,75 +109,80 @@ def make_report(
     ]
     sections.append(("Final estimates (1σ)", _rows(estimates)))
 
-    images = []
-    truth_parameters = None
-    if truth is not None:
-        metrics = evaluate(solution, truth)
-        truth_parameters = truth.parameters
-        rows = [
-            ("first fix error [deg]", _fmt(metrics["init_error_deg"])),
-            (
-                "attitude error rms / p99 / max [deg]",
-                " / ".join(_fmt(metrics["attitude_error_deg"][k]) for k in ("rms", "p99", "max")),
-            ),
-            ("spin-axis error rms [deg]", _fmt(metrics["spin_axis_error_deg"]["rms"])),
-            ("spin-phase error rms [deg]", _fmt(metrics["spin_phase_error_deg"]["rms"])),
-            (
-                "rate error, max relative after 560 s",
-                _fmt(metrics["rate_error_rel_max_after_560s"]),
-            ),
-            ("magnetometer bias error [nT]", _fmt(metrics["mag_bias_error_nT"])),
-            ("eddy-current factor relative error", _fmt(metrics["eddy_factor_rel_error"])),
-            ("epochs outside 3σ (fraction)", _fmt(metrics["fraction_outside_3sigma"])),
-            ("mean NEES (3 dof, ideal 3)", _fmt(metrics["nees_mean"])),
-        ]
-        sections.append(
-            (
-                "Against the truth",
-                _rows(rows)
-                + (
-                    f"<p class=note>Statistics over the epochs from {metrics['after_s']:.0f} s "
-                    "after the start.</p>"
+    # The figures are staged and moved in with the page: a failed report leaves the folder
+    # as it was, and a rerun removes figures an earlier one made that this one does not.
+    with staged_folder(figure_dir, FIGURE_PRODUCTS) as staging:
+        images = []
+        truth_parameters = None
+        if truth is not None:
+            metrics = evaluate(solution, truth)
+            truth_parameters = truth.parameters
+            rows = [
+                ("first fix error [deg]", _fmt(metrics["init_error_deg"])),
+                (
+                    "attitude error rms / p99 / max [deg]",
+                    " / ".join(
+                        _fmt(metrics["attitude_error_deg"][k]) for k in ("rms", "p99", "max")
+                    ),
                 ),
+                ("spin-axis error rms [deg]", _fmt(metrics["spin_axis_error_deg"]["rms"])),
+                ("spin-phase error rms [deg]", _fmt(metrics["spin_phase_error_deg"]["rms"])),
+                (
+                    "rate error, max relative after 560 s",
+                    _fmt(metrics["rate_error_rel_max_after_560s"]),
+                ),
+                ("magnetometer bias error [nT]", _fmt(metrics["mag_bias_error_nT"])),
+                ("eddy-current factor relative error", _fmt(metrics["eddy_factor_rel_error"])),
+                ("epochs outside 3σ (fraction)", _fmt(metrics["fraction_outside_3sigma"])),
+                ("mean NEES (3 dof, ideal 3)", _fmt(metrics["nees_mean"])),
+            ]
+            sections.append(
+                (
+                    "Against the truth",
+                    _rows(rows)
+                    + (
+                        f"<p class=note>Statistics over the epochs from {metrics['after_s']:.0f} s "
+                        "after the start.</p>"
+                    ),
+                )
             )
+            t_s, dtheta, *_rest, ia, _ = attitude_errors(solution, truth)
+            images.append(
+                figures.save(
+                    figures.attitude_error_figure(t_s, dtheta, solution.sigma_att_body_deg[ia]),
+                    staging,
+                    "attitude_error",
+                )
+            )
+        images.append(
+            figures.save(figures.sigma_figure(solution, filter_solution), staging, "sigma_max")
         )
-        t_s, dtheta, *_rest, ia, _ = attitude_errors(solution, truth)
+        sensor_times = {
+            s: residuals["t_s"][residuals["sensor"] == s] for s in ("sun", "mag", "horizon")
+        }
         images.append(
             figures.save(
-                figures.attitude_error_figure(t_s, dtheta, solution.sigma_att_body_deg[ia]),
-                figure_dir,
-                "attitude_error",
+                figures.availability_figure(solution.t_s[0], solution.t_s[-1], sensor_times),
+                staging,
+                "availability",
             )
         )
-    images.append(
-        figures.save(figures.sigma_figure(solution, filter_solution), figure_dir, "sigma_max")
-    )
-    sensor_times = {
-        s: residuals["t_s"][residuals["sensor"] == s] for s in ("sun", "mag", "horizon")
-    }
-    images.append(
-        figures.save(
-            figures.availability_figure(solution.t_s[0], solution.t_s[-1], sensor_times),
-            figure_dir,
-            "availability",
+        images.append(figures.save(figures.residuals_figure(residuals), staging, "residuals"))
+        images.append(
+            figures.save(
+                figures.parameters_figure(solution, truth_parameters), staging, "parameters"
+            )
         )
-    )
-    images.append(figures.save(figures.residuals_figure(residuals), figure_dir, "residuals"))
-    images.append(
-        figures.save(
-            figures.parameters_figure(solution, truth_parameters), figure_dir, "parameters"
-        )
-    )
-    sections.append(("Figures", "".join(_image(paths[0]) for paths in images)))
+        sections.append(("Figures", "".join(_image(paths[0]) for paths in images)))
 
-    body = "".join(f"<h2>{html.escape(title)}</h2>{content}" for title, content in sections)
-    page = (
-        "<!DOCTYPE html><html lang=en><head><meta charset=utf-8>"
-        f"<title>attrecon report: {html.escape(str(solution.folder))}</title>"
-        f"<style>{_STYLE}</style></head><body>"
-        f"<h1>Attitude reconstitution: {html.escape(summary.get('spacecraft', ''))}</h1>"
-        f"<p class=note>{html.escape(str(solution.folder))}</p>{body}</body></html>"
-    )
-    with atomic_path(out) as temporary:
-        temporary.write_text(page)
+        body = "".join(f"<h2>{html.escape(title)}</h2>{content}" for title, content in sections)
+        page = (
+            "<!DOCTYPE html><html lang=en><head><meta charset=utf-8>"
+            f"<title>attrecon report: {html.escape(str(solution.folder))}</title>"
+            f"<style>{_STYLE}</style></head><body>"
+            f"<h1>Attitude reconstitution: {html.escape(summary.get('spacecraft', ''))}</h1>"
+            f"<p class=note>{html.escape(str(solution.folder))}</p>{body}</body></html>"
+        )
+        with atomic_path(out) as temporary:
+            temporary.write_text(page)
     return out

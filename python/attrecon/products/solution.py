@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pa_parquet
 
@@ -42,6 +43,7 @@ from attrecon.estimation.layout import (
     X_Q_MAG,
     X_Q_SUN,
 )
+from attrecon.textfiles import read_text
 from attrecon.times import Time
 
 AXES = "xyz"
@@ -62,7 +64,10 @@ def read_table(path: Path) -> dict[str, np.ndarray]:
     """A CSV or Parquet table as a dict of numpy arrays (strings stay strings)."""
     if not path.is_file():
         raise AttreconError(f"{path} does not exist")
-    table = pa_parquet.read_table(path) if path.suffix == ".parquet" else pa_csv.read_csv(path)
+    try:
+        table = pa_parquet.read_table(path) if path.suffix == ".parquet" else pa_csv.read_csv(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise AttreconError(f"{path} is not a readable table: {exc}") from exc
     return {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
 
 
@@ -100,7 +105,7 @@ class Solution:
         summary_path = folder / "summary.json"
         if not summary_path.is_file():
             raise AttreconError(f"{folder} holds no summary.json: not a solution folder")
-        summary = json.loads(summary_path.read_text())
+        summary = json.loads(read_text(summary_path))
         att = read_table(folder / attitude_file)
         missing = [c for c in ATTITUDE_COLUMNS if c not in att]
         if missing:

@@ -45,6 +45,17 @@ TRUTH_RATE_HZ = 1.0
 HORIZON_SEARCH_STEP_S = 0.1
 #: Integration is done in pieces of this length, for progress reports on long runs [s].
 PIECE_S = 3600.0
+#: What a simulation folder holds: a rerun into the folder removes those of an earlier run that
+#: it does not write itself (telemetry in the other format).
+SIMULATION_PRODUCTS = (
+    "telemetry.csv",
+    "telemetry.parquet",
+    "orbit.tle",
+    "truth.csv",
+    "truth_parameters.json",
+    "spacecraft.toml",
+    "scenario.toml",
+)
 TORQUE_NAMES = (
     "gravity_gradient",
     "eddy_current",
@@ -462,7 +473,7 @@ def _write_outputs(
 ) -> None:
     """Write every product into a staging folder beside ``out_dir``, then move them in; a
     failure leaves ``out_dir`` as it was."""
-    with staged_folder(out_dir) as staging:
+    with staged_folder(out_dir, SIMULATION_PRODUCTS) as staging:
         write_telemetry(staging / f"telemetry.{telemetry_format}", telemetry)
         name = f"{scenario.name.upper()} (simulated)"
         (staging / "orbit.tle").write_text(f"{name}\n{ground_lines[0]}\n{ground_lines[1]}\n")
