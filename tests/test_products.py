@@ -504,3 +504,14 @@ def test_an_arc_longer_than_a_week_is_refused_before_any_work(one_orbit, tmp_pat
             spacecraft_path=one_orbit / "sim" / "spacecraft.toml",
         )
     assert not (tmp_path / "rec").exists()
+
+
+def test_evaluate_warns_of_a_truth_from_another_spacecraft_file(one_orbit, tmp_path):
+    from attrecon.errors import AttreconWarning
+
+    other = tmp_path / "sim"
+    shutil.copytree(one_orbit / "sim", other)
+    spacecraft = other / "spacecraft.toml"
+    spacecraft.write_text(spacecraft.read_text().replace("noise_nT = 50.0", "noise_nT = 60.0"))
+    with pytest.warns(AttreconWarning, match="differs from the spacecraft file"):
+        evaluate(Solution.load(one_orbit / "rec"), Truth.load(other))

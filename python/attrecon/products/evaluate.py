@@ -9,13 +9,14 @@ errors with the solution's own 1-sigma values (docs/products.md defines each fig
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from attrecon import _core
-from attrecon.errors import AttreconError
+from attrecon.errors import AttreconError, AttreconWarning
 from attrecon.products.solution import Solution, read_table
 from attrecon.rotations import compose, conjugate, error_rotation_vector
 from attrecon.textfiles import read_text
@@ -35,6 +36,8 @@ class Truth:
     q_body_gcrs: np.ndarray
     omega_body_rad_s: np.ndarray
     parameters: dict
+    #: The simulator's output folder it was read from (None when made otherwise).
+    folder: Path | None = None
 
     @classmethod
     def load(cls, folder: str | Path) -> Truth:
@@ -48,6 +51,7 @@ class Truth:
             q_body_gcrs=np.column_stack([table[f"q_{a}_body_gcrs"] for a in "wxyz"]),
             omega_body_rad_s=np.column_stack([table[f"omega_{a}_body_rad_s"] for a in "xyz"]),
             parameters=json.loads(read_text(parameters_path)),
+            folder=folder,
         )
 
 
@@ -198,6 +202,23 @@ def common_misalignment_deg(solution: Solution, truth: Truth) -> dict | None:
     }
 
 
+def _check_same_spacecraft(solution: Solution, truth: Truth) -> None:
+    """Warn when the truth's folder holds another spacecraft file than the solution was made
+    with: the figures would compare two different runs."""
+    from attrecon.products.solution import SPACECRAFT_COPY
+
+    if truth.folder is None:
+        return
+    ours, theirs = solution.folder / SPACECRAFT_COPY, truth.folder / "spacecraft.toml"
+    if ours.is_file() and theirs.is_file() and ours.read_bytes() != theirs.read_bytes():
+        warnings.warn(
+            f"{theirs} differs from the spacecraft file the solution was made with ({ours}): "
+            "is this the truth of the same simulation?",
+            AttreconWarning,
+            stacklevel=3,
+        )
+
+
 def claimed_accuracy(solution: Solution, ia: np.ndarray, late: np.ndarray, settled: np.ndarray):
     """What the solution's own 1-sigma promises over the same epochs as the errors: the
     statistics of the attitude sigma's magnitude (a consistent solution's
@@ -224,6 +245,7 @@ def evaluate(
 ) -> dict:
     """The figures of docs/products.md; ``final_key`` picks the end estimates from the summary
     (``final`` for the solution itself, ``filter_final`` for the forward filter's)."""
+    _check_same_spacecraft(solution, truth)
     t_s, dtheta, angle, spin_axis, phase, ia, ib = attitude_errors(solution, truth)
     start_s = float(solution.summary["start"]["t_s"])
     late = t_s >= start_s + after_s
