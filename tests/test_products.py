@@ -429,6 +429,7 @@ def test_bad_requests_on_a_solution_are_clear_errors_that_write_nothing(one_orbi
     out = tmp_path / "e.json"
     assert main(["evaluate", rec, sim, "--after", "1e6", "--out", str(out)]) == 2
     assert main(["evaluate", rec, sim, "--after", "-100", "--out", str(out)]) == 2
+    assert main(["evaluate", rec, sim, "--out", ""]) == 2
     assert not out.exists()
     assert main(["attitude-at", rec, "--step", "1e-9", "--out", str(tmp_path / "a.csv")]) == 2
     assert main(["report", rec, "--out", str(tmp_path)]) == 2

@@ -154,3 +154,14 @@ def test_rows_of_a_kind_without_its_columns_name_the_missing_column(tmp_path):
     )
     with pytest.raises(TelemetryError, match="mag rows but no mag_x_nT column"):
         read_telemetry(path)
+
+
+def test_an_absurd_field_reading_is_dropped_without_a_numeric_warning(tmp_path):
+    import warnings
+
+    rows = [_row(f"1993-07-15T00:00:{s:02d}Z", "mag", mag=(1.0, 2.0, 3.0)) for s in range(20)]
+    rows[3] = _row("1993-07-15T00:00:03Z", "mag", mag=(1e200, 2.0, 3.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        t = read_telemetry(_write(tmp_path, rows))
+    assert t.counts()["mag"] == 19

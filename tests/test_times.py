@@ -150,3 +150,20 @@ def test_grid_and_arithmetic():
 def test_decimal_year():
     assert Time.from_utc("1993-01-01T00:00:00Z").decimal_year() == 1993.0
     assert Time.from_utc("2024-07-02T00:00:00Z").decimal_year() == pytest.approx(2024 + 183 / 366)
+
+
+def test_a_finals_file_out_of_order_or_with_a_wild_ut1_is_refused(tmp_path):
+    from attrecon.errors import TimeError
+
+    lines = Path_of_table(earth_orientation()).read_text().splitlines()
+    rows = [line for line in lines if len(line) >= 68 and line[58:68].strip()][7000:7010]
+    reversed_file = tmp_path / "reversed.txt"
+    reversed_file.write_text("\n".join(rows[::-1]) + "\n")
+    with pytest.raises(TimeError, match="expected the daily rows in increasing order"):
+        use_earth_orientation_file(reversed_file)
+    wild = [*rows[:3], rows[3][:58] + f"{10.0:10.7f}" + rows[3][68:], *rows[4:]]
+    wild_file = tmp_path / "wild.txt"
+    wild_file.write_text("\n".join(wild) + "\n")
+    with pytest.raises(TimeError, match="UT1-UTC is 10 s"):
+        use_earth_orientation_file(wild_file)
+    assert earth_orientation().source != str(wild_file)

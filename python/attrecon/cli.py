@@ -417,11 +417,14 @@ def main(argv: list[str] | None = None) -> int:
     warnings.simplefilter("default", AttreconWarning)
     warnings.formatwarning = lambda message, category, *rest: f"attrecon: warning: {message}\n"
     try:
+        if getattr(args, "out", None) is not None and not str(args.out).strip():
+            raise AttreconError("--out is empty; give a file or folder name")
         if args.eop:
             from attrecon.times import use_earth_orientation_file
 
             if not Path(args.eop).is_file():
-                raise AttreconError(f"the Earth-orientation file {args.eop} does not exist")
+                what = "is a folder" if Path(args.eop).is_dir() else "does not exist"
+                raise AttreconError(f"the Earth-orientation file {args.eop} {what}")
             use_earth_orientation_file(args.eop)
         commands = {
             "environment": _command_environment,

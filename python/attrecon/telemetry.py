@@ -389,7 +389,9 @@ def read_telemetry(path: str | Path) -> Telemetry:
     telemetry.sun_alpha_deg, telemetry.sun_beta_deg = sun_values.T.copy()
 
     mag = np.column_stack([_fast_numbers(table, n) for n in VALUE_COLUMNS["mag"]])
-    mag_ok = np.all(np.isfinite(mag), axis=1) & (np.linalg.norm(mag, axis=1) < MAX_FIELD_NT)
+    # Each component first: a corrupt 1e200 would overflow the norm's squares.
+    mag_ok = np.all(np.isfinite(mag) & (np.abs(mag) < MAX_FIELD_NT), axis=1)
+    mag_ok[mag_ok] = np.linalg.norm(mag[mag_ok], axis=1) < MAX_FIELD_NT
     telemetry.mag_time, telemetry.mag_sensor_nT = select(
         "mag", mag, mag_ok, f"component missing, not a number or |B| beyond {MAX_FIELD_NT:g} nT"
     )

@@ -129,6 +129,10 @@ class EarthOrientationTable:
     source: str
 
 
+#: UT1-UTC is kept within 0.9 s by leap seconds; a larger value is a corrupt row.
+MAX_UT1_MINUS_UTC_S = 1.0
+
+
 def _parse_finals(path: Path) -> EarthOrientationTable:
     mjd, xp, yp, dut1 = [], [], [], []
     for line_number, line in enumerate(read_text(path).splitlines(), start=1):
@@ -147,6 +151,19 @@ def _parse_finals(path: Path) -> EarthOrientationTable:
     if len(mjd) < 2:
         raise TimeError(f"{path} holds fewer than two Earth-orientation rows")
     mjd_utc = np.array(mjd)
+    # The daily rows in order, and UT1-UTC within the 0.9 s that leap seconds keep it to.
+    back = np.flatnonzero(np.diff(mjd_utc) <= 0)
+    if back.size:
+        raise TimeError(
+            f"{path}: the day MJD {mjd_utc[back[0] + 1]:g} follows MJD {mjd_utc[back[0]]:g}; "
+            "expected the daily rows in increasing order"
+        )
+    wild = np.flatnonzero(np.abs(np.array(dut1)) > MAX_UT1_MINUS_UTC_S)
+    if wild.size:
+        raise TimeError(
+            f"{path}: UT1-UTC is {dut1[wild[0]]:g} s on MJD {mjd_utc[wild[0]]:g}; leap seconds "
+            f"keep it within {MAX_UT1_MINUS_UTC_S:g} s"
+        )
     label_ns = np.round((mjd_utc - MJD_TAI_EPOCH) * NS_PER_DAY).astype(np.int64)
     ut1_minus_tai = np.array(dut1) - _tai_minus_utc_for_label(label_ns)
     return EarthOrientationTable(mjd_utc, ut1_minus_tai, np.array(xp), np.array(yp), str(path))

@@ -106,10 +106,10 @@ class AttitudePropagator:
         first, last = solution.t_s[0], solution.t_s[-1]
         outside = (t_s < first - 1e-9) | (t_s > last + 1e-9)
         if outside.any():
-            bad = (solution.epoch + t_s[outside][0]).utc_iso(3)
+            bad = (solution.epoch + t_s[outside][0]).utc_iso(6)
             raise AttreconError(
-                f"{bad} is outside the solution's span {(solution.epoch + first).utc_iso(3)} .. "
-                f"{(solution.epoch + last).utc_iso(3)}"
+                f"{bad} is outside the solution's span {(solution.epoch + first).utc_iso(6)} .. "
+                f"{(solution.epoch + last).utc_iso(6)}"
             )
 
     def at(self, times: Time):
