@@ -29,6 +29,19 @@ os.umask(_UMASK)
 _FILE_MODE = 0o666 & ~_UMASK
 
 
+def _make_folder(folder: Path) -> None:
+    """``folder`` and its parents, or an error naming the part of the path in the way."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError) as exc:
+        blocking = next((p for p in (folder, *folder.parents) if p.is_file()), folder)
+        raise AttreconError(
+            f"cannot create the folder {folder}: {blocking} is a file, not a folder"
+        ) from exc
+    except OSError as exc:
+        raise AttreconError(f"cannot create the folder {folder}: {exc.strerror}") from exc
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """A temporary path beside ``path``; it replaces ``path`` only if the block succeeds."""
@@ -36,10 +49,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     if target.is_dir():
         raise AttreconError(f"the output {target} is a folder; give a file name")
     parent = target.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise AttreconError(f"cannot create the output folder {parent}: {exc.strerror}") from exc
+    _make_folder(parent)
     handle, temporary = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=parent)
     os.close(handle)
     try:
@@ -61,10 +71,7 @@ def staged_folder(out_dir: str | Path, products: tuple[str, ...] = ()) -> Iterat
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise AttreconError(f"the output {out_dir} exists and is not a folder")
-    try:
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise AttreconError(f"cannot create the folder {out_dir.parent}: {exc.strerror}") from exc
+    _make_folder(out_dir.parent)
     staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     try:
         yield staging
