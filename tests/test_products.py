@@ -516,3 +516,20 @@ def test_evaluate_warns_of_a_truth_from_another_spacecraft_file(one_orbit, tmp_p
     spacecraft.write_text(spacecraft.read_text().replace("noise_nT = 50.0", "noise_nT = 60.0"))
     with pytest.warns(AttreconWarning, match="differs from the spacecraft file"):
         evaluate(Solution.load(one_orbit / "rec"), Truth.load(other))
+
+
+def test_every_sensor_disabled_is_named_and_a_bad_orbit_count_refused(one_orbit, tmp_path):
+    from attrecon.errors import TelemetryError
+
+    spacecraft = tmp_path / "spacecraft.toml"
+    text = (one_orbit / "sim" / "spacecraft.toml").read_text()
+    spacecraft.write_text(text.replace("available = true", "available = false"))
+    with pytest.raises(TelemetryError, match="disables sun_sensor, magnetometer, horizon_sensor"):
+        reconstitute(
+            one_orbit / "sim" / "telemetry.csv",
+            one_orbit / "sim" / "orbit.tle",
+            tmp_path / "rec",
+            spacecraft_path=spacecraft,
+        )
+    assert main(["simulate", "--orbits", "-1", "--out", str(tmp_path / "sim")]) == 2
+    assert not (tmp_path / "sim").exists()

@@ -165,3 +165,14 @@ def test_an_absurd_field_reading_is_dropped_without_a_numeric_warning(tmp_path):
         warnings.simplefilter("error")
         t = read_telemetry(_write(tmp_path, rows))
     assert t.counts()["mag"] == 19
+
+
+def test_a_time_before_1972_is_counted_as_such(tmp_path):
+    rows = [_row(f"1993-07-15T00:00:{s:02d}Z", "mag", mag=(1.0, 2.0, 3.0)) for s in range(20)]
+    rows[2] = _row("1950-07-15T00:00:02Z", "mag", mag=(1.0, 2.0, 3.0))
+    rows[3] = _row("yesterday", "mag", mag=(1.0, 2.0, 3.0))
+    t = read_telemetry(_write(tmp_path, rows))
+    assert t.rejected == {
+        "time before 1972 (UTC with leap seconds begins then)": 1,
+        "unreadable time": 1,
+    }

@@ -211,6 +211,8 @@ def _command_simulate(args) -> None:
     if args.duration is not None:
         duration = args.duration
     elif args.orbits is not None:
+        if not (np.isfinite(args.orbits) and args.orbits > 0):
+            raise AttreconError(f"--orbits must be a positive number, got {args.orbits}")
         duration = args.orbits * scenario.period_s
     else:
         duration = scenario.duration_s or scenario.orbits * scenario.period_s

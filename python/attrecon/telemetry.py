@@ -308,6 +308,18 @@ def _isolated(tai_ns: np.ndarray, usable: np.ndarray) -> np.ndarray:
     return usable & np.isin(tai_ns, alone)
 
 
+def _before_utc(column: pa.ChunkedArray, unread: np.ndarray) -> np.ndarray:
+    """Among the ``unread`` stamps, those that start with a year before 1972: readable, but
+    before the span the time scale covers (a different reason to report)."""
+    early = np.zeros(len(unread), dtype=bool)
+    if not unread.any():
+        return early
+    stamps = column.filter(pa.array(unread)).cast(pa.string()).to_pylist()
+    years = [int(s[:4]) if s and s[:4].isdigit() and s[4:5] == "-" else 9999 for s in stamps]
+    early[np.flatnonzero(unread)] = np.array(years) < 1972
+    return early
+
+
 def _codes(column: pa.ChunkedArray, values: tuple[str, ...]) -> np.ndarray:
     """Each cell's index in ``values``, -1 where it is none of them (or empty)."""
     index = pa_compute.index_in(column.cast(pa.string()), value_set=pa.array(values))
@@ -344,8 +356,10 @@ def read_telemetry(path: str | Path) -> Telemetry:
                 f"{', '.join(COLUMNS)}"
             )
     known_kind = kinds >= 0
+    early = _before_utc(table.column("time_utc"), ~time_ok)
     for reason, count in (
-        ("unreadable time", int(np.sum(~time_ok))),
+        ("unreadable time", int(np.sum(~time_ok & ~early))),
+        ("time before 1972 (UTC with leap seconds begins then)", int(np.sum(early))),
         ("unknown kind", int(np.sum(time_ok & ~known_kind))),
     ):
         if count:

@@ -196,6 +196,21 @@ def run_filter(
     telemetry: Telemetry, orbit, knowledge: Knowledge, progress: Progress, keep_record: bool
 ) -> Reconstitution:
     usable = _usable(telemetry, knowledge)
+    if not any(usable.values()):
+        disabled = [
+            name
+            for name, sensor in (
+                ("sun_sensor", knowledge.sun_sensor),
+                ("magnetometer", knowledge.magnetometer),
+                ("horizon_sensor", knowledge.horizon_sensor),
+            )
+            if not sensor.available
+        ]
+        raise TelemetryError(
+            "no sensor is usable: "
+            + (f"the spacecraft file disables {', '.join(disabled)} and " if disabled else "")
+            + f"the telemetry has {telemetry.counts()} rows"
+        )
     first, last = telemetry.span()
     epoch = first
     span_s = last - first
