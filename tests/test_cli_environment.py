@@ -206,3 +206,24 @@ def test_demo_runs(tmp_path, capsys):
     assert (tmp_path / "demo" / "solution" / "attitude.csv").stat().st_size > 0
     assert (tmp_path / "demo" / "evaluation.json").is_file()
     assert "attitude  rms" in stdout
+
+
+def test_a_span_over_a_year_is_refused(tle_file, tmp_path, capsys):
+    out = tmp_path / "env.csv"
+    code, _, err = _run(
+        [
+            "environment",
+            "--tle",
+            str(tle_file),
+            "--start",
+            "1993-07-15T00:00:00Z",
+            "--stop",
+            "1995-07-15T00:00:00Z",
+            "--step",
+            "3600",
+            "--out",
+            str(out),
+        ],
+        capsys,
+    )
+    _assert_refused(code, err, out, "tabulate it a year at a time")

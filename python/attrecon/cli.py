@@ -21,6 +21,9 @@ EXIT_USAGE = 2
 EXIT_INTERNAL = 70
 #: Largest table the environment command writes (about 1.5 GB of CSV).
 MAX_ENVIRONMENT_ROWS = 10_000_000
+#: The longest span `environment` tabulates: the interpolation table beneath it has a node every
+#: 10 s whatever the output step (a year is 3.2 million nodes, about half a minute).
+MAX_ENVIRONMENT_SPAN_S = 366 * 86400.0
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -177,6 +180,11 @@ def _environment_table(orbit, start, stop, step_s: float, out: Path) -> list[str
         raise AttreconError(f"--step must be a positive number of seconds, got {step_s}")
     if stop.tai_ns <= start.tai_ns:
         raise AttreconError(f"--stop {stop.utc_iso()} must be after --start {start.utc_iso()}")
+    if stop - start > MAX_ENVIRONMENT_SPAN_S:
+        raise AttreconError(
+            f"the span {start.utc_iso(0)} .. {stop.utc_iso(0)} is {(stop - start) / 86400:.0f} "
+            f"days, more than {MAX_ENVIRONMENT_SPAN_S / 86400:g}; tabulate it a year at a time"
+        )
     rows = int((stop - start) // step_s) + 1
     if rows > MAX_ENVIRONMENT_ROWS:
         raise AttreconError(
