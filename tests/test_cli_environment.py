@@ -26,23 +26,18 @@ def _run(args, capsys):
     return code, captured.out, captured.err
 
 
+def _environment(tle, start, stop, out, capsys, step=None):
+    """``attrecon environment`` over one TLE file and span."""
+    args = ["environment", "--tle", str(tle), "--start", start, "--stop", stop]
+    if step is not None:
+        args += ["--step", str(step)]
+    return _run([*args, "--out", str(out)], capsys)
+
+
 def test_environment_writes_the_documented_columns(tle_file, tmp_path, capsys):
     out = tmp_path / "env.csv"
-    code, stdout, _ = _run(
-        [
-            "environment",
-            "--tle",
-            str(tle_file),
-            "--start",
-            "1993-07-15T00:00:00Z",
-            "--stop",
-            "1993-07-15T00:10:00Z",
-            "--step",
-            "30",
-            "--out",
-            str(out),
-        ],
-        capsys,
+    code, stdout, _ = _environment(
+        tle_file, "1993-07-15T00:00:00Z", "1993-07-15T00:10:00Z", out, capsys, step=30
     )
     assert code == 0
     with out.open() as handle:
@@ -89,20 +84,7 @@ def test_wrong_checksum_is_refused(tle_file, tmp_path, capsys):
     bad = tmp_path / "bad.tle"
     bad.write_text("\n".join([lines[0], lines[1], lines[2][:68] + bad_digit]) + "\n")
     out = tmp_path / "env.csv"
-    code, _, err = _run(
-        [
-            "environment",
-            "--tle",
-            str(bad),
-            "--start",
-            "1993-07-15T00:00:00Z",
-            "--stop",
-            "1993-07-15T00:10:00Z",
-            "--out",
-            str(out),
-        ],
-        capsys,
-    )
+    code, _, err = _environment(bad, "1993-07-15T00:00:00Z", "1993-07-15T00:10:00Z", out, capsys)
     _assert_refused(code, err, out, "checksum")
 
 
@@ -111,91 +93,34 @@ def test_truncated_line_is_refused(tle_file, tmp_path, capsys):
     bad = tmp_path / "short.tle"
     bad.write_text("\n".join([lines[0], lines[1][:50], lines[2]]) + "\n")
     out = tmp_path / "env.csv"
-    code, _, err = _run(
-        [
-            "environment",
-            "--tle",
-            str(bad),
-            "--start",
-            "1993-07-15T00:00:00Z",
-            "--stop",
-            "1993-07-15T00:10:00Z",
-            "--out",
-            str(out),
-        ],
-        capsys,
-    )
+    code, _, err = _environment(bad, "1993-07-15T00:00:00Z", "1993-07-15T00:10:00Z", out, capsys)
     _assert_refused(code, err, out)
 
 
 def test_date_outside_igrf14_is_refused(tle_file, tmp_path, capsys):
     out = tmp_path / "env.csv"
-    code, _, err = _run(
-        [
-            "environment",
-            "--tle",
-            str(tle_file),
-            "--start",
-            "2031-01-01T00:00:00Z",
-            "--stop",
-            "2031-01-01T00:10:00Z",
-            "--out",
-            str(out),
-        ],
-        capsys,
+    code, _, err = _environment(
+        tle_file, "2031-01-01T00:00:00Z", "2031-01-01T00:10:00Z", out, capsys
     )
     _assert_refused(code, err, out, "2030")
 
 
 def test_stop_before_start_is_refused(tle_file, tmp_path, capsys):
     out = tmp_path / "env.csv"
-    code, _, err = _run(
-        [
-            "environment",
-            "--tle",
-            str(tle_file),
-            "--start",
-            "1993-07-15T01:00:00Z",
-            "--stop",
-            "1993-07-15T00:00:00Z",
-            "--out",
-            str(out),
-        ],
-        capsys,
+    code, _, err = _environment(
+        tle_file, "1993-07-15T01:00:00Z", "1993-07-15T00:00:00Z", out, capsys
     )
     _assert_refused(code, err, out, "after --start")
 
 
 def test_missing_file_and_bad_time_are_refused(tmp_path, capsys):
     out = tmp_path / "env.csv"
-    code, _, err = _run(
-        [
-            "environment",
-            "--tle",
-            str(tmp_path / "none.tle"),
-            "--start",
-            "1993-07-15T00:00:00Z",
-            "--stop",
-            "1993-07-15T00:10:00Z",
-            "--out",
-            str(out),
-        ],
-        capsys,
+    code, _, err = _environment(
+        tmp_path / "none.tle", "1993-07-15T00:00:00Z", "1993-07-15T00:10:00Z", out, capsys
     )
     _assert_refused(code, err, out, "does not exist")
-    code, _, err = _run(
-        [
-            "environment",
-            "--tle",
-            str(tmp_path / "none.tle"),
-            "--start",
-            "yesterday",
-            "--stop",
-            "1993-07-15T00:10:00Z",
-            "--out",
-            str(out),
-        ],
-        capsys,
+    code, _, err = _environment(
+        tmp_path / "none.tle", "yesterday", "1993-07-15T00:10:00Z", out, capsys
     )
     _assert_refused(code, err, out, "yesterday")
 
@@ -210,20 +135,7 @@ def test_demo_runs(tmp_path, capsys):
 
 def test_a_span_over_a_year_is_refused(tle_file, tmp_path, capsys):
     out = tmp_path / "env.csv"
-    code, _, err = _run(
-        [
-            "environment",
-            "--tle",
-            str(tle_file),
-            "--start",
-            "1993-07-15T00:00:00Z",
-            "--stop",
-            "1995-07-15T00:00:00Z",
-            "--step",
-            "3600",
-            "--out",
-            str(out),
-        ],
-        capsys,
+    code, _, err = _environment(
+        tle_file, "1993-07-15T00:00:00Z", "1995-07-15T00:00:00Z", out, capsys, step=3600
     )
     _assert_refused(code, err, out, "tabulate it a year at a time")
