@@ -59,6 +59,10 @@ FD_STEP_FRACTION = 1e-4
 # Analytic Jacobians against central differences, relative to the largest scaled element of
 # the row (measurements) or column (transition matrix).
 JACOBIAN_REL_TOL = 1e-6
+# The same for a transition over 10 s: its 1 s Runge-Kutta substeps leave about (|ω| h)⁵ / 120
+# = 3e-7 of it per second at the default spin, a thousandth of what the linearization
+# itself neglects (terms of the attitude error's order, 1e-3 rad).
+TRANSITION_10_S_REL_TOL = 5e-6
 # SRIF against the covariance Kalman filter: the same estimator in exact arithmetic.
 STATE_REL_TOL = 1e-10
 COVARIANCE_REL_TOL = 1e-8
@@ -434,7 +438,7 @@ def test_transition_matrix_matches_finite_differences(t0_s, dt_s, field_error_co
     scaled_d = fd / ERROR_SCALES[:, None] * ERROR_SCALES
     column_scale = np.max(np.abs(scaled_a), axis=0)
     worst = np.max(np.abs(scaled_a - scaled_d) / column_scale)
-    assert worst < JACOBIAN_REL_TOL, worst
+    assert worst < (JACOBIAN_REL_TOL if dt_s <= 1.0 else TRANSITION_10_S_REL_TOL), worst
     decay = 1.0 if field_error_correlation_s is None else np.exp(-dt_s / field_error_correlation_s)
     field, calibration = slice(DX_B_ERR, DX_B_ERR + 3), slice(DX_B_ERR + 3, N_ERROR)
     x_field = slice(X_B_ERR, X_B_ERR + 3)

@@ -27,6 +27,12 @@ use common::SplitMix64;
 /// largest scaled element of its row (measurements) or column (transition matrix).
 const JACOBIAN_REL_TOL: f64 = 1e-6;
 
+/// The same for a transition matrix over 10 s: its Runge-Kutta substeps of 1 s each leave
+/// about `(|ω| h)⁵ / 120` = 3e-7 of it per second at the test's 0.13 rad/s, 3e-6 over the
+/// span; the linearization the filter makes anyway neglects terms of the attitude error's
+/// order (1e-3 rad), a thousand times more.
+const TRANSITION_10_S_REL_TOL: f64 = 5e-6;
+
 /// Typical size of each error state, used to scale finite-difference steps and to compare
 /// Jacobian elements of different units on one footing.
 fn error_scales() -> ErrorVector {
@@ -403,7 +409,7 @@ fn transition_matrix_matches_finite_differences_over_10_s_across_a_coil_switch()
     println!(
         "transition matrix over 10 s with a coil switch: worst relative difference {worst:.2e}"
     );
-    assert!(worst < JACOBIAN_REL_TOL, "{worst:e}");
+    assert!(worst < TRANSITION_10_S_REL_TOL, "{worst:e}");
 }
 
 #[test]

@@ -346,23 +346,30 @@ fn reference_time_update(
 
 #[test]
 fn time_update_is_the_column_major_reference_bit_for_bit() {
-    // The filter's shape (33 states, a 16-state dynamic block, 3 decaying states after it,
-    // noise on δω and on the decaying block), general ones (dense Φ, G and R_w; a dynamic
-    // block that is not a whole number of blocks) and one without a dynamic block.
+    // The filter's shape (33 states, a 16-state dynamic block whose Φ⁻¹ rows after the six
+    // kinematic ones are the identity's, 3 decaying states after it, noise on δω and on the
+    // decaying block), general ones (dense Φ, G and R_w; a dynamic block that is not a whole
+    // number of blocks) and one without a dynamic block. The last number: Φ_d⁻¹'s rows from
+    // there on are the identity's.
     let mut rng = SplitMix64::new(106);
     let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     let mut work = TimeUpdateWork::new();
-    for (n, d, t, noisy) in [
-        (33, 16, 3, vec![0, 1, 2, 16, 17, 18]),
-        (33, 16, 0, vec![0, 1, 2, 6, 7, 8]),
-        (9, 9, 0, vec![]),
-        (13, 10, 0, vec![]),
-        (6, 0, 2, vec![0, 3]),
+    for (n, d, t, noisy, general) in [
+        (33, 16, 3, vec![0, 1, 2, 16, 17, 18], 6),
+        (33, 16, 3, vec![0, 1, 2, 16, 17, 18], 16),
+        (33, 16, 0, vec![0, 1, 2, 6, 7, 8], 16),
+        (9, 9, 0, vec![], 9),
+        (13, 10, 0, vec![], 3),
+        (6, 0, 2, vec![0, 3], 0),
     ] {
         for _ in 0..10 {
             let r = rng.sqrt_info(n);
             let z = DVector::from_fn(n, |_, _| rng.normal());
-            let phi_dyn_inv = DMatrix::identity(d, d) + rng.matrix(d, d) * 0.2;
+            let mut phi_dyn_inv = DMatrix::identity(d, d) + rng.matrix(d, d) * 0.2;
+            for k in general..d {
+                phi_dyn_inv.row_mut(k).fill(0.0);
+                phi_dyn_inv[(k, k)] = 1.0;
+            }
             let decay: Vec<f64> = (0..t).map(|_| 1.0 + rng.uniform()).collect();
             let (phi_inv_g, r_w) = if noisy.is_empty() {
                 (rng.matrix(n, 4), rng.sqrt_info(4))

@@ -567,9 +567,10 @@ impl<'a> FilterDynamics<'a> {
 }
 
 /// Longest classical Runge-Kutta substep of the variational equation (s). Its local error is
-/// about `(|ω| h)⁵ / 120` of the transition: 8e-9 at 0.126 rad/s, far below the
-/// linearization error and the 1e-6 to which the tests compare it with finite differences.
-pub const TRANSITION_SUBSTEP_S: f64 = 0.5;
+/// about `(|ω| h)⁵ / 120` of the transition: 3e-7 at 0.126 rad/s, a thousandth of what the
+/// linearization itself neglects (terms of the attitude error's order, 1e-3 rad). A 1 s time
+/// update is then one substep: 3 Jacobians instead of the 5 of 0.5 s substeps.
+pub const TRANSITION_SUBSTEP_S: f64 = 1.0;
 
 /// The non-trivial rows `[Φ_ω; Φ_θ]` of the dynamic block's transition.
 type TransitionTop = SMatrix<f64, KINEMATIC_LEN, DYNAMIC_LEN>;

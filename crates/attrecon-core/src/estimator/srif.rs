@@ -202,11 +202,18 @@ where
             }
         }
     }
+    // Φ_d⁻¹'s rows from `general` on are the identity's (for the filter, every row after the
+    // six kinematic ones): row i of R Φ_d⁻¹ is then Σ_{k < general} R_ik Φ⁻¹_k· plus R's own
+    // entries from column `general` on, and a row i >= general is R's row as it is.
+    let general = (0..d)
+        .rev()
+        .find(|&k| (0..d).any(|j| phi_dyn_inv[(k, j)] != if j == k { 1.0 } else { 0.0 }))
+        .map_or(0, |k| k + 1);
     // Rows padded with zeros to whole blocks.
     let d_padded = d.next_multiple_of(PHI_BLOCK);
     work.phi_dyn_inv_rows.clear();
-    work.phi_dyn_inv_rows.resize(d * d_padded, 0.0);
-    for k in 0..d {
+    work.phi_dyn_inv_rows.resize(general * d_padded, 0.0);
+    for k in 0..general {
         for j in 0..d {
             work.phi_dyn_inv_rows[k * d_padded + j] = phi_dyn_inv[(k, j)];
         }
@@ -231,8 +238,8 @@ where
                 noise[j] -= r[(i, k)] * value;
             }
         }
-        // Row i of R Φ_d^-1, each sum over k upwards as the column-by-column product adds it,
-        // a block of columns at a time with its sums held in registers through the k loop.
+        // Row i of R Φ_d^-1, each sum over k upwards, a block of columns at a time with its
+        // sums held in registers through the k loop; R's own entries from `general` on.
         let (dynamic, rest) = rest.split_at_mut(d);
         for (block, sums_out) in dynamic.chunks_mut(PHI_BLOCK).enumerate() {
             let columns = block * PHI_BLOCK..(block + 1) * PHI_BLOCK;
@@ -247,6 +254,11 @@ where
                 let phi_kj: &[f64; PHI_BLOCK] = phi_row[columns.clone()].try_into().unwrap();
                 for (sum, phi_kj) in sums.iter_mut().zip(phi_kj) {
                     *sum += r_ik * phi_kj;
+                }
+            }
+            for (j, sum) in columns.zip(sums.iter_mut()) {
+                if j >= general.max(i) && j < d {
+                    *sum += r[(i, j)];
                 }
             }
             sums_out.copy_from_slice(&sums[..sums_out.len()]);
