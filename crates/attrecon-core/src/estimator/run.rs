@@ -758,9 +758,10 @@ pub fn run_filter(
     Ok(run)
 }
 
-/// Outputs per hand-over to the sigma thread: 32 copies of R (280 kB), so a day's 86 400
-/// outputs take 2 700 hand-overs rather than one each.
-const SIGMA_CHUNK: usize = 32;
+/// Outputs per hand-over to the sigma thread: 128 copies of R (1.1 MB), so a day's 86 400
+/// outputs take 675 hand-overs rather than one each. Each wakes the worker through the
+/// kernel; at 32 a chunk the wake-ups cost the filter 4 % of its day.
+const SIGMA_CHUNK: usize = 128;
 
 /// The filter's loop over the epochs from measurement `next` on: time updates, measurement
 /// updates and folds, and the outputs (their `R` to `to_sigmas`). Returns the time reached.

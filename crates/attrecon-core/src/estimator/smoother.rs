@@ -1116,9 +1116,10 @@ fn check_record(
     Ok(epochs)
 }
 
-/// Output epochs per hand-over to the output thread: 32 copies of the sweep array's `[R | z]`
-/// rows (340 kB), so a day takes 2 700 hand-overs rather than one per epoch.
-const OUTPUT_CHUNK: usize = 32;
+/// Output epochs per hand-over to the output thread: 128 copies of the sweep array's `[R | z]`
+/// rows (1.4 MB), so a day takes 675 hand-overs rather than one per epoch (each wakes the
+/// worker through the kernel, see the filter's `SIGMA_CHUNK`).
+const OUTPUT_CHUNK: usize = 128;
 
 /// One output epoch of the sweep as the output thread takes it: the outputs there and the
 /// rows of the smoothed `[R | z]` as the sweep array holds them ([`SweepArray::info_rows`]).
