@@ -114,6 +114,34 @@ def bench_reconstitute_day(folder: Path, smooth: bool = False) -> dict:
     return {"seconds": seconds, "epochs": epochs, "us_per_epoch": 1e6 * seconds / epochs}
 
 
+def bench_estimate_smooth_day(folder: Path) -> dict:
+    """What ``reconstitute`` computes for one day of 1 Hz telemetry: the environment table,
+    the measurement stream, the start, the filter and the smoother. The telemetry is read
+    before the clock starts and no product is written (``reconstitute_smooth_day`` times the
+    whole command)."""
+    from attrecon.estimation.reconstitute import load_knowledge, load_orbit, run_filter
+    from attrecon.estimation.smoother import smooth_run
+    from attrecon.progress import Progress
+    from attrecon.telemetry import read_telemetry
+
+    sim = _day_of_telemetry()
+    knowledge = load_knowledge(sim / "spacecraft.toml")
+    orbit = load_orbit(sim / "orbit.tle")
+    telemetry = read_telemetry(sim / "telemetry.csv")
+    began = time.perf_counter()
+    run = run_filter(telemetry, orbit, knowledge, Progress(enabled=False), keep_record=True)
+    filtered = time.perf_counter()
+    smooth_run(run)
+    seconds = time.perf_counter() - began
+    epochs = int(run.filter_result["epochs"])
+    return {
+        "seconds": seconds,
+        "filter_s": filtered - began,
+        "smoother_s": seconds - (filtered - began),
+        "us_per_epoch": 1e6 * seconds / epochs,
+    }
+
+
 _ORBIT_SOLUTION = Path(tempfile.gettempdir()) / "attrecon-bench-orbit"
 
 #: attitude-at's rate in the benchmark: a payload's event times come far faster than 1 Hz.
@@ -160,6 +188,7 @@ BENCHMARKS = {
     "simulate_day": bench_simulate_day,
     "reconstitute_day": bench_reconstitute_day,
     "reconstitute_smooth_day": lambda folder: bench_reconstitute_day(folder, smooth=True),
+    "estimate_smooth_day": bench_estimate_smooth_day,
     "attitude_at_orbit": bench_attitude_at_orbit,
 }
 
@@ -174,7 +203,7 @@ def _run_one(name: str) -> dict:
 def _prepare(names) -> None:
     # In a child: a process's peak RSS carries over fork and exec, so simulating the day here
     # would set every later benchmark's figure.
-    if any(name.startswith(("reconstitute", "attitude_at")) for name in names):
+    if any(name.startswith(("reconstitute", "estimate", "attitude_at")) for name in names):
         subprocess.run([sys.executable, __file__, "--prepare"], check=True)
 
 

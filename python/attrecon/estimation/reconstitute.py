@@ -334,8 +334,12 @@ def residual_columns(epoch: Time, result: dict) -> dict[str, np.ndarray]:
     t_s = np.asarray(result["res_t_s"])
     # Angles are reported in degrees, the field in nT.
     scale = np.where(kind == 1, 1.0, np.degrees(1.0))
+    # The rows come a few to a time (components, sensors of one epoch): each run of one time
+    # is formatted once (a day: 88 839 stamps instead of 372 141).
+    run_starts = np.flatnonzero(np.r_[True, t_s[1:] != t_s[:-1]]) if len(t_s) else np.zeros(0, int)
+    run_lengths = np.diff(np.r_[run_starts, len(t_s)])
     return {
-        "time_utc": (epoch + t_s).utc_iso_bytes(6),
+        "time_utc": np.repeat((epoch + t_s[run_starts]).utc_iso_bytes(6), run_lengths),
         "t_s": t_s,
         "sensor": _SENSOR_NAMES[kind],
         "component": _COMPONENTS[kind, component],
