@@ -5,7 +5,7 @@ import pyarrow as pa
 import pytest
 
 from attrecon.errors import AttreconError
-from attrecon.io import atomic_path, staged_folder, string_array, write_csv
+from attrecon.io import atomic_path, check_output_folder, staged_folder, string_array, write_csv
 from attrecon.products.solution import read_table
 
 
@@ -119,3 +119,25 @@ def test_a_rerun_into_a_folder_removes_the_earlier_runs_products_only(tmp_path):
         (staging / "copy.oem").write_text("second")
     assert sorted(p.name for p in out.iterdir()) == ["a.csv", "copy.oem", "notes.txt"]
     assert (out / "a.csv").read_text() == "second"
+
+
+def test_an_unwritable_place_is_named_as_the_user_gave_it(tmp_path, monkeypatch):
+    # As root, file modes do not stop a write; a refusing temporary-file call stands in for a
+    # read-only or pseudo file system. The message names the target, not the temporary name.
+    import tempfile
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(tempfile, "mkdtemp", refuse)
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    target = tmp_path / "solution"
+    for attempt in (
+        lambda: check_output_folder(target),
+        lambda: staged_folder(target).__enter__(),
+        lambda: atomic_path(tmp_path / "out.csv").__enter__(),
+    ):
+        message = r"cannot write .*(solution|out\.csv): Permission denied"
+        with pytest.raises(AttreconError, match=message):
+            attempt()
+    assert not target.exists()

@@ -42,6 +42,24 @@ def _make_folder(folder: Path) -> None:
         raise AttreconError(f"cannot create the folder {folder}: {exc.strerror}") from exc
 
 
+def _cannot_write(target: Path, exc: OSError) -> AttreconError:
+    # The temporary name beside the target means nothing to the user; the target does.
+    return AttreconError(f"cannot write {target}: {exc.strerror} (in {target.parent})")
+
+
+def check_output_folder(out_dir: str | Path) -> None:
+    """Fails now, with the reason, if :func:`staged_folder` could not write ``out_dir``
+    later: for commands that compute for a while before they write."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise AttreconError(f"the output {out_dir} exists and is not a folder")
+    _make_folder(out_dir.parent)
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    except OSError as exc:
+        raise _cannot_write(out_dir, exc) from exc
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """A temporary path beside ``path``; it replaces ``path`` only if the block succeeds."""
@@ -50,7 +68,10 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise AttreconError(f"the output {target} is a folder; give a file name")
     parent = target.parent
     _make_folder(parent)
-    handle, temporary = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=parent)
+    try:
+        handle, temporary = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=parent)
+    except OSError as exc:
+        raise _cannot_write(target, exc) from exc
     os.close(handle)
     try:
         yield Path(temporary)
@@ -72,7 +93,10 @@ def staged_folder(out_dir: str | Path, products: tuple[str, ...] = ()) -> Iterat
     if out_dir.exists() and not out_dir.is_dir():
         raise AttreconError(f"the output {out_dir} exists and is not a folder")
     _make_folder(out_dir.parent)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    except OSError as exc:
+        raise _cannot_write(out_dir, exc) from exc
     try:
         yield staging
         out_dir.mkdir(exist_ok=True)

@@ -35,7 +35,7 @@ from attrecon.estimation.layout import (
 )
 from attrecon.estimation.start import Start, deterministic_start
 from attrecon.estimation.stream import KIND_NAMES, MeasurementStream, build_stream
-from attrecon.io import staged_folder, write_csv, write_parquet
+from attrecon.io import check_output_folder, staged_folder, write_csv, write_parquet
 from attrecon.orbit import load_orbit
 from attrecon.products.aem import write_aem
 from attrecon.products.solution import (
@@ -460,6 +460,7 @@ def reconstitute(
                 f"pass --spacecraft FILE.toml"
             )
     knowledge = load_knowledge(spacecraft_path)
+    check_output_folder(out_dir)
     telemetry = read_telemetry(telemetry_path)
     dropped = sum(telemetry.rejected.values())
     progress.stage(

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from attrecon.errors import AttreconError
-from attrecon.io import atomic_path, staged_folder
+from attrecon.io import atomic_path, check_output_folder, staged_folder
 from attrecon.products import figures
 from attrecon.products.evaluate import Truth, attitude_errors, evaluate
 from attrecon.products.solution import Solution, read_table
@@ -69,6 +69,7 @@ def make_report(
         raise AttreconError(f"the output {out} is a folder; give a file name (report.html)")
     solution = Solution.load(solution_dir)
     figure_dir = out.parent / f"{out.stem}_figures"
+    check_output_folder(figure_dir)
     residuals = read_table(solution.folder / "residuals.csv")
     missing = [c for c in RESIDUAL_COLUMNS if c not in residuals]
     if missing:

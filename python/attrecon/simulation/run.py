@@ -27,7 +27,7 @@ from attrecon import _core, toml_writer
 from attrecon.environment.earth import OMEGA_EARTH_RAD_S, WGS84_A_KM
 from attrecon.environment.table import EnvironmentTable, _derivative
 from attrecon.errors import ConfigError
-from attrecon.io import staged_folder, write_csv
+from attrecon.io import check_output_folder, staged_folder, write_csv
 from attrecon.orbit.tle import TleOrbit
 from attrecon.progress import Progress
 from attrecon.rotations import conjugate
@@ -190,6 +190,7 @@ def simulate(
     if not np.isfinite(duration_s) or duration_s <= 0 or duration_s > 40 * 86400:
         raise ConfigError(f"the duration must be in (0, 40 days], got {duration_s} s")
     duration_s = float(np.floor(duration_s))
+    check_output_folder(out_dir)
     epoch = scenario.epoch
     rng = random_streams(seed)
 
