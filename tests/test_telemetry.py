@@ -176,3 +176,44 @@ def test_a_time_before_1972_is_counted_as_such(tmp_path):
         "time before 1972 (UTC with leap seconds begins then)": 1,
         "unreadable time": 1,
     }
+
+
+@pytest.mark.parametrize("zone", ["UTC", "+02:00", None])
+def test_parquet_timestamps_are_instants_read_without_a_warning(tmp_path, zone):
+    # A zoned timestamp is an instant (its zone only labels it); one without a zone is a UTC
+    # clock reading, as the text stamps are. Either way the same times as the CSV, and a
+    # missing cell or one outside the time scale's span is dropped and counted, quietly.
+    import datetime
+    import warnings
+
+    import pyarrow as pa
+    import pyarrow.parquet as pa_parquet
+
+    stamp = "1993-07-15T00:00:{:02d}.25Z"
+    rows = [_row(stamp.format(s), "mag", mag=(1.0, 2.0, float(s))) for s in range(20)]
+    reference = read_telemetry(_write(tmp_path, rows))
+    start = datetime.datetime(1993, 7, 15, tzinfo=datetime.UTC)
+    stamps = [start + datetime.timedelta(seconds=s + 0.25) for s in range(20)]
+    stamps[4] = None
+    stamps[9] = datetime.datetime(1950, 1, 1, tzinfo=datetime.UTC)
+    stamps[11] = datetime.datetime(2500, 1, 1, tzinfo=datetime.UTC)
+    if zone is None:
+        stamps = [s.replace(tzinfo=None) if s else None for s in stamps]
+    table = pa.table(
+        {
+            "time_utc": pa.array(stamps, pa.timestamp("us", zone)),
+            "kind": ["mag"] * 20,
+            "mag_x_nT": [1.0] * 20,
+            "mag_y_nT": [2.0] * 20,
+            "mag_z_nT": [float(s) for s in range(20)],
+        }
+    )
+    path = tmp_path / "t.parquet"
+    pa_parquet.write_table(table, path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        t = read_telemetry(path)
+    kept = [s for s in range(20) if s not in (4, 9, 11)]
+    assert t.mag_time.utc_iso(6).tolist() == reference.mag_time[kept].utc_iso(6).tolist()
+    np.testing.assert_array_equal(t.mag_sensor_nT[:, 2], kept)
+    assert sum(t.rejected.values()) == 3

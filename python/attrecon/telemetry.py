@@ -273,6 +273,8 @@ def _time_column(column: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
     """TAI nanoseconds of the ``time_utc`` cells and the mask of those that could be read.
     Arrow parses the plain stamps (about five times faster than Python objects through
     numpy: 0.02 against 0.11 s for a day)."""
+    if pa.types.is_timestamp(column.type):
+        return _timestamp_column(column)
     if not pa.types.is_string(column.type):
         return parse_utc_lenient(np.array(column.to_pylist(), dtype=object))
     plain = pa_compute.match_substring_regex(column, PLAIN_UTC_PATTERN).fill_null(False)
@@ -289,6 +291,22 @@ def _time_column(column: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
         other = np.array(column.filter(~plain).to_pylist(), dtype=object)
         tai_ns[~plain], ok[~plain] = parse_utc_lenient(other)
     return tai_ns, ok
+
+
+#: The span of ``datetime64[ns]``, which the time scale's conversion works in.
+_NS_SPAN = (np.datetime64("1678-01-01", "us"), np.datetime64("2262-01-01", "us"))
+
+
+def _timestamp_column(column: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
+    """A Parquet timestamp column: with a zone its cells are instants, read in UTC; without
+    one they are UTC clock readings, as the text form's stamps are. Neither holds a leap
+    second. Read through Arrow, not as Python datetimes (numpy warns about their zones)."""
+    zone = "UTC" if column.type.tz else None
+    micro = column.cast(pa.timestamp("us", zone)).to_numpy()
+    labels = micro.astype("datetime64[us]")
+    inside = (labels >= _NS_SPAN[0]) & (labels < _NS_SPAN[1])
+    labels = np.where(inside, labels, np.datetime64("NaT", "us"))
+    return tai_ns_of_plain_utc(labels.astype("datetime64[ns]"))
 
 
 #: A row with no other row this close on either side is taken for a corrupt time stamp: the
