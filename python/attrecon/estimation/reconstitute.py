@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import shutil
 import warnings
-from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -298,20 +297,19 @@ def _measurement_counts(stream: MeasurementStream, result: dict) -> dict:
     counts = {}
     index = np.asarray(result["res_index"])
     status = np.asarray(result["res_status"])
+    # A measurement's rows (its components) are consecutive and share its status.
+    first_rows = np.concatenate(([True], index[1:] != index[:-1])) if len(index) else index
+    kind_of = stream.kind[index[first_rows]]
+    status_of = status[first_rows]
     for kind, name in KIND_NAMES.items():
-        measured = np.flatnonzero(stream.kind == kind)
-        if measured.size == 0:
-            counts[name] = {"available": 0, "used": 0, "rejected": 0, "by_reason": {}}
-            continue
-        # A measurement's status is that of its components (the same for all of them).
-        rows = np.isin(index, measured)
-        first_rows = rows & np.concatenate(([True], index[1:] != index[:-1]))
-        reasons = Counter(STATUS_REASONS[s] for s in status[first_rows] if s != 0)
+        available = int(np.count_nonzero(stream.kind == kind))
+        by_status = np.bincount(status_of[kind_of == kind], minlength=len(STATUS_REASONS))
+        reasons = {STATUS_REASONS[s]: int(n) for s, n in enumerate(by_status) if s and n}
         counts[name] = {
-            "available": int(measured.size),
-            "used": int(np.sum(status[first_rows] == 0)),
-            "rejected": int(sum(v for k, v in reasons.items() if k != "before start")),
-            "by_reason": dict(reasons),
+            "available": available,
+            "used": int(by_status[0]),
+            "rejected": sum(n for reason, n in reasons.items() if reason != "before start"),
+            "by_reason": reasons,
         }
     return counts
 
