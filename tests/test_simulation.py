@@ -3,6 +3,7 @@ default scenario's telemetry shows, the products and the refusal of bad scenario
 
 import json
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -179,6 +180,23 @@ def test_every_embedded_scenario_simulates(name, tmp_path):
         assert len(telemetry.mag_time) == 0
     if name == "alexis-coils":
         assert len(telemetry.coil_time) == 0  # the first pulse starts at 1200 s
+
+
+COUNTERFACTUALS = sorted(
+    (Path(__file__).parents[1] / "benchmarks" / "counterfactuals").glob("*.toml")
+)
+
+
+@pytest.mark.parametrize("path", COUNTERFACTUALS, ids=lambda p: p.stem)
+def test_the_counterfactual_scenarios_switch_off_what_they_say(path, tmp_path):
+    # docs/validation.md's runs come from these files; a schema change must not leave them
+    # unreadable, and each must really remove the sensors' misalignments.
+    scenario = load_scenario(path)
+    assert scenario.name.startswith("alexis-")
+    simulate(scenario, tmp_path / "sim", duration_s=60.0, seed=1)
+    misalignment = json.loads((tmp_path / "sim" / "truth_parameters.json").read_text())
+    for sensor in ("sun", "mag", "hor"):
+        assert misalignment["misalignment"][f"dq_{sensor}"] == [1.0, 0.0, 0.0, 0.0]
 
 
 def test_coil_commands_reach_the_telemetry(tmp_path):
