@@ -217,3 +217,28 @@ def test_parquet_timestamps_are_instants_read_without_a_warning(tmp_path, zone):
     assert t.mag_time.utc_iso(6).tolist() == reference.mag_time[kept].utc_iso(6).tolist()
     np.testing.assert_array_equal(t.mag_sensor_nT[:, 2], kept)
     assert sum(t.rejected.values()) == 3
+
+
+@pytest.mark.parametrize("unit", ["s", "ms", "us", "ns"])
+def test_parquet_timestamps_keep_their_unit_s_precision(tmp_path, unit):
+    # Horizon crossings need better than a millisecond: a nanosecond column is read to the
+    # nanosecond; a cell beyond what the time scale spans is dropped, not an overflow.
+    import pyarrow as pa
+    import pyarrow.parquet as pa_parquet
+
+    offset_ns = 123_456_789 if unit == "ns" else 0
+    start = np.datetime64("1993-07-15T00:00:00", "ns") + np.timedelta64(offset_ns, "ns")
+    stamps = (start + np.arange(20) * np.timedelta64(1, "s")).astype(f"datetime64[{unit}]")
+    column = pa.array(stamps, pa.timestamp(unit, "UTC"))
+    if unit == "s":
+        column = pa.concat_arrays([column, pa.array([10**15], pa.timestamp("s", "UTC"))])
+    rows = len(column)
+    table = pa.table(
+        {"time_utc": column, "kind": ["mag"] * rows}
+        | {name: [1.0] * rows for name in ("mag_x_nT", "mag_y_nT", "mag_z_nT")}
+    )
+    pa_parquet.write_table(table, tmp_path / "t.parquet")
+    t = read_telemetry(tmp_path / "t.parquet")
+    assert t.mag_time[0].utc_iso(9) == f"1993-07-15T00:00:00.{offset_ns:09d}Z"
+    assert len(t.mag_time) == 20
+    assert t.rejected == ({"unreadable time": 1} if unit == "s" else {})

@@ -293,20 +293,21 @@ def _time_column(column: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
     return tai_ns, ok
 
 
-#: The span of ``datetime64[ns]``, which the time scale's conversion works in.
-_NS_SPAN = (np.datetime64("1678-01-01", "us"), np.datetime64("2262-01-01", "us"))
+_NS_PER_UNIT = {"s": 10**9, "ms": 10**6, "us": 10**3, "ns": 1}
 
 
 def _timestamp_column(column: pa.ChunkedArray) -> tuple[np.ndarray, np.ndarray]:
-    """A Parquet timestamp column: with a zone its cells are instants, read in UTC; without
-    one they are UTC clock readings, as the text form's stamps are. Neither holds a leap
-    second. Read through Arrow, not as Python datetimes (numpy warns about their zones)."""
-    zone = "UTC" if column.type.tz else None
-    micro = column.cast(pa.timestamp("us", zone)).to_numpy()
-    labels = micro.astype("datetime64[us]")
-    inside = (labels >= _NS_SPAN[0]) & (labels < _NS_SPAN[1])
-    labels = np.where(inside, labels, np.datetime64("NaT", "us"))
-    return tai_ns_of_plain_utc(labels.astype("datetime64[ns]"))
+    """A Parquet timestamp column: with a zone its cells are instants (stored in UTC
+    whatever the zone); without one, UTC clock readings, as the text form's stamps are.
+    Neither holds a leap second. Read as the stored integers in the column's unit, at full
+    precision, not as Python datetimes (numpy warns about their zones)."""
+    per_ns = _NS_PER_UNIT[column.type.unit]
+    valid = pa_compute.is_valid(column).to_numpy(zero_copy_only=False)
+    counts = pa_compute.cast(column, pa.int64()).fill_null(0).to_numpy(zero_copy_only=False)
+    # A cell beyond datetime64[ns]'s span (years 1678 to 2262) is unreadable here.
+    inside = valid & (np.abs(counts) < (2**63 - 1) // per_ns)
+    labels = np.where(inside, counts * per_ns, np.iinfo(np.int64).min).view("datetime64[ns]")
+    return tai_ns_of_plain_utc(labels)
 
 
 #: A row with no other row this close on either side is taken for a corrupt time stamp: the
