@@ -42,12 +42,12 @@ def sun_body_vector(alpha_rad, beta_rad, q_sun_body) -> np.ndarray:
     return _core.quat_rotate(conjugate(q_sun_body), s_sensor)
 
 
-def _pairs_with_both(stream: MeasurementStream) -> list[tuple[int, int]]:
-    """(sun row, magnetometer row) of every epoch with both, in time order."""
+def _pairs_with_both(stream: MeasurementStream) -> tuple[np.ndarray, np.ndarray]:
+    """The sun rows and the magnetometer rows of every epoch with both, in time order."""
     sun = stream.of_kind(SUN)
     mag = stream.of_kind(MAG)
     if len(sun) == 0 or len(mag) == 0:
-        return []
+        return sun[:0], mag[:0]
     t_mag = stream.t_s[mag]
     k = (
         np.clip(np.searchsorted(t_mag, stream.t_s[sun]), 1, len(mag) - 1)
@@ -58,7 +58,7 @@ def _pairs_with_both(stream: MeasurementStream) -> list[tuple[int, int]]:
     gaps = np.abs(t_mag[candidates] - stream.t_s[sun])
     best = candidates[np.argmin(gaps, axis=0), np.arange(len(sun))]
     close = np.abs(t_mag[best] - stream.t_s[sun]) <= SIMULTANEOUS_S
-    return list(zip(sun[close].tolist(), mag[best[close]].tolist(), strict=True))
+    return sun[close], mag[best[close]]
 
 
 def _fix_sun_mag(stream, knowledge: Knowledge, i_sun: int, i_mag: int) -> np.ndarray:
@@ -73,23 +73,24 @@ def _fix_sun_mag(stream, knowledge: Knowledge, i_sun: int, i_mag: int) -> np.nda
 
 
 def start_sun_mag(stream: MeasurementStream, knowledge: Knowledge) -> Start | None:
-    pairs = _pairs_with_both(stream)
-    if not pairs:
+    sun, mag = _pairs_with_both(stream)
+    if len(sun) == 0:
         return None
     separation = knowledge.ground.start_fix_separation_s
-    times = np.array([stream.t_s[i] for i, _ in pairs])
-    for n, (i_sun, i_mag) in enumerate(pairs):
-        later = np.flatnonzero(
-            (times >= times[n] + separation) & (times <= times[n] + 3 * separation)
-        )
-        if later.size == 0:
-            continue
-        q0 = _fix_sun_mag(stream, knowledge, i_sun, i_mag)
-        j_sun, j_mag = pairs[later[0]]
-        q1 = _fix_sun_mag(stream, knowledge, j_sun, j_mag)
-        omega = _core.rate_from_fixes(q0, times[n], q1, times[later[0]])
-        return Start("TRIAD sun + magnetometer", float(times[n]), q0, omega, "two fixes")
-    return None
+    times = stream.t_s[sun]
+    # For each pair the first one at least the separation later; the start is the first pair
+    # whose partner comes within three separations.
+    later = np.searchsorted(times, times + separation)
+    found = later < len(times)
+    found[found] &= times[later[found]] <= times[found] + 3 * separation
+    if not found.any():
+        return None
+    n = int(np.argmax(found))
+    m = int(later[n])
+    q0 = _fix_sun_mag(stream, knowledge, int(sun[n]), int(mag[n]))
+    q1 = _fix_sun_mag(stream, knowledge, int(sun[m]), int(mag[m]))
+    omega = _core.rate_from_fixes(q0, times[n], q1, times[m])
+    return Start("TRIAD sun + magnetometer", float(times[n]), q0, omega, "two fixes")
 
 
 def major_axis_body(inertia_kg_m2) -> np.ndarray:
