@@ -47,17 +47,21 @@ def _cannot_write(target: Path, exc: OSError) -> AttreconError:
     return AttreconError(f"cannot write {target}: {exc.strerror} (in {target.parent})")
 
 
-def check_output_folder(out_dir: str | Path) -> None:
-    """Fails now, with the reason, if :func:`staged_folder` could not write ``out_dir``
-    later: for commands that compute for a while before they write."""
-    out_dir = Path(out_dir)
+def _staging_folder(out_dir: Path) -> Path:
+    """A new empty folder beside ``out_dir``, or an error naming ``out_dir``."""
     if out_dir.exists() and not out_dir.is_dir():
         raise AttreconError(f"the output {out_dir} exists and is not a folder")
     _make_folder(out_dir.parent)
     try:
-        os.rmdir(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+        return Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     except OSError as exc:
         raise _cannot_write(out_dir, exc) from exc
+
+
+def check_output_folder(out_dir: str | Path) -> None:
+    """Fails now, with the reason, if :func:`staged_folder` could not write ``out_dir``
+    later: for commands that compute for a while before they write."""
+    os.rmdir(_staging_folder(Path(out_dir)))
 
 
 @contextlib.contextmanager
@@ -90,13 +94,7 @@ def staged_folder(out_dir: str | Path, products: tuple[str, ...] = ()) -> Iterat
     ``products`` patterns that this run did not write are then removed: they are an earlier
     run's, and a later command would read them as this one's. Other files are left alone."""
     out_dir = Path(out_dir)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise AttreconError(f"the output {out_dir} exists and is not a folder")
-    _make_folder(out_dir.parent)
-    try:
-        staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
-    except OSError as exc:
-        raise _cannot_write(out_dir, exc) from exc
+    staging = _staging_folder(out_dir)
     try:
         yield staging
         out_dir.mkdir(exist_ok=True)
