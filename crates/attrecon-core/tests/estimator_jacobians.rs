@@ -139,6 +139,31 @@ fn plus_and_minus_are_inverse() {
     }
 }
 
+/// The rate error is the one a rotation of the body frame leaves alone: relabel the body by a
+/// rotation `C` (`q ← C ⊗ q`, `ω ← A(C) ω`, the spacecraft itself unchanged) and the error
+/// against the original is `C`'s rotation vector in the attitude and nothing in the rate,
+/// wherever the state sits. (A body-axes difference `A(C) ω − ω` would be `ω × θ`, 2e-4 rad/s
+/// here.)
+#[test]
+fn a_rotation_of_the_body_frame_leaves_no_rate_error() {
+    let mut rng = SplitMix64::new(12);
+    for _ in 0..50 {
+        let x = random_state(&mut rng);
+        let theta = rng.vector3() * 1e-3;
+        let c = Quaternion::from_rotation_vector(&theta);
+        let relabeled = ReferenceState {
+            q_body_gcrs: c.multiply(&x.q_body_gcrs),
+            omega_body_rad_s: c.rotate(&x.omega_body_rad_s),
+            ..x
+        };
+        let dx = relabeled.minus(&x);
+        assert!((dx.fixed_rows::<3>(DX_THETA) - theta).amax() < 1e-15);
+        // Rounding only: a rotation and its inverse cost a few ulps of the rate each.
+        let rounding = 1e-14 * x.omega_body_rad_s.norm();
+        assert!(dx.fixed_rows::<3>(DX_OMEGA).amax() < rounding, "{dx}");
+    }
+}
+
 #[test]
 fn sun_sensor_jacobian_matches_finite_differences() {
     let mut rng = SplitMix64::new(21);

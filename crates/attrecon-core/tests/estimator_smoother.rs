@@ -26,7 +26,7 @@ use attrecon_core::householder::{
     triangularize,
 };
 use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, Vector3};
-use attrecon_core::quaternion::skew;
+use attrecon_core::quaternion::{skew, Quaternion};
 use common::SplitMix64;
 use std::time::Instant;
 
@@ -349,11 +349,19 @@ fn undo_reset_inverts_the_filters_fold_and_reset() {
         let mut z_back = DVector::from_column_slice(z_plus.as_slice());
         let mut blocks = Vec::new();
         estimator_reset_inverse_blocks(dx_hat.as_slice(), &mut blocks);
-        assert_eq!(blocks.len(), 4);
-        // The closed form is the inverse of the filter's J⁻¹ = I + ½[δθ̂×].
+        // The rate block, then the four rotation blocks.
+        assert_eq!(blocks.len(), 5);
+        let theta_body = Vector3::new(dx_hat[DX_THETA], dx_hat[DX_THETA + 1], dx_hat[DX_THETA + 2]);
         for (offset, m_inv) in &blocks {
-            let theta = Vector3::new(dx_hat[*offset], dx_hat[offset + 1], dx_hat[offset + 2]);
-            let m = Matrix3::identity() + skew(&theta) * 0.5;
+            // The filter's M: the rate's A(δq(δθ̂))ᵀ, and I + ½[δθ̂×] in each rotation block.
+            let m = if *offset == DX_OMEGA {
+                Quaternion::from_rotation_vector(&theta_body)
+                    .to_dcm()
+                    .transpose()
+            } else {
+                let theta = Vector3::new(dx_hat[*offset], dx_hat[offset + 1], dx_hat[offset + 2]);
+                Matrix3::identity() + skew(&theta) * 0.5
+            };
             worst = worst.max((m * m_inv - Matrix3::identity()).amax());
         }
         undo_reset(&mut r_back, &mut z_back, dx_hat.as_slice(), &blocks).unwrap();

@@ -17,8 +17,7 @@ use attrecon_core::householder::{
     covariance_from_sqrt_info, solve_upper_triangular_in_place, srif_measurement_update,
     triangularize,
 };
-use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, SMatrix, SVector, Vector3};
-use attrecon_core::quaternion::skew;
+use attrecon_core::nalgebra::{DMatrix, DVector, SMatrix, SVector, Vector3};
 use common::SplitMix64;
 
 /// SRIF and covariance Kalman filter agree on the state to this (relative to its norm): both
@@ -26,6 +25,11 @@ use common::SplitMix64;
 const STATE_REL_TOL: f64 = 1e-10;
 /// And on the covariance (relative to its largest element).
 const COVARIANCE_REL_TOL: f64 = 1e-8;
+/// The reset's information against the derivative of the fold's error map: the reset is
+/// first order in the correction, and the rotation blocks' next term is of order
+/// `|θ̂|² / 12`, 3e-5 for the test's corrections of 0.01 rad per axis (5.6e-5 measured; a
+/// rate block left unturned misses by 3.3e-3).
+const RESET_FIRST_ORDER_REL_TOL: f64 = 2e-4;
 
 /// Symmetric positive definite, well conditioned.
 fn spd(rng: &mut SplitMix64, n: usize) -> DMatrix<f64> {
@@ -510,17 +514,30 @@ fn fold_and_reset_moves_the_reference_and_applies_the_reset_jacobian() {
     assert!((dx_hat - dx_wanted).amax() < 1e-12);
     assert_eq!(z, ErrorVector::zeros());
     assert!((x.minus(&x0) - dx_wanted).amax() < 1e-12);
-    // RᵀR after = J^-ᵀ (RᵀR before) J^-1, J^-1 = I + ½[θ̂ x] in each rotation block.
-    let mut j_inv = SqrtInfo::identity();
-    for (_, block) in MULTIPLICATIVE_BLOCKS {
-        let theta = Vector3::new(dx_hat[block], dx_hat[block + 1], dx_hat[block + 2]);
-        j_inv
-            .fixed_view_mut::<3, 3>(block, block)
-            .copy_from(&(Matrix3::identity() + skew(&theta) * 0.5));
+    // RᵀR after = Mᵀ (RᵀR before) M, M = ∂δx⁻/∂δx⁺ the derivative of the error about the
+    // old reference with respect to the error about the new one, by central differences of
+    // δx⁻ = (x ⊕ δx⁺) ⊖ x0 (the rotation blocks' ½[θ̂ x], and the rate's turn with the
+    // attitude correction).
+    let step = 1e-6;
+    let mut m = SqrtInfo::zeros();
+    for k in 0..ERROR_LEN {
+        let mut dx = ErrorVector::zeros();
+        dx[k] = step;
+        let ahead = x.plus(&dx).minus(&x0);
+        let behind = x.plus(&(-dx)).minus(&x0);
+        m.set_column(k, &((ahead - behind) / (2.0 * step)));
     }
-    let expected = j_inv.transpose() * r0.transpose() * r0 * j_inv;
+    let expected = m.transpose() * r0.transpose() * r0 * m;
     let got = r.transpose() * r;
-    assert!((got - expected).amax() < 1e-10 * expected.amax());
+    println!(
+        "fold_and_reset against the fold's derivative: {:.1e}",
+        (got - expected).amax() / expected.amax()
+    );
+    assert!(
+        (got - expected).amax() < RESET_FIRST_ORDER_REL_TOL * expected.amax(),
+        "{:e}",
+        (got - expected).amax() / expected.amax()
+    );
     for i in 0..ERROR_LEN {
         assert!(r[(i, i)] > 0.0);
         for j in 0..i {

@@ -35,7 +35,9 @@
 //! Jacobian evaluated on the step's dense output (5 Jacobians a second instead of the 13
 //! that integrating the 103 numbers together with DOP853 took). The
 //! propagation stops at every coil switch and composes the pieces, so no integration step
-//! straddles a jump of the commanded dipole.
+//! straddles a jump of the commanded dipole. Here `δω` is the body-axes difference; the
+//! transition is then expressed in the filter's rate error (state module) by
+//! `to_invariant_rate_error`.
 
 // Unit symbols keep their case in names (`b_body_T`, `N_m`), as docs/conventions.md asks.
 #![allow(non_snake_case)]
@@ -53,7 +55,7 @@ use crate::torques::{
     magnetic_dipole_torque_body_N_m, EARTH_MU_M3_S2, METRES_PER_KILOMETRE, TESLA_PER_NANOTESLA,
 };
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3, Vector6};
-use std::ops::AddAssign;
+use std::ops::{AddAssign, SubAssign};
 
 /// The time-only inputs of the filter dynamics on a uniform grid: position (its rate is the
 /// velocity) and geomagnetic field (with its rate), both cubic Hermite as in
@@ -559,11 +561,34 @@ impl<'a> FilterDynamics<'a> {
         }
         // One decay for the whole span: exp composes exactly across the pieces.
         state.b_err_gcrs_nT *= self.field_error.transition(t1_s - t0_s);
+        if with_transition {
+            top = to_invariant_rate_error(&top, &x.omega_body_rad_s, &state.omega_body_rad_s);
+        }
         let mut phi = DynamicTransition::identity();
         phi.fixed_view_mut::<KINEMATIC_LEN, DYNAMIC_LEN>(0, 0)
             .copy_from(&top);
         Ok((state, phi))
     }
+}
+
+/// The transition of the body-axes rate error `δω_b = ω_true - ω_ref` turned into that of
+/// the filter's rate error `δω = A(δq)ᵀ ω_true - ω_ref` (state module): to first order
+/// `δω_b = δω + [ω_ref x] δθ`, so `Φ = (I - L₁) Φ_b (I + L₀)` with `L` the block `[ω x]`
+/// from δθ into δω, at the start's and the end's reference rates.
+fn to_invariant_rate_error(
+    top: &TransitionTop,
+    omega_start_rad_s: &Vector3<f64>,
+    omega_end_rad_s: &Vector3<f64>,
+) -> TransitionTop {
+    let mut out = *top;
+    let by_omega = top.fixed_view::<KINEMATIC_LEN, 3>(0, 0) * skew(omega_start_rad_s);
+    out.fixed_view_mut::<KINEMATIC_LEN, 3>(0, 3)
+        .add_assign(&by_omega);
+    let theta_rows = out.fixed_view::<3, DYNAMIC_LEN>(3, 0).into_owned();
+    let correction = skew(omega_end_rad_s) * theta_rows;
+    out.fixed_view_mut::<3, DYNAMIC_LEN>(0, 0)
+        .sub_assign(&correction);
+    out
 }
 
 /// Longest classical Runge-Kutta substep of the variational equation (s). Its local error is

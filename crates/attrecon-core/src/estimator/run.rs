@@ -25,13 +25,14 @@ use super::srif::{
     srif_time_update_with_decay, TimeUpdateWork,
 };
 use super::state::{
-    DynamicTransition, ErrorVector, ReferenceState, SqrtInfo, DX_B_ERR, DYNAMIC_LEN, ERROR_LEN,
-    FIELD_ERROR_LEN, KINEMATIC_LEN, STATE_LEN,
+    DynamicTransition, ErrorVector, ReferenceState, SqrtInfo, DX_B_ERR, DX_OMEGA, DX_THETA,
+    DYNAMIC_LEN, ERROR_LEN, FIELD_ERROR_LEN, KINEMATIC_LEN, STATE_LEN,
 };
 use super::EstimatorError;
 use crate::householder::{self, LinalgError};
-use crate::quaternion::{is_rotation_matrix, ROTATION_MATRIX_TOLERANCE};
+use crate::quaternion::{is_rotation_matrix, skew, ROTATION_MATRIX_TOLERANCE};
 use nalgebra::{Const, DMatrix, DVector, Dyn, Matrix3, OMatrix, SMatrix, SVector, Vector3};
+use std::ops::AddAssign;
 
 /// How far (1e-6) a direction given as a unit vector may be from unit length.
 pub const UNIT_VECTOR_TOLERANCE: f64 = 1e-6;
@@ -490,6 +491,16 @@ impl<'a> Filter<'a> {
     }
 }
 
+/// Moves a square-root information matrix between the body-axes rate error `δω_b` and the
+/// filter's `δω` (state module), `δω_b = δω + [ω x] δθ`: `sign` 1 takes `R` about
+/// `[δω_b, δθ, ...]` to `R` about `[δω, δθ, ...]` (`R ← R (I + L)`), −1 back (`R (I − L)`).
+/// Only the attitude columns change, by the rate columns times `±[ω x]`; an upper
+/// triangular `R` stays so, its rate columns having entries in the first three rows only.
+pub fn rate_error_columns(r: &mut SqrtInfo, omega_rad_s: &Vector3<f64>, sign: f64) {
+    let change = r.fixed_columns::<3>(DX_OMEGA) * skew(omega_rad_s) * sign;
+    r.fixed_columns_mut::<3>(DX_THETA).add_assign(&change);
+}
+
 /// Time stamps carry rounding of order 1e-12 s: a span ending this close to a time update's
 /// start is taken as ending at it.
 const NOISE_SPAN_SLACK_S: f64 = 1e-6;
@@ -612,6 +623,7 @@ pub fn run_filter(
         ));
     }
     let mut r = *r0;
+    rate_error_columns(&mut r, &x0.omega_body_rad_s, 1.0);
     householder::triangularize(&mut r, ERROR_LEN)?;
     if let Some(i) = (0..ERROR_LEN).find(|&i| r[(i, i)] == 0.0) {
         return Err(EstimatorError::Linalg(LinalgError::Singular { index: i }));
@@ -720,9 +732,12 @@ pub fn run_filter(
     let simd = filter.simd;
     let t_s = std::thread::scope(|scope| {
         let record_len = ERROR_LEN * ERROR_LEN;
-        let mut to_sigmas = Offload::spawn(scope, SIGMA_CHUNK, record_len, |chunk: &Chunk<()>| {
-            for (_, r) in chunk.records() {
-                match sigmas_from_sqrt_info_with(simd, &SqrtInfo::from_column_slice(r)) {
+        let mut to_sigmas = Offload::spawn(scope, SIGMA_CHUNK, record_len, |chunk: &Chunk<_>| {
+            for (omega_rad_s, r) in chunk.records() {
+                // The products' rate sigma is the body-axes rate's.
+                let mut r_body_rate = SqrtInfo::from_column_slice(r);
+                rate_error_columns(&mut r_body_rate, omega_rad_s, -1.0);
+                match sigmas_from_sqrt_info_with(simd, &r_body_rate) {
                     Ok(sigma) => sigmas.push(std::array::from_fn(|i| sigma[i])),
                     Err(error) => {
                         sigma_error = Some(error);
@@ -773,7 +788,7 @@ fn run_epochs(
     t0_s: f64,
     mut next: usize,
     run: &mut FilterRun,
-    to_sigmas: &mut Offload<()>,
+    to_sigmas: &mut Offload<Vector3<f64>>,
 ) -> Result<f64, EstimatorError> {
     let max_step_s = filter.config.max_time_update_step_s;
     let mut t_s = t0_s;
@@ -848,7 +863,10 @@ fn run_epochs(
             next = group_end;
         }
         while next_output < output_t_s.len() && output_t_s[next_output] <= t_s {
-            if to_sigmas.push((), filter.r.as_slice()).is_err() {
+            if to_sigmas
+                .push(filter.x.omega_body_rad_s, filter.r.as_slice())
+                .is_err()
+            {
                 // The sigma thread stopped at a singular R; its error is the run's.
                 return Ok(t_s);
             }

@@ -24,16 +24,17 @@
 //! the record is read in place.
 
 use super::offload::{Chunk, Offload};
-use super::run::{FilterRun, SmootherRecord};
+use super::run::{rate_error_columns, FilterRun, SmootherRecord};
 use super::srif::sigmas_from_sqrt_info_with;
 use super::state::{
-    ErrorVector, ReferenceState, SqrtInfo, DX_B_ERR, DYNAMIC_LEN, ERROR_LEN, ERROR_NAMES,
-    FIELD_ERROR_LEN, KINEMATIC_LEN, MULTIPLICATIVE_BLOCKS, STATE_LEN,
+    ErrorVector, ReferenceState, SqrtInfo, DX_B_ERR, DX_OMEGA, DX_THETA, DYNAMIC_LEN, ERROR_LEN,
+    ERROR_NAMES, FIELD_ERROR_LEN, KINEMATIC_LEN, MULTIPLICATIVE_BLOCKS, STATE_LEN, X_OMEGA,
 };
 use super::EstimatorError;
 use crate::householder::{self, LinalgError};
-use crate::quaternion::skew;
-use nalgebra::{DMatrix, DVector, Dyn, Matrix, Matrix3, Storage};
+use crate::quaternion::{skew, Quaternion};
+use nalgebra::{DMatrix, DVector, Dyn, Matrix, Matrix3, Storage, Vector3};
+use std::ops::AddAssign;
 
 /// A consistency ratio is left out (NaN) when `σ_f² − σ_s²` is below this fraction of `σ_f²`:
 /// both variances carry rounding of order 1e-14 relative, so a smaller difference is noise
@@ -845,14 +846,20 @@ impl<'a> EstimatorSteps<'a> {
 }
 
 /// The blocks of `M⁻¹` for the filter's reset, `M = I + ½[δθ̂×]` in each rotation block with
-/// a non-zero correction (the `J⁻¹` that `srif::fold_and_reset` multiplies `R` by on the
-/// right). In closed form, `(I + S)⁻¹ = I − (S − S²) / (1 + s²)` for `S = ½[δθ̂×]`,
+/// a non-zero correction and `M = A(δq(δθ̂))ᵀ` in the rate's (the matrices that
+/// `srif::fold_and_reset` multiplies `R` by on the right; the rate's inverse is `A` itself). In closed form, `(I + S)⁻¹ = I − (S − S²) / (1 + s²)` for `S = ½[δθ̂×]`,
 /// `s = |δθ̂| / 2` (as `S³ = −s² S`): no general inversion per block and step.
 pub fn estimator_reset_inverse_blocks(
     dx_hat: &[f64],
     inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>,
 ) {
     inverse_blocks.clear();
+    let theta_body =
+        nalgebra::Vector3::new(dx_hat[DX_THETA], dx_hat[DX_THETA + 1], dx_hat[DX_THETA + 2]);
+    if theta_body != nalgebra::Vector3::zeros() {
+        let rotation = Quaternion::from_rotation_vector(&theta_body).to_dcm();
+        inverse_blocks.push((DX_OMEGA, rotation));
+    }
     for (_, offset) in MULTIPLICATIVE_BLOCKS {
         let theta = nalgebra::Vector3::new(dx_hat[offset], dx_hat[offset + 1], dx_hat[offset + 2]);
         if theta != nalgebra::Vector3::zeros() {
@@ -1149,10 +1156,21 @@ fn smoothed_outputs(
     consistency: &mut [[f64; ERROR_LEN]],
     rms: &mut ConsistencyRms,
 ) -> Result<(), EstimatorError> {
-    let r_fixed = SqrtInfo::from_fn(|i, j| epoch.info_row(i)[j]);
+    let mut r_fixed = SqrtInfo::from_fn(|i, j| epoch.info_row(i)[j]);
     let mut dx = ErrorVector::from_fn(|i, _| epoch.info_row(i)[ERROR_LEN]);
     householder::solve_upper_triangular_in_place(&r_fixed, &mut dx)?;
+    // The sigmas and the consistency of the body-axes rate, as the filter reports them.
+    let omega_ref_rad_s = match x_rows.get(epoch.outputs.start) {
+        Some(x_ref) => Vector3::new(x_ref[X_OMEGA], x_ref[X_OMEGA + 1], x_ref[X_OMEGA + 2]),
+        None => Vector3::zeros(),
+    };
+    rate_error_columns(&mut r_fixed, &omega_ref_rad_s, -1.0);
     let sigma = sigmas_from_sqrt_info_with(epoch.simd, &r_fixed)?;
+    let mut dx_body = dx;
+    let theta = dx.fixed_rows::<3>(DX_THETA).into_owned();
+    dx_body
+        .fixed_rows_mut::<3>(DX_OMEGA)
+        .add_assign(&omega_ref_rad_s.cross(&theta));
     for i in epoch.outputs.clone().rev() {
         let x_ref = &x_rows[i];
         // x ⊕ 0 is x itself, bit for bit (⊕ would renormalize the quaternions).
@@ -1165,7 +1183,7 @@ fn smoothed_outputs(
         if let Some(filter) = filter_sigma {
             let row = &filter[i * ERROR_LEN..(i + 1) * ERROR_LEN];
             let ratios: [f64; ERROR_LEN] =
-                std::array::from_fn(|s| consistency_ratio(dx[s], row[s], sigma[s]));
+                std::array::from_fn(|s| consistency_ratio(dx_body[s], row[s], sigma[s]));
             rms.add(&ratios);
             if let Some(slot) = consistency.get_mut(i) {
                 *slot = ratios;

@@ -20,9 +20,11 @@
 //! row-major and reduced by [`householder::triangularize_row_major`], which skips the rows
 //! that are zero in a pivot's column (the noise rows below the diagonal of `R_w`).
 
-use super::state::{ErrorVector, ReferenceState, SqrtInfo, ERROR_LEN, MULTIPLICATIVE_BLOCKS};
+use super::state::{
+    ErrorVector, ReferenceState, SqrtInfo, DX_OMEGA, DX_THETA, ERROR_LEN, MULTIPLICATIVE_BLOCKS,
+};
 use crate::householder::{self, LinalgError};
-use crate::quaternion::skew;
+use crate::quaternion::{skew, Quaternion};
 use nalgebra::{DMatrix, Dim, Dyn, Matrix, Storage, StorageMut, Vector3, U1};
 
 /// Columns per register-held block of `R Φ_d⁻¹` in the time update.
@@ -475,7 +477,9 @@ pub fn chi_square_quantile(dof: usize, probability: f64) -> Option<f64> {
 /// `R δx' = z - v - R δx̂ = -v`. For the multiplicative ones the new error is
 /// `δθ' ≈ (I - ½[δθ̂ x]) (δθ - δθ̂)`, so `R` is multiplied on the right by
 /// `(I + ½[δθ̂ x])` in each rotation block (the first-order reset Jacobian) and the three
-/// rows of the block re-triangularized; `z` stays zero, since those rows' `z` is zero.
+/// rows of the block re-triangularized; `z` stays zero, since those rows' `z` is zero. The
+/// rate error turns with the body's correction, exactly: `δω' = A(δq(δθ̂)) (δω − δω̂)`, so its
+/// columns are multiplied by `A(δq(δθ̂))ᵀ`.
 pub fn fold_and_reset(
     x: &mut ReferenceState,
     r: &mut SqrtInfo,
@@ -497,12 +501,22 @@ pub fn fold_and_reset_with(
     *x = x.plus(&dx_hat);
     z.fill(0.0);
     let mut tail = [(0, 0.0); 3];
-    for (_, block) in MULTIPLICATIVE_BLOCKS {
-        let theta_hat = Vector3::new(dx_hat[block], dx_hat[block + 1], dx_hat[block + 2]);
-        if theta_hat == Vector3::zeros() {
-            continue;
-        }
-        let j_inv = nalgebra::Matrix3::identity() + skew(&theta_hat) * 0.5;
+    let block_vector = |i: usize| Vector3::new(dx_hat[i], dx_hat[i + 1], dx_hat[i + 2]);
+    let theta_body = block_vector(DX_THETA);
+    let rate_block = (theta_body != Vector3::zeros()).then(|| {
+        let rotation = Quaternion::from_rotation_vector(&theta_body).to_dcm();
+        (DX_OMEGA, rotation.transpose())
+    });
+    let rotation_blocks = MULTIPLICATIVE_BLOCKS.iter().filter_map(|&(_, block)| {
+        let theta_hat = block_vector(block);
+        (theta_hat != Vector3::zeros()).then(|| {
+            (
+                block,
+                nalgebra::Matrix3::identity() + skew(&theta_hat) * 0.5,
+            )
+        })
+    });
+    for (block, j_inv) in rate_block.into_iter().chain(rotation_blocks) {
         // Only rows 0..block+3 have entries in these columns (contiguous in R's storage).
         let columns = &mut r.as_mut_slice()[block * ERROR_LEN..(block + 3) * ERROR_LEN];
         let (first, rest) = columns.split_at_mut(ERROR_LEN);

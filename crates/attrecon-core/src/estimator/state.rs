@@ -24,7 +24,14 @@
 //! (rad). The attitude error is in body axes, `q_true = δq(δθ) ⊗ q_ref`; each misalignment
 //! error is in its sensor's axes, `q_mis_true = δq(δθ_s) ⊗ q_mis_ref`, where the full sensor
 //! orientation is `q_sensor_body = q_mis ⊗ q_sensor_body_nominal` (so `q_mis` starts at the
-//! identity). The other elements are additive.
+//! identity). The rate error is taken through the attitude error,
+//! `ω_true = A(δq(δθ)) (ω_ref + δω)`: the inertial rate's error, in the reference's body
+//! axes. A rotation of the body frame that the sensors cannot see (the body relabeled, the
+//! sensors turned back with it) then leaves `δω` at zero wherever the reference sits, where
+//! the body-axes difference `ω_true − ω_ref` would be `ω_ref × δθ` and move with every
+//! correction of the rate (docs/design.md §29). The body-axes rate error the products report
+//! is `δω + ω_ref × δθ` ([`super::run::rate_error_columns`]). The other elements are
+//! additive.
 //!
 //! Only the first [`DYNAMIC_LEN`] error states (δω, δθ, δn_d, δk_e, δI) have dynamics (the
 //! last three are constant, but the rate depends on them). The field-model error after them is a first-order Gauss-Markov process (transition
@@ -334,11 +341,12 @@ impl ReferenceState {
     }
 
     /// `x ⊕ δx`: the state whose error relative to `self` is `dx` (multiplicative for the four
-    /// quaternions, `δq(δθ) ⊗ q`, additive for the rest).
+    /// quaternions, `δq(δθ) ⊗ q`; the rate `A(δq(δθ)) (ω + δω)`; additive for the rest).
     pub fn plus(&self, dx: &ErrorVector) -> Self {
         let block = |i: usize| Vector3::new(dx[i], dx[i + 1], dx[i + 2]);
+        let dq = Quaternion::from_rotation_vector(&block(DX_THETA));
         Self {
-            omega_body_rad_s: self.omega_body_rad_s + block(DX_OMEGA),
+            omega_body_rad_s: dq.rotate(&(self.omega_body_rad_s + block(DX_OMEGA))),
             q_body_gcrs: self.q_body_gcrs.apply_error(&block(DX_THETA)),
             n_d_body_N_m: self.n_d_body_N_m + block(DX_N_D),
             k_e_N_m_s_T2: self.k_e_N_m_s_T2 + dx[DX_K_E],
@@ -355,11 +363,18 @@ impl ReferenceState {
     }
 
     /// `self ⊖ reference`: the error `δx` with `reference ⊕ δx = self` (rotation vectors of
-    /// `q ⊗ q_ref^-1` for the quaternions, differences for the rest).
+    /// `q ⊗ q_ref^-1` for the quaternions, `A(δq)ᵀ ω − ω_ref` for the rate, differences for
+    /// the rest).
     pub fn minus(&self, reference: &Self) -> ErrorVector {
         let mut dx = ErrorVector::zeros();
         let mut put = |i: usize, v: Vector3<f64>| dx.fixed_rows_mut::<3>(i).copy_from(&v);
-        put(DX_OMEGA, self.omega_body_rad_s - reference.omega_body_rad_s);
+        let dq_body = self
+            .q_body_gcrs
+            .multiply(&reference.q_body_gcrs.conjugate());
+        put(
+            DX_OMEGA,
+            dq_body.conjugate().rotate(&self.omega_body_rad_s) - reference.omega_body_rad_s,
+        );
         put(DX_N_D, self.n_d_body_N_m - reference.n_d_body_N_m);
         put(DX_B_MAG, self.b_mag_nT - reference.b_mag_nT);
         put(DX_B_ERR, self.b_err_gcrs_nT - reference.b_err_gcrs_nT);
