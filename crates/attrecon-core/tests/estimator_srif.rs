@@ -10,7 +10,8 @@ mod common;
 
 use attrecon_core::estimator::srif::{
     chi_square_quantile, chi_square_survival, fold_and_reset, innovation, sigmas_from_sqrt_info,
-    srif_time_update, srif_time_update_general, srif_time_update_with_decay, TimeUpdateWork,
+    sqrt_info_from_upper_triangle, srif_time_update, srif_time_update_general,
+    srif_time_update_with_decay, upper_triangle_columns, TimeUpdateWork, UPPER_TRIANGLE_LEN,
 };
 use attrecon_core::estimator::state::*;
 use attrecon_core::householder::{
@@ -609,4 +610,25 @@ fn the_avx2_sigmas_are_the_portable_sigmas_bit_for_bit() {
         let bits = |s: &ErrorVector| s.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&avx2), bits(&portable));
     }
+}
+
+/// The upper triangle handed to the sigma thread gives back the matrix, bit for bit, whatever
+/// lies below the diagonal.
+#[test]
+fn the_upper_triangle_round_trips() {
+    let mut rng = SplitMix64::new(107);
+    let r_dyn = rng.sqrt_info(ERROR_LEN);
+    let r = SqrtInfo::from_fn(|i, j| r_dyn[(i, j)]);
+    let mut polluted = r;
+    for j in 0..ERROR_LEN {
+        for i in j + 1..ERROR_LEN {
+            polluted[(i, j)] = f64::NAN;
+        }
+    }
+    let packed: Vec<f64> = upper_triangle_columns(&polluted)
+        .flatten()
+        .copied()
+        .collect();
+    assert_eq!(packed.len(), UPPER_TRIANGLE_LEN);
+    assert_eq!(sqrt_info_from_upper_triangle(&packed), r);
 }

@@ -98,12 +98,23 @@ impl<M: Send> Offload<M> {
         }
     }
 
-    /// Queues one record, copying `numbers` (`record_len` of them) straight into the chunk;
-    /// hands the chunk over when it is full.
-    pub(super) fn push(&mut self, tag: M, numbers: &[f64]) -> Result<(), WorkerStopped> {
-        assert_eq!(numbers.len(), self.record_len, "record length");
+    /// Queues one record, copying its `pieces` (`record_len` numbers in all) one after the
+    /// other straight into the chunk; hands the chunk over when it is full.
+    pub(super) fn push<'p>(
+        &mut self,
+        tag: M,
+        pieces: impl IntoIterator<Item = &'p [f64]>,
+    ) -> Result<(), WorkerStopped> {
+        let start = self.filling.numbers.len();
+        for piece in pieces {
+            self.filling.numbers.extend_from_slice(piece);
+        }
+        assert_eq!(
+            self.filling.numbers.len() - start,
+            self.record_len,
+            "record length"
+        );
         self.filling.tags.push(tag);
-        self.filling.numbers.extend_from_slice(numbers);
         if self.filling.len() == self.records_per_chunk {
             let next = self
                 .spare

@@ -22,7 +22,8 @@ use super::measurements::{horizon_model, magnetometer_model, sun_sensor_model, H
 use super::offload::{Chunk, Offload};
 use super::srif::{
     chi_square_quantile, fold_and_reset_with, innovation, sigmas_from_sqrt_info_with,
-    srif_time_update_with_decay, TimeUpdateWork,
+    sqrt_info_from_upper_triangle, srif_time_update_with_decay, upper_triangle_columns,
+    TimeUpdateWork, UPPER_TRIANGLE_LEN,
 };
 use super::state::{
     DynamicTransition, ErrorVector, ReferenceState, SqrtInfo, DX_B_ERR, DX_OMEGA, DX_THETA,
@@ -494,11 +495,13 @@ impl<'a> Filter<'a> {
 /// Moves a square-root information matrix between the body-axes rate error `δω_b` and the
 /// filter's `δω` (state module), `δω_b = δω + [ω x] δθ`: `sign` 1 takes `R` about
 /// `[δω_b, δθ, ...]` to `R` about `[δω, δθ, ...]` (`R ← R (I + L)`), −1 back (`R (I − L)`).
-/// Only the attitude columns change, by the rate columns times `±[ω x]`; an upper
-/// triangular `R` stays so, its rate columns having entries in the first three rows only.
+/// `R` must be upper triangular: then only the attitude columns' first three rows change,
+/// by the rate columns' (the only rows they fill) times `±[ω x]`, and `R` stays triangular.
+/// Nothing below the diagonal is read.
 pub fn rate_error_columns(r: &mut SqrtInfo, omega_rad_s: &Vector3<f64>, sign: f64) {
-    let change = r.fixed_columns::<3>(DX_OMEGA) * skew(omega_rad_s) * sign;
-    r.fixed_columns_mut::<3>(DX_THETA).add_assign(&change);
+    let change = r.fixed_view::<3, 3>(DX_OMEGA, DX_OMEGA) * skew(omega_rad_s) * sign;
+    r.fixed_view_mut::<3, 3>(DX_OMEGA, DX_THETA)
+        .add_assign(&change);
 }
 
 /// Time stamps carry rounding of order 1e-12 s: a span ending this close to a time update's
@@ -623,8 +626,8 @@ pub fn run_filter(
         ));
     }
     let mut r = *r0;
-    rate_error_columns(&mut r, &x0.omega_body_rad_s, 1.0);
     householder::triangularize(&mut r, ERROR_LEN)?;
+    rate_error_columns(&mut r, &x0.omega_body_rad_s, 1.0);
     if let Some(i) = (0..ERROR_LEN).find(|&i| r[(i, i)] == 0.0) {
         return Err(EstimatorError::Linalg(LinalgError::Singular { index: i }));
     }
@@ -731,11 +734,11 @@ pub fn run_filter(
     let mut sigma_error = None;
     let simd = filter.simd;
     let t_s = std::thread::scope(|scope| {
-        let record_len = ERROR_LEN * ERROR_LEN;
+        let record_len = UPPER_TRIANGLE_LEN;
         let mut to_sigmas = Offload::spawn(scope, SIGMA_CHUNK, record_len, |chunk: &Chunk<_>| {
             for (omega_rad_s, r) in chunk.records() {
                 // The products' rate sigma is the body-axes rate's.
-                let mut r_body_rate = SqrtInfo::from_column_slice(r);
+                let mut r_body_rate = sqrt_info_from_upper_triangle(r);
                 rate_error_columns(&mut r_body_rate, omega_rad_s, -1.0);
                 match sigmas_from_sqrt_info_with(simd, &r_body_rate) {
                     Ok(sigma) => sigmas.push(std::array::from_fn(|i| sigma[i])),
@@ -864,7 +867,7 @@ fn run_epochs(
         }
         while next_output < output_t_s.len() && output_t_s[next_output] <= t_s {
             if to_sigmas
-                .push(filter.x.omega_body_rad_s, filter.r.as_slice())
+                .push(filter.x.omega_body_rad_s, upper_triangle_columns(&filter.r))
                 .is_err()
             {
                 // The sigma thread stopped at a singular R; its error is the run's.

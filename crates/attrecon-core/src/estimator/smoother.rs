@@ -228,26 +228,12 @@ struct SweepArray {
     data: Vec<f64>,
 }
 
-/// Where the sweep array's numbers are: `nw` noise columns before `[R | z]`, rows `stride`
-/// apart.
-#[derive(Clone, Copy, Debug)]
-struct Layout {
-    nw: usize,
-    stride: usize,
-}
-
 impl SweepArray {
-    fn layout(n: usize, nw: usize) -> Layout {
-        Layout {
-            nw,
-            stride: (nw + n + 1).next_multiple_of(LANES),
-        }
-    }
-
     fn new(r: &DMatrix<f64>, z: &DVector<f64>, nw: usize) -> Self {
         let n = r.nrows();
         let width = nw + n + 1;
-        let stride = Self::layout(n, nw).stride;
+        // `nw` noise columns before `[R | z]`, rows padded to whole blocks of LANES.
+        let stride = width.next_multiple_of(LANES);
         let mut array = Self {
             n,
             nw,
@@ -271,9 +257,13 @@ impl SweepArray {
         &self.data[start..start + self.n + 1]
     }
 
-    /// The rows of `[R | z]` whole (noise columns and padding included), contiguous.
-    fn info_rows(&self) -> &[f64] {
-        &self.data[self.nw * self.stride..(self.nw + self.n) * self.stride]
+    /// The upper triangle of `[R | z]`, row by row: row `i` from column `i` to `z`
+    /// ([`packed_info_len`] numbers in all).
+    fn upper_info_rows(&self) -> impl Iterator<Item = &[f64]> {
+        (0..self.n).map(move |i| {
+            let start = (self.nw + i) * self.stride + self.nw;
+            &self.data[start + i..start + self.n + 1]
+        })
     }
 
     fn info_row_mut(&mut self, i: usize) -> &mut [f64] {
@@ -1128,20 +1118,34 @@ fn check_record(
 /// worker through the kernel, see the filter's `SIGMA_CHUNK`).
 const OUTPUT_CHUNK: usize = 128;
 
+/// Numbers of `[R | z]`'s upper triangle as [`SweepArray::upper_info_rows`] gives it.
+const fn packed_info_len(n: usize) -> usize {
+    n * (n + 1) / 2 + n
+}
+
 /// One output epoch of the sweep as the output thread takes it: the outputs there and the
-/// rows of the smoothed `[R | z]` as the sweep array holds them ([`SweepArray::info_rows`]).
+/// smoothed `[R | z]`'s upper triangle ([`SweepArray::upper_info_rows`]).
 struct OutputEpoch<'a> {
     outputs: std::ops::Range<usize>,
     info: &'a [f64],
-    layout: Layout,
     simd: householder::Simd,
 }
 
 impl OutputEpoch<'_> {
-    /// Row `i` of `[R | z]`.
-    fn info_row(&self, i: usize) -> &[f64] {
-        let start = i * self.layout.stride + self.layout.nw;
-        &self.info[start..start + ERROR_LEN + 1]
+    /// `R` (zeros below the diagonal) and `z`.
+    fn r_and_z(&self) -> (SqrtInfo, ErrorVector) {
+        let mut r = SqrtInfo::zeros();
+        let mut z = ErrorVector::zeros();
+        let mut start = 0;
+        for i in 0..ERROR_LEN {
+            let row = &self.info[start..start + ERROR_LEN + 1 - i];
+            for (j, v) in row[..ERROR_LEN - i].iter().enumerate() {
+                r[(i, i + j)] = *v;
+            }
+            z[i] = row[ERROR_LEN - i];
+            start += row.len();
+        }
+        (r, z)
     }
 }
 
@@ -1156,8 +1160,7 @@ fn smoothed_outputs(
     consistency: &mut [[f64; ERROR_LEN]],
     rms: &mut ConsistencyRms,
 ) -> Result<(), EstimatorError> {
-    let mut r_fixed = SqrtInfo::from_fn(|i, j| epoch.info_row(i)[j]);
-    let mut dx = ErrorVector::from_fn(|i, _| epoch.info_row(i)[ERROR_LEN]);
+    let (mut r_fixed, mut dx) = epoch.r_and_z();
     householder::solve_upper_triangular_in_place(&r_fixed, &mut dx)?;
     // The sigmas and the consistency of the body-axes rate, as the filter reports them.
     let omega_ref_rad_s = match x_rows.get(epoch.outputs.start) {
@@ -1235,8 +1238,7 @@ pub fn smooth_record(
     // while the sweep goes on. It takes the epochs in the sweep's order, so the ratios' sums
     // add up as before.
     let mut output_error = None;
-    let layout = SweepArray::layout(ERROR_LEN, record.noise_indices.len());
-    let record_len = ERROR_LEN * layout.stride;
+    let record_len = packed_info_len(ERROR_LEN);
     let simd = householder::Simd::detect();
     let sweep_result = std::thread::scope(|scope| {
         let consume = |chunk: &Chunk<std::ops::Range<usize>>| {
@@ -1244,7 +1246,6 @@ pub fn smooth_record(
                 let epoch = OutputEpoch {
                     outputs: outputs.clone(),
                     info,
-                    layout,
                     simd,
                 };
                 if let Err(error) = smoothed_outputs(
@@ -1276,7 +1277,7 @@ pub fn smooth_record(
             let outputs = first..pending;
             pending = first;
             to_outputs
-                .push(outputs, info.info_rows())
+                .push(outputs, info.upper_info_rows())
                 .map_err(|_| input("the smoother's output thread stopped".to_string()))
         });
         to_outputs.finish();

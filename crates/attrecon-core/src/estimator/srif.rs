@@ -549,6 +549,31 @@ pub fn fold_and_reset_with(
     Ok(dx_hat)
 }
 
+/// Numbers in the upper triangle of a [`SqrtInfo`], diagonal included.
+pub const UPPER_TRIANGLE_LEN: usize = ERROR_LEN * (ERROR_LEN + 1) / 2;
+
+/// The upper triangle of `r`, column by column (each column's rows down to the diagonal,
+/// contiguous in the column-major storage): half the numbers of the whole matrix, for the
+/// copies handed to another thread.
+pub fn upper_triangle_columns(r: &SqrtInfo) -> impl Iterator<Item = &[f64]> {
+    let data = r.as_slice();
+    (0..ERROR_LEN).map(move |j| &data[j * ERROR_LEN..j * ERROR_LEN + j + 1])
+}
+
+/// The upper triangular matrix whose triangle [`upper_triangle_columns`] gave `packed`
+/// ([`UPPER_TRIANGLE_LEN`] numbers), zeros below the diagonal.
+pub fn sqrt_info_from_upper_triangle(packed: &[f64]) -> SqrtInfo {
+    assert_eq!(packed.len(), UPPER_TRIANGLE_LEN, "upper triangle length");
+    let mut r = SqrtInfo::zeros();
+    let mut start = 0;
+    for j in 0..ERROR_LEN {
+        r.as_mut_slice()[j * ERROR_LEN..j * ERROR_LEN + j + 1]
+            .copy_from_slice(&packed[start..start + j + 1]);
+        start += j + 1;
+    }
+    r
+}
+
 /// Row stride of [`fold_and_reset`]'s copies: room for the widest (rows from the first
 /// rotation block on).
 const RESET_STRIDE: usize = ERROR_LEN.next_multiple_of(householder::ROW_BLOCK);
