@@ -776,8 +776,8 @@ pub fn run_filter(
     Ok(run)
 }
 
-/// Outputs per hand-over to the sigma thread: 128 copies of R (1.1 MB), so a day's 86 400
-/// outputs take 675 hand-overs rather than one each. Each wakes the worker through the
+/// Outputs per hand-over to the sigma thread: 128 copies of R's upper triangle (575 kB), so
+/// a day's 86 400 outputs take 675 hand-overs rather than one each. Each wakes the worker through the
 /// kernel; at 32 a chunk the wake-ups cost the filter 4 % of its day.
 const SIGMA_CHUNK: usize = 128;
 

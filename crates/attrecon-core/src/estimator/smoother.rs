@@ -1113,8 +1113,8 @@ fn check_record(
     Ok(epochs)
 }
 
-/// Output epochs per hand-over to the output thread: 128 copies of the sweep array's `[R | z]`
-/// rows (1.4 MB), so a day takes 675 hand-overs rather than one per epoch (each wakes the
+/// Output epochs per hand-over to the output thread: 128 copies of the upper triangle of
+/// `[R | z]` (608 kB), so a day takes 675 hand-overs rather than one per epoch (each wakes the
 /// worker through the kernel, see the filter's `SIGMA_CHUNK`).
 const OUTPUT_CHUNK: usize = 128;
 
