@@ -777,8 +777,8 @@ pub fn run_filter(
 }
 
 /// Outputs per hand-over to the sigma thread: 128 copies of R's upper triangle (575 kB), so
-/// a day's 86 400 outputs take 675 hand-overs rather than one each. Each wakes the worker through the
-/// kernel; at 32 a chunk the wake-ups cost the filter 4 % of its day.
+/// a day's 86 400 outputs take 675 hand-overs rather than one each. Each wakes the worker
+/// through the kernel; at 32 a chunk the wake-ups cost the filter 4 % of its day.
 const SIGMA_CHUNK: usize = 128;
 
 /// The filter's loop over the epochs from measurement `next` on: time updates, measurement

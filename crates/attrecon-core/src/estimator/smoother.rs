@@ -837,22 +837,22 @@ impl<'a> EstimatorSteps<'a> {
 
 /// The blocks of `M⁻¹` for the filter's reset, `M = I + ½[δθ̂×]` in each rotation block with
 /// a non-zero correction and `M = A(δq(δθ̂))ᵀ` in the rate's (the matrices that
-/// `srif::fold_and_reset` multiplies `R` by on the right; the rate's inverse is `A` itself). In closed form, `(I + S)⁻¹ = I − (S − S²) / (1 + s²)` for `S = ½[δθ̂×]`,
-/// `s = |δθ̂| / 2` (as `S³ = −s² S`): no general inversion per block and step.
+/// `srif::fold_and_reset` multiplies `R` by on the right). In closed form: the rate's inverse
+/// is `A` itself, and `(I + S)⁻¹ = I − (S − S²) / (1 + s²)` for `S = ½[δθ̂×]`, `s = |δθ̂| / 2`
+/// (as `S³ = −s² S`): no general inversion per block and step.
 pub fn estimator_reset_inverse_blocks(
     dx_hat: &[f64],
     inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>,
 ) {
     inverse_blocks.clear();
-    let theta_body =
-        nalgebra::Vector3::new(dx_hat[DX_THETA], dx_hat[DX_THETA + 1], dx_hat[DX_THETA + 2]);
-    if theta_body != nalgebra::Vector3::zeros() {
+    let theta_body = Vector3::new(dx_hat[DX_THETA], dx_hat[DX_THETA + 1], dx_hat[DX_THETA + 2]);
+    if theta_body != Vector3::zeros() {
         let rotation = Quaternion::from_rotation_vector(&theta_body).to_dcm();
         inverse_blocks.push((DX_OMEGA, rotation));
     }
     for (_, offset) in MULTIPLICATIVE_BLOCKS {
-        let theta = nalgebra::Vector3::new(dx_hat[offset], dx_hat[offset + 1], dx_hat[offset + 2]);
-        if theta != nalgebra::Vector3::zeros() {
+        let theta = Vector3::new(dx_hat[offset], dx_hat[offset + 1], dx_hat[offset + 2]);
+        if theta != Vector3::zeros() {
             let half = skew(&theta) * 0.5;
             let scale = 1.0 / (1.0 + 0.25 * theta.norm_squared());
             inverse_blocks.push((offset, Matrix3::identity() - (half - half * half) * scale));
