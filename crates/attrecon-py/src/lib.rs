@@ -1135,7 +1135,9 @@ fn array3(values: Vec<f64>, shape: (usize, usize, usize)) -> PyResult<Array3<f64
 /// 3..12. Measurements with the same time are one epoch.
 ///
 /// x0 (37,) reference state at t0_s (the prior mean), r0 (33, 33) its square-root
-/// information (any square root of the information; triangularized). output_t_s (K,)
+/// information (any square root of the information; triangularized) about the error with the
+/// body-axes rate difference, as sigma is reported; the filter itself carries the rate error
+/// through the attitude error (docs/design.md §29), and so do final_r and the record. output_t_s (K,)
 /// non-decreasing, none before t0_s. Coil schedule as in truth_propagate. keep_record: also
 /// return what the smoother needs (about 1.5 kB per time update).
 ///
@@ -1356,7 +1358,8 @@ fn estimator_run<'py>(
 }
 
 /// Propagates a reference state with the filter's dynamics (not the truth's) and returns the
-/// state and the error-state transition matrix from t0_s at each output time.
+/// state and the error-state transition matrix from t0_s at each output time (over the
+/// filter's error state: the rate error taken through the attitude error).
 ///
 /// Grid, config and coil schedule as in estimator_run; x0 (37,) at t0_s; output_t_s (K,)
 /// non-decreasing, none before t0_s. Returns a dict: x (K, 37) and phi (K, 33, 33) (the
