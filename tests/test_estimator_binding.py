@@ -701,7 +701,7 @@ def test_closed_loop_converges_and_reports_its_layout(scenario):
             "record_t_end_s": (steps,),
             "record_phi_top": (steps, 6, 16),
             "record_phi_field": (steps,),
-            "record_noise_span_s": (steps,),
+            "record_noise_span_s": (steps, 3),
             "record_starred": (steps, 3, 3 + N_ERROR + 1),
             "record_dx_hat": (steps, N_ERROR),
             "record_initial_dx_hat": (N_ERROR,),
@@ -743,10 +743,15 @@ SIGMA_ROUNDING = 1e-9
 def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenario):
     env, t, c, _, meas = scenario
 
-    def run_with(interval_s):
+    def run_with(walks_interval_s, field_interval_s):
         return _core.estimator_run(
             **env,
-            config={**c, "field_error_sigma_nT": 50.0, "process_noise_interval_s": interval_s},
+            config={
+                **c,
+                "field_error_sigma_nT": 50.0,
+                "process_noise_interval_s": walks_interval_s,
+                "field_error_noise_interval_s": field_interval_s,
+            },
             meas_t_s=meas[0],
             meas_kind=meas[1],
             meas_value=meas[2],
@@ -759,12 +764,14 @@ def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenari
             **COILS,
         )
 
-    every, lumped = run_with(0.0), run_with(10.0)
-    np.testing.assert_array_equal(
-        every["record_noise_span_s"], every["record_t_end_s"] - every["record_t_start_s"]
-    )
-    span = lumped["record_noise_span_s"]
+    every, lumped, mixed = run_with(0.0, 0.0), run_with(10.0, 10.0), run_with(2.0, 10.0)
+    # Inputs: the three torque walks, then the three field-model error axes.
+    np.testing.assert_array_equal(every["record_noise_indices"], [6, 7, 8, 16, 17, 18])
+    step_s = every["record_t_end_s"] - every["record_t_start_s"]
+    np.testing.assert_array_equal(every["record_noise_span_s"], np.repeat(step_s[:, None], 6, 1))
     start, end = lumped["record_t_start_s"], lumped["record_t_end_s"]
+    span = lumped["record_noise_span_s"][:, 0]
+    np.testing.assert_array_equal(lumped["record_noise_span_s"], np.repeat(span[:, None], 6, 1))
     noisy = span > 0
     # A lump at the first update and at every first update of a new 10 s span: the 1 s updates
     # between carry none, and the lumps cover the whole arc without overlap.
@@ -773,17 +780,35 @@ def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenari
     assert start[noisy][-1] + span[noisy][-1] >= end[-1]
     np.testing.assert_array_equal(span[noisy], np.maximum(10.0, (end - start)[noisy]))
     assert lumped["record_starred"].shape == (noisy.sum(), 6, 6 + N_ERROR + 1)
+    # Two schedules: the walks every 2 s, the field error every 10 s, each covering the arc;
+    # a step where only the walks' lump is due keeps the field inputs' rows apart ([e_j | 0]).
+    walks, field = mixed["record_noise_span_s"][:, 0], mixed["record_noise_span_s"][:, 3]
+    for lump_span, interval_s in ((walks, 2.0), (field, 10.0)):
+        due = lump_span > 0
+        np.testing.assert_array_equal(lump_span[due], np.maximum(interval_s, step_s[due]))
+        np.testing.assert_allclose(np.diff(start[due]), lump_span[due][:-1], atol=1e-6)
+    assert np.sum(field > 0) < 0.3 * np.sum(walks > 0)
+    starred = mixed["record_starred"]
+    walks_only = (walks > 0)[(walks > 0) | (field > 0)] & ~(field > 0)[(walks > 0) | (field > 0)]
+    field_rows = starred[walks_only][:, 3:, :]
+    np.testing.assert_array_equal(
+        field_rows[:, :, :6], np.broadcast_to(np.eye(6)[3:], field_rows[:, :, :6].shape)
+    )
+    np.testing.assert_array_equal(field_rows[:, :, 6:], 0.0)
     # The same model to a small part of its uncertainty: filter and smoother within 2 % of a
     # sigma of the run with noise at every update and their sigmas within 10 % (measured: 0.2 %
     # and 2.5 % for the filter, 0.02 % and 7.4 % for the smoother; the walks are slow against a
     # 10 s span), and the smoother never less certain than the filter.
-    for a, b in ((every, lumped), (_core.estimator_smooth(every), _core.estimator_smooth(lumped))):
-        difference_deg = _core.quat_angle_deg(a["x"][:, 3:7], b["x"][:, 3:7])
-        sigma_deg = np.degrees(np.linalg.norm(a["sigma"][:, 3:6], axis=1))
-        assert np.max(difference_deg / sigma_deg) < LUMPED_ATTITUDE_SIGMAS
-        np.testing.assert_allclose(b["sigma"][:, 3:6], a["sigma"][:, 3:6], rtol=LUMPED_SIGMA_RTOL)
-    smoothed = _core.estimator_smooth(lumped)
-    assert np.all(smoothed["sigma"][:, :6] <= lumped["sigma"][:, :6] * (1 + SIGMA_ROUNDING))
+    for run in (lumped, mixed):
+        for a, b in ((every, run), (_core.estimator_smooth(every), _core.estimator_smooth(run))):
+            difference_deg = _core.quat_angle_deg(a["x"][:, 3:7], b["x"][:, 3:7])
+            sigma_deg = np.degrees(np.linalg.norm(a["sigma"][:, 3:6], axis=1))
+            assert np.max(difference_deg / sigma_deg) < LUMPED_ATTITUDE_SIGMAS
+            np.testing.assert_allclose(
+                b["sigma"][:, 3:6], a["sigma"][:, 3:6], rtol=LUMPED_SIGMA_RTOL
+            )
+        smoothed = _core.estimator_smooth(run)
+        assert np.all(smoothed["sigma"][:, :6] <= run["sigma"][:, :6] * (1 + SIGMA_ROUNDING))
 
 
 def test_a_grossly_wrong_measurement_is_rejected_and_the_rest_unaffected(scenario):

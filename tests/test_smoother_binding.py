@@ -359,6 +359,13 @@ def test_smoother_on_the_noisy_scenario(scenario):
         assert np.all(q[:, 0] >= 0)
 
 
+def _first_span_row(run, value):
+    """The record's noise spans with the first time update's set to ``value``."""
+    spans = run["record_noise_span_s"].copy()
+    spans[0] = value
+    return spans
+
+
 @pytest.mark.parametrize(
     ("change", "match"),
     [
@@ -370,12 +377,12 @@ def test_smoother_on_the_noisy_scenario(scenario):
         (lambda r: r.pop("record_starred"), "run has no 'record_starred'"),
         # A step with starred rows said to carry no noise, or a span that is not one.
         (
-            lambda r: r.update(record_noise_span_s=np.append(0.0, r["record_noise_span_s"][1:])),
+            lambda r: r.update(record_noise_span_s=_first_span_row(r, 0.0)),
             "one block per time update with process noise",
         ),
         (
-            lambda r: r.update(record_noise_span_s=np.append(np.inf, r["record_noise_span_s"][1:])),
-            r"record_noise_span_s\[0\] is inf",
+            lambda r: r.update(record_noise_span_s=_first_span_row(r, np.inf)),
+            r"record_noise_span_s\[0, 0\] is inf",
         ),
         (lambda r: r.update(final_r=np.zeros((N_ERROR, N_ERROR))), "no information"),
         (lambda r: r.update(t_s=r["t_s"] + 0.5), r"output_t_s\[0\] is 0.5 s"),

@@ -296,6 +296,8 @@ class GroundTuning:
     rate_random_walk_rad_s_per_sqrt_s: float
     field_model_error_nT: float
     field_model_error_correlation_s: float
+    #: The field-model error's noise enters in lumps of its own span (0: at every update).
+    field_model_error_noise_interval_s: float
     co2_height_error_km: float
     #: 1-sigma of the CO2 horizon height's constant error and of its latitude term's amplitude
     #: (`cos 2φ` at the tangent point), both estimated; 0: not estimated.
@@ -327,6 +329,7 @@ _GROUND_KEYS = {
     "rate_random_walk_rad_s_per_sqrt_s": ((0.0, 1.0), 0.0),
     "field_model_error_nT": ((0.0, 1e4), 50.0),
     "field_model_error_correlation_s": ((1.0, 1e6), 600.0),
+    "field_model_error_noise_interval_s": ((0.0, 600.0), 10.0),
     "co2_height_error_km": ((0.0, 100.0), 3.0),
     "co2_height_bias_prior_km": ((0.0, 100.0), 0.0),
     "co2_height_latitude_prior_km": ((0.0, 100.0), 0.0),

@@ -791,7 +791,7 @@ const ESTIMATOR_REQUIRED_KEYS: [&str; 10] = [
 ];
 
 /// Optional keys of the estimator's `config` dict (defaults in docs/models/estimator.md).
-const ESTIMATOR_OPTIONAL_KEYS: [&str; 15] = [
+const ESTIMATOR_OPTIONAL_KEYS: [&str; 16] = [
     "gate_probability",
     "disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s",
     "field_error_sigma_nT",
@@ -805,6 +805,7 @@ const ESTIMATOR_OPTIONAL_KEYS: [&str; 15] = [
     "hor_misalignment_random_walk_rad_per_sqrt_s",
     "max_time_update_step_s",
     "process_noise_interval_s",
+    "field_error_noise_interval_s",
     "integrator_rtol",
     "integrator_atol",
 ];
@@ -928,6 +929,10 @@ fn estimator_config(config: &Bound<'_, PyDict>) -> PyResult<EstimatorConfig> {
     c.gate_probability = optional("gate_probability", c.gate_probability)?;
     c.max_time_update_step_s = optional("max_time_update_step_s", c.max_time_update_step_s)?;
     c.process_noise_interval_s = optional("process_noise_interval_s", c.process_noise_interval_s)?;
+    c.field_error_noise_interval_s = optional(
+        "field_error_noise_interval_s",
+        c.field_error_noise_interval_s,
+    )?;
     c.integrator_rtol = optional("integrator_rtol", c.integrator_rtol)?;
     c.integrator_atol = optional("integrator_atol", c.integrator_atol)?;
     c.validate().map_err(estimator_error)?;
@@ -1125,8 +1130,9 @@ fn array3(values: Vec<f64>, shape: (usize, usize, usize)) -> PyResult<Array3<f64
 /// mag_misalignment_random_walk_rad_per_sqrt_s, mag_bias_random_walk_nT_per_sqrt_s,
 /// sun_misalignment_random_walk_rad_per_sqrt_s, hor_misalignment_random_walk_rad_per_sqrt_s;
 /// max_time_update_step_s (10), process_noise_interval_s (0: noise at every time update; else
-/// lumped at the first update of each such span), integrator_rtol (1e-11), integrator_atol
-/// (1e-13).
+/// lumped at the first update of each such span), field_error_noise_interval_s (0; the same
+/// for the field-model error's noise, on its own schedule), integrator_rtol (1e-11),
+/// integrator_atol (1e-13).
 ///
 /// Measurements, sorted by meas_t_s (N,): meas_kind (N,) 0 sun, 1 magnetometer, 2 horizon;
 /// meas_value (N, 3): sun alpha, beta (rad), mag reading (nT, sensor axes), horizon +1
@@ -1335,14 +1341,18 @@ fn estimator_run<'py>(
             "record_phi_field",
             Array1::from(record.phi_field).into_pyarray(py),
         )?;
-        let noisy = record
-            .noise_span_s
-            .iter()
-            .filter(|span| **span > 0.0)
+        let noisy = (0..steps)
+            .filter(|k| {
+                record.noise_span_s[k * nw..(k + 1) * nw]
+                    .iter()
+                    .any(|span| *span > 0.0)
+            })
             .count();
         out.set_item(
             "record_noise_span_s",
-            Array1::from(record.noise_span_s).into_pyarray(py),
+            Array2::from_shape_vec((steps, nw), record.noise_span_s)
+                .map_err(|e| value_error(format!("internal shape error building the result: {e}")))?
+                .into_pyarray(py),
         )?;
         out.set_item(
             "record_starred",
@@ -2075,14 +2085,23 @@ fn estimator_smooth<'py>(
     let phi_field_view = phi_field.as_array();
     check_run_shape("record_phi_field", &phi_field_view, &[steps], per_step)?;
     let noise_span_view = noise_span.as_array();
-    check_run_shape("record_noise_span_s", &noise_span_view, &[steps], per_step)?;
-    let noisy = noise_span_view.iter().filter(|span| **span > 0.0).count();
+    check_run_shape(
+        "record_noise_span_s",
+        &noise_span_view,
+        &[steps, nw],
+        "one row per time update, one span per process-noise input",
+    )?;
+    let noisy = noise_span_view
+        .rows()
+        .into_iter()
+        .filter(|spans| spans.iter().any(|span| *span > 0.0))
+        .count();
     let starred_view = starred.as_array();
     check_run_shape(
         "record_starred",
         &starred_view,
         &[noisy, nw, nw + ERROR_LEN + 1],
-        "one block per time update with process noise (record_noise_span_s > 0)",
+        "one block per time update with process noise (a record_noise_span_s row > 0)",
     )?;
     let dx_view = dx_hat.as_array();
     check_run_shape("record_dx_hat", &dx_view, &[steps, ERROR_LEN], per_step)?;

@@ -97,6 +97,7 @@ def filter_config(knowledge: Knowledge) -> dict:
         "omega_random_walk_rad_s_per_sqrt_s": g.rate_random_walk_rad_s_per_sqrt_s,
         "gate_probability": g.gate_probability,
         "process_noise_interval_s": g.process_noise_interval_s,
+        "field_error_noise_interval_s": g.field_model_error_noise_interval_s,
     }
 
 

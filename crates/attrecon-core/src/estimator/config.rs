@@ -206,6 +206,11 @@ pub struct EstimatorConfig {
     /// minutes to hours, so a lump of a few seconds is the same model to a fraction of its
     /// variance, and an update without noise is a fraction of the cost (docs/design.md §22).
     pub process_noise_interval_s: f64,
+    /// The field-model error's noise enters in lumps of its own span (s), on the same rule;
+    /// 0: at every time update. Its correlation time is minutes, so its lumps can be longer
+    /// than the torque walks', and a time update without its inputs reduces only the rows
+    /// down to the torque's instead of down to the field error's (docs/design.md §30).
+    pub field_error_noise_interval_s: f64,
     pub integrator_rtol: f64,
     pub integrator_atol: f64,
 }
@@ -240,6 +245,7 @@ impl EstimatorConfig {
             gate_probability: DEFAULT_GATE_PROBABILITY,
             max_time_update_step_s: DEFAULT_MAX_TIME_UPDATE_STEP_S,
             process_noise_interval_s: DEFAULT_PROCESS_NOISE_INTERVAL_S,
+            field_error_noise_interval_s: DEFAULT_PROCESS_NOISE_INTERVAL_S,
             integrator_rtol: DEFAULT_INTEGRATOR_RTOL,
             integrator_atol: DEFAULT_INTEGRATOR_ATOL,
         }
@@ -320,17 +326,23 @@ impl EstimatorConfig {
                 );
             }
         }
-        if !(self.process_noise_interval_s >= 0.0
-            && self.process_noise_interval_s <= MAX_PROCESS_NOISE_INTERVAL_S)
-        {
-            return bad(
-                "process_noise_interval_s",
-                format!(
-                    "process_noise_interval_s is {}; expected 0 (every time update) to \
-                     {MAX_PROCESS_NOISE_INTERVAL_S} s",
-                    self.process_noise_interval_s
-                ),
-            );
+        let intervals = [
+            ("process_noise_interval_s", self.process_noise_interval_s),
+            (
+                "field_error_noise_interval_s",
+                self.field_error_noise_interval_s,
+            ),
+        ];
+        for (name, value) in intervals {
+            if !(0.0..=MAX_PROCESS_NOISE_INTERVAL_S).contains(&value) {
+                return bad(
+                    name,
+                    format!(
+                        "{name} is {value}; expected 0 (every time update) to \
+                         {MAX_PROCESS_NOISE_INTERVAL_S} s"
+                    ),
+                );
+            }
         }
         if !(self.gate_probability > 0.0 && self.gate_probability < 1.0) {
             return bad(

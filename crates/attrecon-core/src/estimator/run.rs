@@ -152,10 +152,13 @@ pub struct ResidualRecord {
 ///   are `[0 0 I 0; 0 0 0 1]` and the calibration block the identity;
 /// * `phi_field[k]`: the field-model error's transition `exp(-dt/τ)` (1 when off), the same
 ///   on its three axes: Φ's diagonal block after the dynamic one is `phi_field[k] I`;
-/// * `noise_span_s[k]`: the span whose process noise entered at step `k` (s; 0 for a step
-///   without noise, see [`EstimatorConfig::process_noise_interval_s`]);
-/// * `starred`: for each step with noise, in order, the rows `[R_w* | R_wx* | z_w*]`,
-///   row-major, `nw x (nw + 33 + 1)`; steps without noise have none (their `w_k` is empty).
+/// * `noise_span_s[k * nw + j]`: the span whose process noise entered through input `j` at
+///   step `k` (s; 0 where the input's lump was not due, see
+///   [`EstimatorConfig::process_noise_interval_s`] and
+///   [`EstimatorConfig::field_error_noise_interval_s`]); `E`'s column `j` is zero then;
+/// * `starred`: for each step where any input carried noise, in order, the rows
+///   `[R_w* | R_wx* | z_w*]`, row-major, `nw x (nw + 33 + 1)` (an input without noise that
+///   step has the row `[e_j | 0 | 0]`); steps without noise have none (their `w_k` is empty).
 ///   The field-model error's noise inputs are scaled so that `E` stays a selection:
 ///   `w = Φ⁻¹ G w_true`, variance `σ² (1 − φ_span²) / φ²` (`φ` the step's decay, `φ_span`
 ///   the span's);
@@ -260,8 +263,12 @@ struct Filter<'a> {
     e_none: NoiseMatrix,
     r_w_none: DMatrix<f64>,
     z_w_none: DVector<f64>,
-    /// The end of the span whose process noise has entered (s).
-    noise_until_s: f64,
+    /// The lumps per noise input: [`Lump::Walks`] or [`Lump::FieldError`].
+    noise_lump: Vec<Lump>,
+    /// The end of each lump's span whose process noise has entered (s), by [`Lump`].
+    noise_until_s: [f64; 2],
+    /// The span whose noise enters at the current time update, per noise input (s).
+    input_span_s: Vec<f64>,
     work: TimeUpdateWork,
     /// The build of the linear-algebra kernels, found once per run.
     simd: householder::Simd,
@@ -422,23 +429,30 @@ impl<'a> Filter<'a> {
             ))
         })?;
         let dt_s = t1_s - t0_s;
-        let noise_span_s = self.noise_span(t0_s, dt_s);
+        let spans_s = [Lump::Walks, Lump::FieldError].map(|lump| self.noise_span(lump, t0_s, dt_s));
         let field = self.dynamics.field_error();
         let phi_field = field.transition(dt_s);
-        if noise_span_s > 0.0 {
-            let sqrt_span = noise_span_s.sqrt();
+        let noisy = spans_s.iter().any(|span| *span > 0.0);
+        if noisy {
             // x⁺ = φ (x + w) with w = w_true / φ keeps E a selection (see SmootherRecord);
-            // w_true carries the field error's noise over the whole span.
-            let r_w_field = phi_field / field.noise_variance_nT2(noise_span_s).sqrt();
-            for (col, (index, density)) in self.noise.iter().enumerate() {
-                self.r_w[(col, col)] = if (DX_B_ERR..DX_B_ERR + FIELD_ERROR_LEN).contains(index) {
-                    r_w_field
+            // w_true carries the field error's noise over the whole span. An input whose
+            // lump is not due has no column in E and unit information (its row stays apart).
+            for (col, ((index, density), lump)) in
+                self.noise.iter().zip(&self.noise_lump).enumerate()
+            {
+                let span_s = spans_s[*lump as usize];
+                self.input_span_s[col] = span_s;
+                self.e[(*index, col)] = if span_s > 0.0 { 1.0 } else { 0.0 };
+                self.r_w[(col, col)] = if span_s == 0.0 {
+                    1.0
+                } else if *lump == Lump::FieldError {
+                    phi_field / field.noise_variance_nT2(span_s).sqrt()
                 } else {
-                    1.0 / (density * sqrt_span)
+                    1.0 / (density * span_s.sqrt())
                 };
             }
         }
-        let (e, r_w, z_w) = if noise_span_s > 0.0 {
+        let (e, r_w, z_w) = if noisy {
             (&self.e, &self.r_w, &self.z_w)
         } else {
             (&self.e_none, &self.r_w_none, &self.z_w_none)
@@ -465,31 +479,51 @@ impl<'a> Filter<'a> {
                 phi[(k / DYNAMIC_LEN, k % DYNAMIC_LEN)]
             }));
             record.phi_field.push(phi_field);
-            record.noise_span_s.push(noise_span_s);
-            for i in 0..self.work.noise_len() {
-                record.starred.extend_from_slice(self.work.starred_row(i));
+            if noisy {
+                record.noise_span_s.extend_from_slice(&self.input_span_s);
+                for i in 0..self.work.noise_len() {
+                    record.starred.extend_from_slice(self.work.starred_row(i));
+                }
+            } else {
+                record
+                    .noise_span_s
+                    .extend(std::iter::repeat_n(0.0, self.noise.len()));
             }
             record.dx_hat.push([0.0; ERROR_LEN]);
         }
         Ok(())
     }
 
-    /// The span (s) whose process noise enters at the time update from `t0_s` lasting
-    /// `dt_s`: 0 inside a span already covered; else the configured lump, or the update
-    /// itself when longer (or when every update carries its own noise).
-    fn noise_span(&mut self, t0_s: f64, dt_s: f64) -> f64 {
-        if self.noise.is_empty() {
+    /// The span (s) of `lump`'s process noise that enters at the time update from `t0_s`
+    /// lasting `dt_s`: 0 inside a span already covered (or without inputs in the lump); else
+    /// the lump's configured span, or the update itself when longer (or when every update
+    /// carries its own noise).
+    fn noise_span(&mut self, lump: Lump, t0_s: f64, dt_s: f64) -> f64 {
+        if !self.noise_lump.contains(&lump) {
             return 0.0;
         }
-        let interval_s = self.config.process_noise_interval_s;
+        let interval_s = match lump {
+            Lump::Walks => self.config.process_noise_interval_s,
+            Lump::FieldError => self.config.field_error_noise_interval_s,
+        };
+        let until_s = &mut self.noise_until_s[lump as usize];
         // A time update that starts within a microsecond of the span's end starts the next.
-        if t0_s < self.noise_until_s - NOISE_SPAN_SLACK_S {
+        if t0_s < *until_s - NOISE_SPAN_SLACK_S {
             return 0.0;
         }
         let span_s = dt_s.max(interval_s);
-        self.noise_until_s = t0_s + span_s;
+        *until_s = t0_s + span_s;
         span_s
     }
+}
+
+/// The two schedules of process-noise lumps: the walks (disturbance torque and the other
+/// configured random walks) every `process_noise_interval_s`, the field-model error every
+/// `field_error_noise_interval_s`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Lump {
+    Walks = 0,
+    FieldError = 1,
 }
 
 /// Moves a square-root information matrix between the body-axes rate error `δω_b` and the
@@ -652,10 +686,18 @@ pub fn run_filter(
         .flat_map(|(first, len, density)| (first..first + len).map(move |i| (i, density)))
         .collect();
     let nw = noise.len();
-    let mut e = NoiseMatrix::zeros_generic(Const::<ERROR_LEN>, Dyn(nw));
-    for (col, (index, _)) in noise.iter().enumerate() {
-        e[(*index, col)] = 1.0;
-    }
+    let noise_lump: Vec<Lump> = noise
+        .iter()
+        .map(|(index, _)| {
+            if (DX_B_ERR..DX_B_ERR + FIELD_ERROR_LEN).contains(index) {
+                Lump::FieldError
+            } else {
+                Lump::Walks
+            }
+        })
+        .collect();
+    // Each time update with noise sets its columns (the inputs whose lump is due).
+    let e = NoiseMatrix::zeros_generic(Const::<ERROR_LEN>, Dyn(nw));
     let mut gate = [0.0; 4];
     for (dof, bound) in gate.iter_mut().enumerate().skip(1) {
         *bound = chi_square_quantile(dof, config.gate_probability).ok_or_else(|| {
@@ -671,7 +713,21 @@ pub fn run_filter(
     let (q_sun, q_mag, q_hor) = config.mountings();
     let record = keep_record.then(|| {
         // Reserved exactly: growing by doubling would copy and briefly hold twice the record.
-        let (steps, noisy_steps) = planned_time_updates(measurements, output_t_s, t0_s, config);
+        let intervals_s: Vec<f64> = [
+            (Lump::Walks, config.process_noise_interval_s),
+            (Lump::FieldError, config.field_error_noise_interval_s),
+        ]
+        .into_iter()
+        .filter(|(lump, _)| noise_lump.contains(lump))
+        .map(|(_, interval_s)| interval_s)
+        .collect();
+        let (steps, noisy_steps) = planned_time_updates(
+            measurements,
+            output_t_s,
+            t0_s,
+            config.max_time_update_step_s,
+            &intervals_s,
+        );
         let starred_len = nw * (nw + ERROR_LEN + 1);
         SmootherRecord {
             noise_indices: noise.iter().map(|(i, _)| *i).collect(),
@@ -679,7 +735,7 @@ pub fn run_filter(
             t_end_s: Vec::with_capacity(steps),
             phi_top: Vec::with_capacity(steps),
             phi_field: Vec::with_capacity(steps),
-            noise_span_s: Vec::with_capacity(steps),
+            noise_span_s: Vec::with_capacity(steps * nw),
             starred: Vec::with_capacity(noisy_steps * starred_len),
             dx_hat: Vec::with_capacity(steps),
             initial_dx_hat: [0.0; ERROR_LEN],
@@ -702,7 +758,9 @@ pub fn run_filter(
         e_none: NoiseMatrix::zeros_generic(Const::<ERROR_LEN>, Dyn(0)),
         r_w_none: DMatrix::zeros(0, 0),
         z_w_none: DVector::zeros(0),
-        noise_until_s: f64::NEG_INFINITY,
+        noise_lump,
+        noise_until_s: [f64::NEG_INFINITY; 2],
+        input_span_s: vec![0.0; nw],
         work: TimeUpdateWork::new(),
         simd: householder::Simd::detect(),
         step_hint_s: None,
@@ -908,13 +966,14 @@ fn push_refused(
 
 /// The number of time updates the driver will make (one per piece of each gap between
 /// successive distinct event times, measurement epochs and outputs, after `t0_s`) and an
-/// upper bound on those that carry process noise (at most one per lump, plus the pieces of
-/// the long gaps, which may each start a lump).
+/// upper bound on those that carry process noise (at most one per lump of each schedule in
+/// `intervals_s`, plus the pieces of the long gaps, which may each start a lump).
 fn planned_time_updates(
     measurements: &[Measurement],
     output_t_s: &[f64],
     t0_s: f64,
-    config: &EstimatorConfig,
+    max_step_s: f64,
+    intervals_s: &[f64],
 ) -> (usize, usize) {
     let mut times = measurements
         .iter()
@@ -931,9 +990,7 @@ fn planned_time_updates(
             (Some(&a), Some(&b)) => a.min(b),
         };
         if next > t_s {
-            let pieces = ((next - t_s) / config.max_time_update_step_s)
-                .ceil()
-                .max(1.0) as usize;
+            let pieces = ((next - t_s) / max_step_s).ceil().max(1.0) as usize;
             count += pieces;
             if pieces > 1 {
                 long_pieces += pieces;
@@ -947,13 +1004,20 @@ fn planned_time_updates(
             outputs.next();
         }
     }
-    let interval_s = config.process_noise_interval_s;
-    let noisy = if interval_s > 0.0 {
-        let lumps = ((t_s - t0_s) / interval_s).ceil() as usize + 1;
-        count.min(lumps + long_pieces)
-    } else {
-        count
+    // Each schedule starts a lump at most once per interval or per long piece.
+    let lumps = |interval_s: f64| {
+        if interval_s > 0.0 {
+            ((t_s - t0_s) / interval_s).ceil() as usize + 1 + long_pieces
+        } else {
+            count
+        }
     };
+    let noisy = count.min(
+        intervals_s
+            .iter()
+            .map(|interval_s| lumps(*interval_s))
+            .sum(),
+    );
     (count, noisy)
 }
 

@@ -773,8 +773,8 @@ fn triangularize_info(r: &mut DMatrix<f64>, z: &mut DVector<f64>) -> Result<(), 
 /// The forward record as borrowed slices (row-major, time-major: what
 /// `estimator_run(..., keep_record=True)` returns as `record_*` arrays), so the smoother can
 /// read numpy's buffers without a copy. Layout per time update `k`: `phi_top` 6 x 16,
-/// `phi_field` 1, `noise_span_s` 1, `dx_hat` 33, and `starred` `nw x (nw + 33 + 1)` for each
-/// step with process noise (see [`SmootherRecord`]).
+/// `phi_field` 1, `noise_span_s` `nw` (one per noise input), `dx_hat` 33, and `starred`
+/// `nw x (nw + 33 + 1)` for each step with process noise (see [`SmootherRecord`]).
 #[derive(Clone, Copy, Debug)]
 pub struct RecordView<'a> {
     pub noise_indices: &'a [usize],
@@ -817,11 +817,9 @@ impl<'a> EstimatorSteps<'a> {
         let nw = record.noise_indices.len();
         let starred_len = nw * (nw + ERROR_LEN + 1);
         let mut next = 0;
-        let starred_start = record
-            .noise_span_s
-            .iter()
-            .map(|span| {
-                (*span > 0.0).then(|| {
+        let starred_start = (0..record.t_end_s.len())
+            .map(|k| {
+                step_has_noise(&record, k).then(|| {
                     next += starred_len;
                     next - starred_len
                 })
@@ -833,6 +831,14 @@ impl<'a> EstimatorSteps<'a> {
             starred_start,
         }
     }
+}
+
+/// Whether any noise input of step `k` carried noise (the step then has starred rows).
+fn step_has_noise(record: &RecordView<'_>, k: usize) -> bool {
+    let nw = record.noise_indices.len();
+    record.noise_span_s[k * nw..(k + 1) * nw]
+        .iter()
+        .any(|span| *span > 0.0)
 }
 
 /// The blocks of `M⁻¹` for the filter's reset, `M = I + ½[δθ̂×]` in each rotation block with
@@ -892,8 +898,10 @@ impl Steps for EstimatorSteps<'_> {
 
     fn noise_entries(&self, k: usize, entries: &mut Vec<(usize, usize, f64)>) {
         entries.clear();
-        if self.starred_start[k].is_some() {
-            for (column, &index) in self.record.noise_indices.iter().enumerate() {
+        let nw = self.record.noise_indices.len();
+        let spans = &self.record.noise_span_s[k * nw..(k + 1) * nw];
+        for (column, (&index, span)) in self.record.noise_indices.iter().zip(spans).enumerate() {
+            if *span > 0.0 {
                 entries.push((index, column, 1.0));
             }
         }
@@ -975,7 +983,7 @@ fn check_record(
             record.phi_top.len(),
             KINEMATIC_LEN * DYNAMIC_LEN,
         ),
-        ("record_noise_span_s", record.noise_span_s.len(), 1),
+        ("record_noise_span_s", record.noise_span_s.len(), nw),
         ("record_dx_hat", record.dx_hat.len(), ERROR_LEN),
     ];
     for (name, len, per_step) in lengths {
@@ -993,15 +1001,13 @@ fn check_record(
         .position(|span| !(*span >= 0.0 && span.is_finite()))
     {
         return Err(input(format!(
-            "record_noise_span_s[{k}] is {}; expected a finite span >= 0 s",
+            "record_noise_span_s[{}, {}] is {}; expected a finite span >= 0 s",
+            k / nw,
+            k % nw,
             record.noise_span_s[k]
         )));
     }
-    let noisy = record
-        .noise_span_s
-        .iter()
-        .filter(|span| **span > 0.0)
-        .count();
+    let noisy = (0..steps).filter(|&k| step_has_noise(record, k)).count();
     let starred_len = nw * (nw + ERROR_LEN + 1);
     if record.starred.len() != noisy * starred_len {
         return Err(input(format!(

@@ -14,9 +14,12 @@
 //!
 //! The starred rows are what a smoother needs. With `Φ = blockdiag(Φ_d, I)` and `G` non-zero
 //! only in the first `m` rows, rows `m..n` of the lower block are `[0, R_i, z_i]`, already in
-//! triangular position, so only the `nw + max(d, m)` active rows are reduced (for the filter:
-//! the noise inputs, the 16 dynamic states and the 3 field-model error states right after
-//! them, whose transition is a diagonal decay: 19 state rows instead of 33). The array is
+//! triangular position; the same holds for the rows of `Φ_d` that are the identity's, and a
+//! diagonal block of `Φ` after `Φ_d` (the field-model error's decay) only scales columns of
+//! `R`, in place. So only `nw` rows and the state rows down to the last that `Φ_d⁻¹` fills
+//! or the noise reaches are reduced (for the filter: the 6 kinematic rows between the noise
+//! lumps, 9 with the torque walks' noise, 19 with the field-model error's, instead of 33).
+//! The array is
 //! row-major and reduced by [`householder::triangularize_row_major`], which skips the rows
 //! that are zero in a pivot's column (the noise rows below the diagonal of `R_w`).
 
@@ -185,15 +188,11 @@ where
         .rev()
         .find(|&i| (0..nw).any(|j| phi_inv_g[(i, j)] != 0.0))
         .map_or(0, |i| i + 1);
-    let active = decay_end.max(last_noisy_row);
-    let rows = nw + active;
     let cols = nw + n + 1;
     let stride = cols.next_multiple_of(householder::ROW_BLOCK);
     work.noise_len = nw;
     work.state_len = n;
     work.stride = stride;
-    // Every entry is written below (no zeroing of the whole array first).
-    work.array.resize(rows * stride, 0.0);
     // The non-zeros of Φ^-1 G by column: for the filter's noise (a selection) one each.
     work.noise_entries.clear();
     for j in 0..nw {
@@ -211,6 +210,12 @@ where
         .rev()
         .find(|&k| (0..d).any(|j| phi_dyn_inv[(k, j)] != if j == k { 1.0 } else { 0.0 }))
         .map_or(0, |k| k + 1);
+    // Rows to reduce: those R Φ_d⁻¹ fills left of the diagonal (the first `general`) and those
+    // the noise reaches; the others are R's own rows.
+    let active = general.max(last_noisy_row);
+    let rows = nw + active;
+    // Every entry is written below (no zeroing of the whole array first).
+    work.array.resize(rows * stride, 0.0);
     // Rows padded with zeros to whole blocks.
     let d_padded = d.next_multiple_of(PHI_BLOCK);
     work.phi_dyn_inv_rows.clear();
@@ -279,9 +284,15 @@ where
     }
     work.tail.resize(rows, (0, 0.0));
     householder::triangularize_row_major_with(work.simd, a, rows, stride, rows, &mut work.tail)?;
+    // The rows from `active` on are R's own, the decaying columns scaled: a diagonal block
+    // keeps them upper triangular, so they need no reduction.
+    for (j, decay) in (d..decay_end).zip(decay_phi_inv) {
+        for i in active..=j {
+            r[(i, j)] *= decay;
+        }
+    }
     // Column by column (R's storage order): the active rows' upper triangle from the array,
-    // zeros below the diagonal. Rows from `active` on start at or after `decay_end`: no column
-    // there changes.
+    // zeros below the diagonal.
     let state_rows = &a[nw * stride..];
     for j in 0..n {
         for i in 0..active.min(j + 1) {
