@@ -167,3 +167,32 @@ def test_a_finals_file_out_of_order_or_with_a_wild_ut1_is_refused(tmp_path):
     with pytest.raises(TimeError, match="UT1-UTC is 10 s"):
         use_earth_orientation_file(wild_file)
     assert earth_orientation().source != str(wild_file)
+
+
+def test_a_finals_file_reads_the_same_with_lines_of_one_width_or_ragged(tmp_path):
+    # The bundled table's lines share one width and are read as columns in one pass; a file
+    # whose lines end at different columns (after the last one read) goes line by line. Both
+    # give the same table, and a corrupt field in a file of one width is still reported with
+    # its line.
+    from attrecon.errors import TimeError
+
+    lines = Path_of_table(earth_orientation()).read_text().splitlines()[7000:7010]
+    assert len({len(line) for line in lines}) == 1
+    ragged = [line[: 80 + i] for i, line in enumerate(lines)]
+    assert len({len(line) for line in ragged}) > 1
+    tables = []
+    for name, rows in (("fixed.txt", lines), ("ragged.txt", ragged)):
+        path = tmp_path / name
+        path.write_text("\n".join(rows) + "\n")
+        try:
+            use_earth_orientation_file(path)
+            tables.append(earth_orientation())
+        finally:
+            use_earth_orientation_file(None)
+    for field in ("mjd_utc", "ut1_minus_tai_s", "xp_arcsec", "yp_arcsec"):
+        np.testing.assert_array_equal(getattr(tables[0], field), getattr(tables[1], field))
+    corrupt = [*lines[:4], lines[4][:20] + "x" + lines[4][21:], *lines[5:]]
+    corrupt_file = tmp_path / "corrupt.txt"
+    corrupt_file.write_text("\n".join(corrupt) + "\n")
+    with pytest.raises(TimeError, match=r"corrupt.txt:5: not an IERS finals2000A row"):
+        use_earth_orientation_file(corrupt_file)

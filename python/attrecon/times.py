@@ -133,9 +133,41 @@ class EarthOrientationTable:
 MAX_UT1_MINUS_UTC_S = 1.0
 
 
+#: The finals2000A columns read (0-based, end exclusive): MJD, PM-x, PM-y, UT1-UTC.
+_FINALS_COLUMNS = ((7, 15), (18, 27), (37, 46), (58, 68))
+
+
+def _finals_fixed_width(text: str) -> tuple[np.ndarray, ...] | None:
+    """The four columns of a finals file whose lines all have one width, read as arrays in one
+    pass (the bundled table's 20 000 lines in a few ms instead of 50); None when the lines
+    differ in width or a field does not read as a number, which the line-by-line reading
+    then reports."""
+    data = text.encode("ascii", errors="replace")
+    width = data.find(b"\n") + 1
+    if width <= _FINALS_COLUMNS[-1][1] or len(data) % width:
+        return None
+    rows = np.frombuffer(data, np.uint8).reshape(-1, width)
+    if np.any(rows[:, -1] != ord("\n")):
+        return None
+    # A future day without a prediction has no UT1-UTC; such rows are left out.
+    start, end = _FINALS_COLUMNS[-1]
+    rows = rows[np.any(rows[:, start:end] != ord(" "), axis=1)]
+    try:
+        return tuple(
+            np.ascontiguousarray(rows[:, a:b]).view(f"S{b - a}").ravel().astype(float)
+            for a, b in _FINALS_COLUMNS
+        )
+    except ValueError:
+        return None
+
+
 def _parse_finals(path: Path) -> EarthOrientationTable:
+    text = read_text(path)
+    columns = _finals_fixed_width(text)
+    if columns is not None:
+        return _earth_orientation_table(path, *columns)
     mjd, xp, yp, dut1 = [], [], [], []
-    for line_number, line in enumerate(read_text(path).splitlines(), start=1):
+    for line_number, line in enumerate(text.splitlines(), start=1):
         if len(line) < 68 or not line[58:68].strip():
             continue  # a future day without prediction
         try:
@@ -148,9 +180,15 @@ def _parse_finals(path: Path) -> EarthOrientationTable:
                 f"{path}:{line_number}: not an IERS finals2000A row (MJD in columns 8-15, "
                 f"PM-x 19-27, PM-y 38-46, UT1-UTC 59-68): {line[:70]!r}"
             ) from exc
-    if len(mjd) < 2:
+    return _earth_orientation_table(path, np.array(mjd), np.array(xp), np.array(yp), np.array(dut1))
+
+
+def _earth_orientation_table(
+    path: Path, mjd_utc: np.ndarray, xp: np.ndarray, yp: np.ndarray, dut1: np.ndarray
+) -> EarthOrientationTable:
+    """The table from the finals columns, checked: daily rows in order, UT1-UTC plausible."""
+    if len(mjd_utc) < 2:
         raise TimeError(f"{path} holds fewer than two Earth-orientation rows")
-    mjd_utc = np.array(mjd)
     # The daily rows in order, and UT1-UTC within the 0.9 s that leap seconds keep it to.
     back = np.flatnonzero(np.diff(mjd_utc) <= 0)
     if back.size:
@@ -158,15 +196,15 @@ def _parse_finals(path: Path) -> EarthOrientationTable:
             f"{path}: the day MJD {mjd_utc[back[0] + 1]:g} follows MJD {mjd_utc[back[0]]:g}; "
             "expected the daily rows in increasing order"
         )
-    wild = np.flatnonzero(np.abs(np.array(dut1)) > MAX_UT1_MINUS_UTC_S)
+    wild = np.flatnonzero(np.abs(dut1) > MAX_UT1_MINUS_UTC_S)
     if wild.size:
         raise TimeError(
             f"{path}: UT1-UTC is {dut1[wild[0]]:g} s on MJD {mjd_utc[wild[0]]:g}; leap seconds "
             f"keep it within {MAX_UT1_MINUS_UTC_S:g} s"
         )
     label_ns = np.round((mjd_utc - MJD_TAI_EPOCH) * NS_PER_DAY).astype(np.int64)
-    ut1_minus_tai = np.array(dut1) - _tai_minus_utc_for_label(label_ns)
-    return EarthOrientationTable(mjd_utc, ut1_minus_tai, np.array(xp), np.array(yp), str(path))
+    ut1_minus_tai = dut1 - _tai_minus_utc_for_label(label_ns)
+    return EarthOrientationTable(mjd_utc, ut1_minus_tai, xp, yp, str(path))
 
 
 _eop_override: EarthOrientationTable | None = None
