@@ -702,7 +702,7 @@ def test_closed_loop_converges_and_reports_its_layout(scenario):
             "record_phi_top": (steps, 6, 16),
             "record_phi_field": (steps,),
             "record_noise_span_s": (steps, 3),
-            "record_starred": (steps, 3, 3 + N_ERROR + 1),
+            "record_starred": (3 * steps, 3 + N_ERROR + 1),
             "record_dx_hat": (steps, N_ERROR),
             "record_initial_dx_hat": (N_ERROR,),
             "record_noise_indices": (3,),
@@ -779,22 +779,25 @@ def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenari
     np.testing.assert_allclose(np.diff(start[noisy]), span[noisy][:-1], atol=1e-6)
     assert start[noisy][-1] + span[noisy][-1] >= end[-1]
     np.testing.assert_array_equal(span[noisy], np.maximum(10.0, (end - start)[noisy]))
-    assert lumped["record_starred"].shape == (noisy.sum(), 6, 6 + N_ERROR + 1)
-    # Two schedules: the walks every 2 s, the field error every 10 s, each covering the arc;
-    # a step where only the walks' lump is due keeps the field inputs' rows apart ([e_j | 0]).
+    assert lumped["record_starred"].shape == (6 * noisy.sum(), 6 + N_ERROR + 1)
+    # Two schedules: the walks every 2 s, the field error every 10 s, each covering the arc.
     walks, field = mixed["record_noise_span_s"][:, 0], mixed["record_noise_span_s"][:, 3]
     for lump_span, interval_s in ((walks, 2.0), (field, 10.0)):
         due = lump_span > 0
         np.testing.assert_array_equal(lump_span[due], np.maximum(interval_s, step_s[due]))
         np.testing.assert_allclose(np.diff(start[due]), lump_span[due][:-1], atol=1e-6)
     assert np.sum(field > 0) < 0.3 * np.sum(walks > 0)
+    # The record keeps the starred rows of the inputs that carried noise. At a step where only
+    # the walks' lump was due the rows kept are zero in the field inputs' noise columns, so
+    # the field inputs' rows left out ([e_j | 0 | 0]) are coupled to nothing.
     starred = mixed["record_starred"]
-    walks_only = (walks > 0)[(walks > 0) | (field > 0)] & ~(field > 0)[(walks > 0) | (field > 0)]
-    field_rows = starred[walks_only][:, 3:, :]
-    np.testing.assert_array_equal(
-        field_rows[:, :, :6], np.broadcast_to(np.eye(6)[3:], field_rows[:, :, :6].shape)
-    )
-    np.testing.assert_array_equal(field_rows[:, :, 6:], 0.0)
+    rows_per_step = 3 * (walks > 0) + 3 * (field > 0)
+    assert starred.shape == (rows_per_step.sum(), 6 + N_ERROR + 1)
+    first_row = np.concatenate([[0], np.cumsum(rows_per_step)[:-1]])
+    walks_only = (walks > 0) & ~(field > 0)
+    kept = np.concatenate([np.arange(row, row + 3) for row in first_row[walks_only]])
+    np.testing.assert_array_equal(starred[kept][:, 3:6], 0.0)
+    assert np.all(np.abs(starred[kept][:, 6:]).max(axis=1) > 0)
     # The same model to a small part of its uncertainty: filter and smoother within 2 % of a
     # sigma of the run with noise at every update and their sigmas within 10 % (measured: 0.2 %
     # and 2.5 % for the filter, 0.02 % and 7.4 % for the smoother; the walks are slow against a

@@ -378,7 +378,7 @@ def _first_span_row(run, value):
         # A step with starred rows said to carry no noise, or a span that is not one.
         (
             lambda r: r.update(record_noise_span_s=_first_span_row(r, 0.0)),
-            "one block per time update with process noise",
+            "one row per noise input and time update where it carried noise",
         ),
         (
             lambda r: r.update(record_noise_span_s=_first_span_row(r, np.inf)),

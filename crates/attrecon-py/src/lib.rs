@@ -1341,12 +1341,10 @@ fn estimator_run<'py>(
             "record_phi_field",
             Array1::from(record.phi_field).into_pyarray(py),
         )?;
-        let noisy = (0..steps)
-            .filter(|k| {
-                record.noise_span_s[k * nw..(k + 1) * nw]
-                    .iter()
-                    .any(|span| *span > 0.0)
-            })
+        let starred_rows = record
+            .noise_span_s
+            .iter()
+            .filter(|span| **span > 0.0)
             .count();
         out.set_item(
             "record_noise_span_s",
@@ -1356,7 +1354,9 @@ fn estimator_run<'py>(
         )?;
         out.set_item(
             "record_starred",
-            array3(record.starred, (noisy, nw, nw + ERROR_LEN + 1))?.into_pyarray(py),
+            Array2::from_shape_vec((starred_rows, nw + ERROR_LEN + 1), record.starred)
+                .map_err(|e| value_error(format!("internal shape error building the result: {e}")))?
+                .into_pyarray(py),
         )?;
         out.set_item("record_dx_hat", owned_rows(record.dx_hat)?.into_pyarray(py))?;
         out.set_item(
@@ -2091,17 +2091,13 @@ fn estimator_smooth<'py>(
         &[steps, nw],
         "one row per time update, one span per process-noise input",
     )?;
-    let noisy = noise_span_view
-        .rows()
-        .into_iter()
-        .filter(|spans| spans.iter().any(|span| *span > 0.0))
-        .count();
+    let starred_rows = noise_span_view.iter().filter(|span| **span > 0.0).count();
     let starred_view = starred.as_array();
     check_run_shape(
         "record_starred",
         &starred_view,
-        &[noisy, nw, nw + ERROR_LEN + 1],
-        "one block per time update with process noise (a record_noise_span_s row > 0)",
+        &[starred_rows, nw + ERROR_LEN + 1],
+        "one row per noise input and time update where it carried noise (record_noise_span_s > 0)",
     )?;
     let dx_view = dx_hat.as_array();
     check_run_shape("record_dx_hat", &dx_view, &[steps, ERROR_LEN], per_step)?;

@@ -156,9 +156,10 @@ pub struct ResidualRecord {
 ///   step `k` (s; 0 where the input's lump was not due, see
 ///   [`EstimatorConfig::process_noise_interval_s`] and
 ///   [`EstimatorConfig::field_error_noise_interval_s`]); `E`'s column `j` is zero then;
-/// * `starred`: for each step where any input carried noise, in order, the rows
-///   `[R_w* | R_wx* | z_w*]`, row-major, `nw x (nw + 33 + 1)` (an input without noise that
-///   step has the row `[e_j | 0 | 0]`); steps without noise have none (their `w_k` is empty).
+/// * `starred`: for each step, in order, the rows `[R_w* | R_wx* | z_w*]` (`nw + 33 + 1`
+///   numbers each, row-major) of the noise inputs that carried noise there, in input order;
+///   an input without noise that step would have the row `[e_j | 0 | 0]`, which is not kept,
+///   and a step without noise has none (its `w_k` is empty).
 ///   The field-model error's noise inputs are scaled so that `E` stays a selection:
 ///   `w = Φ⁻¹ G w_true`, variance `σ² (1 − φ_span²) / φ²` (`φ` the step's decay, `φ_span`
 ///   the span's);
@@ -481,8 +482,11 @@ impl<'a> Filter<'a> {
             record.phi_field.push(phi_field);
             if noisy {
                 record.noise_span_s.extend_from_slice(&self.input_span_s);
-                for i in 0..self.work.noise_len() {
-                    record.starred.extend_from_slice(self.work.starred_row(i));
+                // An input whose lump was not due has the row [e_j | 0 | 0]: not kept.
+                for (i, span_s) in self.input_span_s.iter().enumerate() {
+                    if *span_s > 0.0 {
+                        record.starred.extend_from_slice(self.work.starred_row(i));
+                    }
                 }
             } else {
                 record
@@ -713,22 +717,25 @@ pub fn run_filter(
     let (q_sun, q_mag, q_hor) = config.mountings();
     let record = keep_record.then(|| {
         // Reserved exactly: growing by doubling would copy and briefly hold twice the record.
-        let intervals_s: Vec<f64> = [
+        let schedules: Vec<(f64, usize)> = [
             (Lump::Walks, config.process_noise_interval_s),
             (Lump::FieldError, config.field_error_noise_interval_s),
         ]
         .into_iter()
-        .filter(|(lump, _)| noise_lump.contains(lump))
-        .map(|(_, interval_s)| interval_s)
+        .map(|(lump, interval_s)| {
+            let inputs = noise_lump.iter().filter(|l| **l == lump).count();
+            (interval_s, inputs)
+        })
+        .filter(|(_, inputs)| *inputs > 0)
         .collect();
-        let (steps, noisy_steps) = planned_time_updates(
+        let (steps, starred_rows) = planned_time_updates(
             measurements,
             output_t_s,
             t0_s,
             config.max_time_update_step_s,
-            &intervals_s,
+            &schedules,
         );
-        let starred_len = nw * (nw + ERROR_LEN + 1);
+        let row_len = nw + ERROR_LEN + 1;
         SmootherRecord {
             noise_indices: noise.iter().map(|(i, _)| *i).collect(),
             t_start_s: Vec::with_capacity(steps),
@@ -736,7 +743,7 @@ pub fn run_filter(
             phi_top: Vec::with_capacity(steps),
             phi_field: Vec::with_capacity(steps),
             noise_span_s: Vec::with_capacity(steps * nw),
-            starred: Vec::with_capacity(noisy_steps * starred_len),
+            starred: Vec::with_capacity(starred_rows * row_len),
             dx_hat: Vec::with_capacity(steps),
             initial_dx_hat: [0.0; ERROR_LEN],
         }
@@ -966,14 +973,15 @@ fn push_refused(
 
 /// The number of time updates the driver will make (one per piece of each gap between
 /// successive distinct event times, measurement epochs and outputs, after `t0_s`) and an
-/// upper bound on those that carry process noise (at most one per lump of each schedule in
-/// `intervals_s`, plus the pieces of the long gaps, which may each start a lump).
+/// upper bound on the starred rows they keep: per schedule `(interval, inputs)` in
+/// `schedules`, its inputs at each of its lumps, at most one per interval plus the pieces of
+/// the long gaps, which may each start a lump.
 fn planned_time_updates(
     measurements: &[Measurement],
     output_t_s: &[f64],
     t0_s: f64,
     max_step_s: f64,
-    intervals_s: &[f64],
+    schedules: &[(f64, usize)],
 ) -> (usize, usize) {
     let mut times = measurements
         .iter()
@@ -1012,13 +1020,11 @@ fn planned_time_updates(
             count
         }
     };
-    let noisy = count.min(
-        intervals_s
-            .iter()
-            .map(|interval_s| lumps(*interval_s))
-            .sum(),
-    );
-    (count, noisy)
+    let rows = schedules
+        .iter()
+        .map(|(interval_s, inputs)| count.min(lumps(*interval_s)) * inputs)
+        .sum();
+    (count, rows)
 }
 
 /// Measured minus predicted, per component (unused components NaN).

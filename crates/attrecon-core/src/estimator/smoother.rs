@@ -203,9 +203,14 @@ trait Steps {
     fn transition(&self, k: usize, phi_dyn: &mut [f64]);
     /// The non-zeros of `E_k = Φ_k⁻¹ G_k` (n x nw) as (state, noise input, value).
     fn noise_entries(&self, k: usize, entries: &mut Vec<(usize, usize, f64)>);
-    /// Starred rows of step `k`, row-major `nw x (nw + n + 1)`; empty for a step without
-    /// process noise (then [`Steps::noise_entries`] is empty too).
+    /// Starred rows of step `k`, row-major, `nw + n + 1` numbers each: one for each noise
+    /// input in [`Steps::starred_inputs`], in that order; empty for a step without process
+    /// noise (then [`Steps::noise_entries`] is empty too).
     fn starred(&self, k: usize) -> &[f64];
+    /// The noise inputs (columns of `E_k`) whose starred rows step `k` keeps, increasing. An
+    /// input left out carried no noise at that step: its column of `E_k` is zero and its row
+    /// `[e_j | 0 | 0]` is apart from the state, so the sweep need not see it.
+    fn starred_inputs(&self, k: usize, inputs: &mut Vec<usize>);
     /// The reset at epoch `k + 1`: fills the blocks of `M⁻¹` where `M` is not the identity
     /// and returns `dx_hat` (n numbers).
     fn reset(&self, k: usize, inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>) -> &[f64];
@@ -295,6 +300,8 @@ struct StepWork {
     general_rows: usize,
     decay: Option<(usize, usize, f64)>,
     entries: Vec<(usize, usize, f64)>,
+    /// [`Steps::starred_inputs`] of the step.
+    starred_inputs: Vec<usize>,
     blocks: Vec<(usize, Matrix3<f64>)>,
     scratch: Vec<f64>,
     /// The CPU has AVX2 (see [`combine_with_step`]).
@@ -456,14 +463,16 @@ fn combine_with_step_portable(
             times_transition(&mut row[nw..], phi, general, product);
         }
     }
-    // Top rows: [R_w* | R_wx* Φ | z_w*], or zeros for a step without process noise (the
-    // triangularization passes over zero rows and columns without work).
-    if starred.is_empty() {
+    // Top rows: [R_w* | R_wx* Φ | z_w*] of the inputs that carried noise, zeros for the others
+    // (the triangularization passes over zero rows and columns without work).
+    let inputs = &work.starred_inputs;
+    if inputs.len() < nw {
         for row in a.chunks_exact_mut(stride).take(nw) {
             row[..width].fill(0.0);
         }
     }
-    for (row, starred_row) in a.chunks_exact_mut(stride).zip(starred.chunks_exact(width)) {
+    for (&input, starred_row) in inputs.iter().zip(starred.chunks_exact(width)) {
+        let row = &mut a[input * stride..(input + 1) * stride];
         row[..width].copy_from_slice(starred_row);
         times_transition(&mut row[nw..], phi, general, product);
     }
@@ -503,6 +512,7 @@ where
         general_rows: steps.general_transition_rows().min(d),
         decay: None,
         entries: Vec::with_capacity(n * nw),
+        starred_inputs: Vec::with_capacity(nw),
         blocks: Vec::with_capacity(MULTIPLICATIVE_BLOCKS.len()),
         scratch: vec![0.0; array.stride],
         avx2: householder::has_avx2(),
@@ -514,6 +524,7 @@ where
         steps.transition(k, &mut work.phi_dyn);
         work.decay = steps.decay(k);
         steps.noise_entries(k, &mut work.entries);
+        steps.starred_inputs(k, &mut work.starred_inputs);
         combine_with_step(&mut array, steps.starred(k), d, &mut work);
     }
     visit(0, &array)
@@ -699,6 +710,11 @@ impl Steps for LinearRecord {
         &self.starred[k * size..(k + 1) * size]
     }
 
+    fn starred_inputs(&self, _k: usize, inputs: &mut Vec<usize>) {
+        inputs.clear();
+        inputs.extend(0..self.noise_len);
+    }
+
     fn reset(&self, k: usize, inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>) -> &[f64] {
         inverse_blocks.clear();
         inverse_blocks.extend_from_slice(&self.blocks[k]);
@@ -774,7 +790,7 @@ fn triangularize_info(r: &mut DMatrix<f64>, z: &mut DVector<f64>) -> Result<(), 
 /// `estimator_run(..., keep_record=True)` returns as `record_*` arrays), so the smoother can
 /// read numpy's buffers without a copy. Layout per time update `k`: `phi_top` 6 x 16,
 /// `phi_field` 1, `noise_span_s` `nw` (one per noise input), `dx_hat` 33, and `starred`
-/// `nw x (nw + 33 + 1)` for each step with process noise (see [`SmootherRecord`]).
+/// `nw + 33 + 1` numbers for each noise input with a positive span (see [`SmootherRecord`]).
 #[derive(Clone, Copy, Debug)]
 pub struct RecordView<'a> {
     pub noise_indices: &'a [usize],
@@ -807,38 +823,35 @@ impl SmootherRecord {
 /// `[0 0 I 0; 0 0 0 1]`, E selecting the noise indices, and the filter's reset blocks.
 struct EstimatorSteps<'a> {
     record: RecordView<'a>,
-    starred_len: usize,
-    /// Where each step's starred rows start in `record.starred` (None: no noise that step).
-    starred_start: Vec<Option<usize>>,
+    /// Where each step's starred rows start in `record.starred`, and where the last ends.
+    starred_start: Vec<usize>,
 }
 
 impl<'a> EstimatorSteps<'a> {
     fn new(record: RecordView<'a>) -> Self {
-        let nw = record.noise_indices.len();
-        let starred_len = nw * (nw + ERROR_LEN + 1);
+        let row_len = record.noise_indices.len() + ERROR_LEN + 1;
+        let steps = record.t_end_s.len();
+        let mut starred_start = Vec::with_capacity(steps + 1);
         let mut next = 0;
-        let starred_start = (0..record.t_end_s.len())
-            .map(|k| {
-                step_has_noise(&record, k).then(|| {
-                    next += starred_len;
-                    next - starred_len
-                })
-            })
-            .collect();
+        starred_start.push(next);
+        for k in 0..steps {
+            next += starred_row_count(&record, k) * row_len;
+            starred_start.push(next);
+        }
         Self {
             record,
-            starred_len,
             starred_start,
         }
     }
 }
 
-/// Whether any noise input of step `k` carried noise (the step then has starred rows).
-fn step_has_noise(record: &RecordView<'_>, k: usize) -> bool {
+/// How many noise inputs carried noise at step `k`: the starred rows the record keeps for it.
+fn starred_row_count(record: &RecordView<'_>, k: usize) -> usize {
     let nw = record.noise_indices.len();
     record.noise_span_s[k * nw..(k + 1) * nw]
         .iter()
-        .any(|span| *span > 0.0)
+        .filter(|span| **span > 0.0)
+        .count()
 }
 
 /// The blocks of `M⁻¹` for the filter's reset, `M = I + ½[δθ̂×]` in each rotation block with
@@ -908,10 +921,14 @@ impl Steps for EstimatorSteps<'_> {
     }
 
     fn starred(&self, k: usize) -> &[f64] {
-        match self.starred_start[k] {
-            Some(start) => &self.record.starred[start..start + self.starred_len],
-            None => &[],
-        }
+        &self.record.starred[self.starred_start[k]..self.starred_start[k + 1]]
+    }
+
+    fn starred_inputs(&self, k: usize, inputs: &mut Vec<usize>) {
+        let nw = self.record.noise_indices.len();
+        let spans = &self.record.noise_span_s[k * nw..(k + 1) * nw];
+        inputs.clear();
+        inputs.extend((0..nw).filter(|&j| spans[j] > 0.0));
     }
 
     fn reset(&self, k: usize, inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>) -> &[f64] {
@@ -1007,14 +1024,14 @@ fn check_record(
             record.noise_span_s[k]
         )));
     }
-    let noisy = (0..steps).filter(|&k| step_has_noise(record, k)).count();
-    let starred_len = nw * (nw + ERROR_LEN + 1);
-    if record.starred.len() != noisy * starred_len {
+    let rows: usize = (0..steps).map(|k| starred_row_count(record, k)).sum();
+    let row_len = nw + ERROR_LEN + 1;
+    if record.starred.len() != rows * row_len {
         return Err(input(format!(
-            "record_starred holds {} numbers; expected {starred_len} for each of the {noisy} \
-             time updates with process noise ({})",
+            "record_starred holds {} numbers; expected {row_len} for each of the {rows} noise \
+             inputs that carried noise at a time update (record_noise_span_s > 0) ({})",
             record.starred.len(),
-            noisy * starred_len
+            rows * row_len
         )));
     }
     for k in 0..steps {
@@ -1421,6 +1438,7 @@ mod tests {
             phi_dyn: phi_dyn.clone(),
             general_rows: KINEMATIC_LEN,
             decay: Some((DX_B_ERR, FIELD_ERROR_LEN, 0.99)),
+            starred_inputs: (0..nw).collect(),
             entries: [6, 7, 8, 16, 17, 18]
                 .iter()
                 .enumerate()
