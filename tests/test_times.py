@@ -5,6 +5,7 @@ import warnings
 import numpy as np
 import pytest
 
+from attrecon import times
 from attrecon.errors import AttreconWarning, EarthOrientationRangeError, TimeError
 from attrecon.times import NS_PER_S, Time, earth_orientation, use_earth_orientation_file
 
@@ -178,7 +179,9 @@ def test_a_finals_file_reads_the_same_with_lines_of_one_width_or_ragged(tmp_path
 
     lines = Path_of_table(earth_orientation()).read_text().splitlines()[7000:7010]
     assert len({len(line) for line in lines}) == 1
+    assert times._finals_fixed_width("\n".join(lines) + "\n") is not None
     ragged = [line[: 80 + i] for i, line in enumerate(lines)]
+    assert times._finals_fixed_width("\n".join(ragged) + "\n") is None
     assert len({len(line) for line in ragged}) > 1
     tables = []
     for name, rows in (("fixed.txt", lines), ("ragged.txt", ragged)):
@@ -196,3 +199,9 @@ def test_a_finals_file_reads_the_same_with_lines_of_one_width_or_ragged(tmp_path
     corrupt_file.write_text("\n".join(corrupt) + "\n")
     with pytest.raises(TimeError, match=r"corrupt.txt:5: not an IERS finals2000A row"):
         use_earth_orientation_file(corrupt_file)
+    # A character that splits a line for the line-by-line reading splits it here too.
+    split = [*lines[:4], lines[4][:30] + "\x0c" + lines[4][31:], *lines[5:]]
+    split_file = tmp_path / "split.txt"
+    split_file.write_text("\n".join(split) + "\n")
+    with pytest.raises(TimeError, match=r"split.txt:\d+: not an IERS finals2000A row"):
+        use_earth_orientation_file(split_file)

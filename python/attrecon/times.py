@@ -140,15 +140,15 @@ _FINALS_COLUMNS = ((7, 15), (18, 27), (37, 46), (58, 68))
 def _finals_fixed_width(text: str) -> tuple[np.ndarray, ...] | None:
     """The four columns of a finals file whose lines all have one width, read as arrays in one
     pass (the bundled table's 20 000 lines in a few ms instead of 50); None when the lines
-    differ in width or a field does not read as a number, which the line-by-line reading
-    then reports."""
-    data = text.encode("ascii", errors="replace")
-    width = data.find(b"\n") + 1
-    if width <= _FINALS_COLUMNS[-1][1] or len(data) % width:
+    differ in width or are too short, or a field does not read as a number, which the
+    line-by-line reading then reports. The lines are the ones that reading takes."""
+    lines = text.splitlines()
+    widths = set(map(len, lines))
+    if len(widths) != 1 or widths.pop() < _FINALS_COLUMNS[-1][1]:
         return None
-    rows = np.frombuffer(data, np.uint8).reshape(-1, width)
-    if np.any(rows[:, -1] != ord("\n")):
-        return None
+    # One byte per character (a character that is not ASCII becomes "?", not a number).
+    data = "".join(lines).encode("ascii", errors="replace")
+    rows = np.frombuffer(data, np.uint8).reshape(len(lines), -1)
     # A future day without a prediction has no UT1-UTC; such rows are left out.
     start, end = _FINALS_COLUMNS[-1]
     rows = rows[np.any(rows[:, start:end] != ord(" "), axis=1)]

@@ -353,19 +353,23 @@ fn reference_time_update(
 fn time_update_is_the_column_major_reference_bit_for_bit() {
     // The filter's shape (33 states, a 16-state dynamic block whose Φ⁻¹ rows after the six
     // kinematic ones are the identity's, 3 decaying states after it, noise on δω and on the
-    // decaying block), general ones (dense Φ, G and R_w; a dynamic block that is not a whole
-    // number of blocks) and one without a dynamic block. The last number: Φ_d⁻¹'s rows from
-    // there on are the identity's.
+    // decaying block, or on the torque alone, or none: then the decaying rows below the
+    // reduction are scaled in place), general ones (dense Φ, G and R_w; a dynamic block that
+    // is not a whole number of blocks) and one without a dynamic block. The last number: Φ_d⁻¹'s
+    // rows from there on are the identity's.
     let mut rng = SplitMix64::new(106);
     let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     let mut work = TimeUpdateWork::new();
+    let dense = None;
     for (n, d, t, noisy, general) in [
-        (33, 16, 3, vec![0, 1, 2, 16, 17, 18], 6),
-        (33, 16, 3, vec![0, 1, 2, 16, 17, 18], 16),
-        (33, 16, 0, vec![0, 1, 2, 6, 7, 8], 16),
-        (9, 9, 0, vec![], 9),
-        (13, 10, 0, vec![], 3),
-        (6, 0, 2, vec![0, 3], 0),
+        (33, 16, 3, Some(vec![0, 1, 2, 16, 17, 18]), 6),
+        (33, 16, 3, Some(vec![0, 1, 2, 16, 17, 18]), 16),
+        (33, 16, 3, Some(vec![6, 7, 8]), 6),
+        (33, 16, 3, Some(vec![]), 6),
+        (33, 16, 0, Some(vec![0, 1, 2, 6, 7, 8]), 16),
+        (9, 9, 0, dense.clone(), 9),
+        (13, 10, 0, dense.clone(), 3),
+        (6, 0, 2, Some(vec![0, 3]), 0),
     ] {
         for _ in 0..10 {
             let r = rng.sqrt_info(n);
@@ -376,15 +380,15 @@ fn time_update_is_the_column_major_reference_bit_for_bit() {
                 phi_dyn_inv[(k, k)] = 1.0;
             }
             let decay: Vec<f64> = (0..t).map(|_| 1.0 + rng.uniform()).collect();
-            let (phi_inv_g, r_w) = if noisy.is_empty() {
-                (rng.matrix(n, 4), rng.sqrt_info(4))
-            } else {
+            let (phi_inv_g, r_w) = if let Some(noisy) = &noisy {
                 let mut e = DMatrix::zeros(n, noisy.len());
                 for (col, &i) in noisy.iter().enumerate() {
                     e[(i, col)] = 1.0 + rng.uniform();
                 }
                 let diagonal = DVector::from_fn(noisy.len(), |_, _| 1.0 + rng.uniform());
                 (e, DMatrix::from_diagonal(&diagonal))
+            } else {
+                (rng.matrix(n, 4), rng.sqrt_info(4))
             };
             let z_w = DVector::zeros(r_w.nrows());
             let (r_ref, z_ref, starred_ref) =

@@ -929,10 +929,9 @@ fn estimator_config(config: &Bound<'_, PyDict>) -> PyResult<EstimatorConfig> {
     c.gate_probability = optional("gate_probability", c.gate_probability)?;
     c.max_time_update_step_s = optional("max_time_update_step_s", c.max_time_update_step_s)?;
     c.process_noise_interval_s = optional("process_noise_interval_s", c.process_noise_interval_s)?;
-    c.field_error_noise_interval_s = optional(
-        "field_error_noise_interval_s",
-        c.field_error_noise_interval_s,
-    )?;
+    // Unset, the field error's noise keeps the walks' lumps.
+    c.field_error_noise_interval_s =
+        optional("field_error_noise_interval_s", c.process_noise_interval_s)?;
     c.integrator_rtol = optional("integrator_rtol", c.integrator_rtol)?;
     c.integrator_atol = optional("integrator_atol", c.integrator_atol)?;
     c.validate().map_err(estimator_error)?;
@@ -1130,8 +1129,9 @@ fn array3(values: Vec<f64>, shape: (usize, usize, usize)) -> PyResult<Array3<f64
 /// mag_misalignment_random_walk_rad_per_sqrt_s, mag_bias_random_walk_nT_per_sqrt_s,
 /// sun_misalignment_random_walk_rad_per_sqrt_s, hor_misalignment_random_walk_rad_per_sqrt_s;
 /// max_time_update_step_s (10), process_noise_interval_s (0: noise at every time update; else
-/// lumped at the first update of each such span), field_error_noise_interval_s (0; the same
-/// for the field-model error's noise, on its own schedule), integrator_rtol (1e-11),
+/// lumped at the first update of each such span), field_error_noise_interval_s (the
+/// process_noise_interval_s given; the same for the field-model error's noise, on its own
+/// schedule), integrator_rtol (1e-11),
 /// integrator_atol (1e-13).
 ///
 /// Measurements, sorted by meas_t_s (N,): meas_kind (N,) 0 sun, 1 magnetometer, 2 horizon;
@@ -1223,7 +1223,7 @@ fn estimator_run<'py>(
         })
         .map_err(estimator_error)?;
 
-    // The arrays move into numpy without a copy (a day with the record is ~130 MB).
+    // The arrays move into numpy without a copy (a day with the record is ~150 MB).
     let FilterRun {
         output_t_s,
         output_x,
@@ -1999,7 +1999,7 @@ fn check_run_shape(
 }
 
 /// The numbers in row-major order: numpy's own buffer when it is C-contiguous (no copy; a
-/// day's record is ~130 MB), a copy otherwise.
+/// day's record is ~150 MB), a copy otherwise.
 fn row_major<'a>(view: &'a ArrayViewD<'a, f64>) -> std::borrow::Cow<'a, [f64]> {
     match view.as_slice() {
         Some(slice) => std::borrow::Cow::Borrowed(slice),

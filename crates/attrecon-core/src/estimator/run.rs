@@ -195,7 +195,8 @@ impl SmootherRecord {
     /// Bytes held per time update (for memory budgets), on average over the record.
     pub fn bytes_per_step(&self) -> usize {
         let steps = self.len().max(1);
-        8 * (4 + KINEMATIC_LEN * DYNAMIC_LEN + ERROR_LEN) + 8 * self.starred.len() / steps
+        8 * (3 + self.noise_indices.len() + KINEMATIC_LEN * DYNAMIC_LEN + ERROR_LEN)
+            + 8 * self.starred.len() / steps
     }
 }
 
@@ -620,8 +621,8 @@ fn check_measurements(measurements: &[Measurement]) -> Result<(), EstimatorError
 /// * Measurements before `t0_s` are recorded with [`MeasurementStatus::BeforeStart`]; the
 ///   run ends at the later of the last measurement and the last output time, which must lie
 ///   inside the environment grid.
-/// * `keep_record`: keep the [`SmootherRecord`] (about 1.5 kB per time update with the usual
-///   three noise inputs).
+/// * `keep_record`: keep the [`SmootherRecord`] (about 1.7 kB per time update with the
+///   default six noise inputs and lumps).
 #[allow(clippy::too_many_arguments)]
 pub fn run_filter(
     environment: &FilterEnvironment,

@@ -1347,6 +1347,7 @@ pub fn smooth_run(run: &FilterRun) -> Result<SmoothedRun, EstimatorError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::estimator::state::DX_N_D;
 
     /// Reproducible numbers in [-0.5, 0.5) (a linear congruential sequence from `seed`).
     fn uniform_numbers(mut seed: u64) -> impl FnMut() -> f64 {
@@ -1455,5 +1456,90 @@ mod tests {
         }
         let bits = |a: &SweepArray| a.data.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(&array), bits(&portable));
+    }
+
+    /// A step where only the walks' inputs (0 – 2, on δn_d) or only the field's (3 – 5, on
+    /// the field error) carried noise: the sweep given their starred rows alone (zeros in the
+    /// others' places) gives the smoothed `[R | z]` of the sweep given all six rows, the
+    /// others as the `[e_j | 0 | 0]` their time update leaves, bit for bit.
+    #[test]
+    fn a_step_keeps_the_same_information_without_the_rows_of_inputs_that_carried_no_noise() {
+        let (n, nw, d) = (ERROR_LEN, 6, DYNAMIC_LEN);
+        let mut next = uniform_numbers(12);
+        let r = DMatrix::from_fn(n, n, |i, j| match (i, j) {
+            (i, j) if i == j => 1.0 + next().abs(),
+            (i, j) if i < j => next(),
+            _ => 0.0,
+        });
+        let z = DVector::from_fn(n, |_, _| next());
+        let width = nw + n + 1;
+        let phi_dyn: Vec<f64> = (0..d * d)
+            .map(|at| match (at / d, at % d) {
+                (k, _) if k < KINEMATIC_LEN => next(),
+                (k, c) => f64::from(u8::from(k == c)),
+            })
+            .collect();
+        for (due, first_state) in [(0..3, DX_N_D), (3..6, DX_B_ERR)] {
+            // The due inputs' rows: upper triangular in their own noise columns, zero in the
+            // others'; the others' rows e_j.
+            let mut kept_rows = Vec::new();
+            let mut all_rows = Vec::new();
+            for j in 0..nw {
+                let row: Vec<f64> = (0..width)
+                    .map(|col| match col {
+                        col if col < nw && due.contains(&j) && due.contains(&col) && col >= j => {
+                            next()
+                        }
+                        col if col < nw && due.contains(&j) => 0.0,
+                        col if col < nw => f64::from(u8::from(col == j)),
+                        _ if due.contains(&j) => next(),
+                        _ => 0.0,
+                    })
+                    .collect();
+                if due.contains(&j) {
+                    kept_rows.extend_from_slice(&row);
+                }
+                all_rows.extend(row);
+            }
+            let work = |inputs: Vec<usize>, stride| StepWork {
+                phi_dyn: phi_dyn.clone(),
+                general_rows: KINEMATIC_LEN,
+                decay: Some((DX_B_ERR, FIELD_ERROR_LEN, 0.99)),
+                entries: due
+                    .clone()
+                    .map(|column| (first_state + column - due.start, column, 1.0))
+                    .collect(),
+                starred_inputs: inputs,
+                blocks: Vec::new(),
+                scratch: vec![0.0; stride],
+                avx2: false,
+            };
+            let mut kept = SweepArray::new(&r, &z, nw);
+            let mut full = SweepArray::new(&r, &z, nw);
+            let stride = kept.stride;
+            combine_with_step(
+                &mut kept,
+                &kept_rows,
+                d,
+                &mut work(due.clone().collect(), stride),
+            );
+            combine_with_step(
+                &mut full,
+                &all_rows,
+                d,
+                &mut work((0..nw).collect(), stride),
+            );
+            let info = |a: &SweepArray| {
+                (0..n)
+                    .flat_map(|i| {
+                        a.info_row(i)
+                            .iter()
+                            .map(|v| v.to_bits())
+                            .collect::<Vec<_>>()
+                    })
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(info(&kept), info(&full), "inputs {due:?} due");
+        }
     }
 }

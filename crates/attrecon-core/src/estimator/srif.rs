@@ -124,8 +124,9 @@ where
 
 /// [`srif_time_update`] with `Φ⁻¹ = blockdiag(phi_dyn_inv, diag(decay_phi_inv), I)`: the
 /// `t = decay_phi_inv.len()` states right after the dynamic block have a diagonal transition
-/// (the field-model error's Gauss-Markov decay). They are reduced with the dynamic block; the
-/// rows after them, which meet neither a transition nor the noise, are left as they are.
+/// (the field-model error's Gauss-Markov decay): their columns of `R` are scaled, which keeps
+/// `R` triangular, so their rows are reduced only when the noise reaches them; the rows after
+/// them, which meet neither a transition nor the noise, are left as they are.
 #[allow(clippy::too_many_arguments)]
 pub fn srif_time_update_with_decay<N, D, W, SR, SZ, SP, SG, SRW, SZW>(
     r: &mut Matrix<f64, N, N, SR>,

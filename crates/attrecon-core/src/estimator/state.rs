@@ -75,9 +75,9 @@ pub const DX_K_E: usize = 9;
 pub const DX_D_INERTIA: usize = 10;
 /// Length of the inertia-error block.
 pub const INERTIA_ERROR_LEN: usize = 6;
-/// The field-model error block, right after the dynamic block: its Gauss-Markov decay and
-/// noise then touch only the first 19 rows of `R` in a time update, and the calibration
-/// block after it is left alone (see [`super::srif::srif_time_update_with_decay`]).
+/// The field-model error block, right after the dynamic block: its noise then reaches only the
+/// first 19 rows of `R` in a time update (its decay only scales its columns), and the
+/// calibration block after it is left alone (see [`super::srif::srif_time_update_with_decay`]).
 pub const DX_B_ERR: usize = 16;
 pub const DX_THETA_MAG: usize = 19;
 pub const DX_B_MAG: usize = 22;
