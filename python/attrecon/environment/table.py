@@ -248,8 +248,20 @@ class EnvironmentTable:
 
     @staticmethod
     def _hermite(values, rates, k, basis):
+        # h00 v[k] + h10 r[k] + h01 v[k+1] + h11 r[k+1], summed in that order in two buffers
+        # (a day's 86 400 samples: the temporaries were most of the time).
         h00, h10, h01, h11 = (b.reshape(b.shape + (1,) * (values.ndim - 1)) for b in basis)
-        return h00 * values[k] + h10 * rates[k] + h01 * values[k + 1] + h11 * rates[k + 1]
+        out = np.take(values, k, axis=0)
+        out *= h00
+        term = np.take(rates, k, axis=0)
+        term *= h10
+        out += term
+        k1 = k + 1
+        for table, weight in ((values, h01), (rates, h11)):
+            np.take(table, k1, axis=0, out=term)
+            term *= weight
+            out += term
+        return out
 
     def position_velocity(self, t_s) -> tuple[np.ndarray, np.ndarray]:
         """Interpolated ``r_gcrs_km``, ``v_gcrs_km_s`` at ``t_s`` (seconds since the epoch)."""

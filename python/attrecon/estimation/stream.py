@@ -49,44 +49,36 @@ def build_stream(
     use_horizon: bool = True,
 ) -> MeasurementStream:
     epoch = table.epoch
+    # Per kind: times, values (n, <= 3) and environment (n, <= 12), placed into the sorted
+    # stream once at the end (no per-kind (n, 12) arrays to concatenate and reorder).
     parts = []
     if use_sun and len(telemetry.sun_time):
         t = telemetry.sun_time.seconds_since(epoch)
-        env = np.zeros((len(t), 12))
-        env[:, :3] = table.sun_direction_at(t)
-        value = np.zeros((len(t), 3))
-        value[:, 0] = np.radians(telemetry.sun_alpha_deg)
-        value[:, 1] = np.radians(telemetry.sun_beta_deg)
-        parts.append((t, SUN, value, env))
+        angles = np.radians(np.column_stack([telemetry.sun_alpha_deg, telemetry.sun_beta_deg]))
+        parts.append((t, SUN, angles, table.sun_direction_at(t)))
     if use_mag and len(telemetry.mag_time):
         t = telemetry.mag_time.seconds_since(epoch)
-        env = np.zeros((len(t), 12))
-        env[:, :3] = table.field_at(t)
-        parts.append((t, MAG, telemetry.mag_sensor_nT.astype(float), env))
+        parts.append((t, MAG, telemetry.mag_sensor_nT.astype(float), table.field_at(t)))
     if use_horizon and len(telemetry.horizon_time):
         t = telemetry.horizon_time.seconds_since(epoch)
         r, _ = table.position_velocity(t)
         m = table.gcrs_to_itrs_at(t)
-        env = np.zeros((len(t), 12))
-        env[:, :3] = np.einsum("nij,nj->ni", m, r)
-        env[:, 3:] = m.reshape(len(t), 9)
-        value = np.zeros((len(t), 3))
-        value[:, 0] = np.where(telemetry.horizon_earth_in, 1.0, -1.0)
-        parts.append((t, HORIZON, value, env))
-    if not parts:
-        empty = np.zeros(0)
-        return MeasurementStream(
-            epoch, empty, np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 12))
-        )
-    t_s = np.concatenate([p[0] for p in parts])
-    kind = np.concatenate([np.full(len(p[0]), p[1], dtype=np.int64) for p in parts])
-    value = np.concatenate([p[2] for p in parts])
-    env = np.concatenate([p[3] for p in parts])
-    order = np.lexsort((kind, t_s))
-    return MeasurementStream(
-        epoch,
-        np.ascontiguousarray(t_s[order]),
-        np.ascontiguousarray(kind[order]),
-        np.ascontiguousarray(value[order]),
-        np.ascontiguousarray(env[order]),
+        env = np.concatenate([np.einsum("nij,nj->ni", m, r), m.reshape(len(t), 9)], axis=1)
+        edge = np.where(telemetry.horizon_earth_in, 1.0, -1.0)[:, None]
+        parts.append((t, HORIZON, edge, env))
+    t_all = np.concatenate([np.zeros(0)] + [p[0] for p in parts])
+    kind_all = np.concatenate(
+        [np.zeros(0, np.int64)] + [np.full(len(p[0]), p[1], dtype=np.int64) for p in parts]
     )
+    order = np.lexsort((kind_all, t_all))
+    position = np.empty_like(order)
+    position[order] = np.arange(len(order))
+    value = np.zeros((len(order), 3))
+    env = np.zeros((len(order), 12))
+    start = 0
+    for t, _, part_value, part_env in parts:
+        rows = position[start : start + len(t)]
+        value[rows, : part_value.shape[1]] = part_value
+        env[rows, : part_env.shape[1]] = part_env
+        start += len(t)
+    return MeasurementStream(epoch, t_all[order], kind_all[order], value, env)
