@@ -19,7 +19,7 @@ def smooth_run(run) -> dict:
     """Smoothed ``t_s``, ``x`` (epochs x states), ``sigma`` (epochs x error states) and the
     consistency ratios' RMS per state of a filter run made with ``keep_record=True``. The
     record (the ``record_*`` arrays) leaves ``run.filter_result`` here: it is the largest
-    thing a run holds (about 180 MB a day) and nothing after the smoother reads it."""
+    thing a run holds (about 150 MB a day) and nothing after the smoother reads it."""
     try:
         # Only the ratios' RMS per state is reported, so the per-epoch ratios are not kept.
         smoothed = _core.estimator_smooth(run.filter_result, consistency=False)
