@@ -1359,6 +1359,17 @@ mod tests {
         }
     }
 
+    /// An upper-triangular `R` (n x n, diagonal in [1, 1.5)) and a `z` from `next`.
+    fn random_info(n: usize, next: &mut impl FnMut() -> f64) -> (DMatrix<f64>, DVector<f64>) {
+        let r = DMatrix::from_fn(n, n, |i, j| match (i, j) {
+            (i, j) if i == j => 1.0 + next().abs(),
+            (i, j) if i < j => next(),
+            _ => 0.0,
+        });
+        let z = DVector::from_fn(n, |_, _| next());
+        (r, z)
+    }
+
     /// The blocked row-major kernel against the column-major reference of
     /// `crate::householder` on a padded array with zero rows inside the reduced part and
     /// trailing zero rows (the cases it skips), and `times_transition` against the full product.
@@ -1420,12 +1431,7 @@ mod tests {
         }
         let (n, nw, d) = (ERROR_LEN, 6, DYNAMIC_LEN);
         let mut next = uniform_numbers(11);
-        let r = DMatrix::from_fn(n, n, |i, j| match (i, j) {
-            (i, j) if i == j => 1.0 + next().abs(),
-            (i, j) if i < j => next(),
-            _ => 0.0,
-        });
-        let z = DVector::from_fn(n, |_, _| next());
+        let (r, z) = random_info(n, &mut next);
         let mut array = SweepArray::new(&r, &z, nw);
         let starred: Vec<f64> = (0..nw * array.width).map(|_| next()).collect();
         let phi_dyn: Vec<f64> = (0..d * d)
@@ -1466,12 +1472,7 @@ mod tests {
     fn a_step_keeps_the_same_information_without_the_rows_of_inputs_that_carried_no_noise() {
         let (n, nw, d) = (ERROR_LEN, 6, DYNAMIC_LEN);
         let mut next = uniform_numbers(12);
-        let r = DMatrix::from_fn(n, n, |i, j| match (i, j) {
-            (i, j) if i == j => 1.0 + next().abs(),
-            (i, j) if i < j => next(),
-            _ => 0.0,
-        });
-        let z = DVector::from_fn(n, |_, _| next());
+        let (r, z) = random_info(n, &mut next);
         let width = nw + n + 1;
         let phi_dyn: Vec<f64> = (0..d * d)
             .map(|at| match (at / d, at % d) {
