@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 OUT ?= out/demo
 
-.PHONY: demo test lint rust-test py-test build browser bench clean
+.PHONY: demo test lint rust-test py-test build build-testing browser bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -22,14 +22,20 @@ $(VENV)/.deps: requirements/lock.txt | $(BIN)/python
 build: $(VENV)/.deps
 	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release --quiet
 
+# The tests also check the core's primitives directly (the cargo feature `testing`).
+build-testing: $(VENV)/.deps
+	VIRTUAL_ENV=$(abspath $(VENV)) $(BIN)/maturin develop --release --quiet \
+		--features pyo3/extension-module,testing
+
 demo: build
 	$(BIN)/attrecon demo --out $(OUT)
 
 lint: $(VENV)/.deps
 	$(BIN)/ruff check python tests benchmarks
 	$(BIN)/ruff format --check python tests benchmarks
+	$(BIN)/lint-imports --no-cache pyproject.toml
 	cargo fmt --all --check
-	cargo clippy --workspace --all-targets --quiet -- -D warnings
+	cargo clippy --workspace --all-targets --all-features --quiet -- -D warnings
 
 rust-test:
 	cargo test --package attrecon-core --quiet
@@ -41,7 +47,7 @@ browser:
 			apt-get update -q >/dev/null && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium >/dev/null; \
 		else echo "install chromium (Debian package) for the report test"; fi; }
 
-py-test: build browser
+py-test: build-testing browser
 	$(BIN)/python -m pytest -q
 
 test: lint rust-test py-test

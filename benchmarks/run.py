@@ -104,13 +104,13 @@ def _day_of_telemetry() -> Path:
 def bench_reconstitute_day(folder: Path, smooth: bool = False) -> dict:
     """``reconstitute`` for one day of 1 Hz telemetry: reading, environment, start, filter
     (and smoother), every product written."""
-    from attrecon.estimation.reconstitute import reconstitute
+    from attrecon.pipeline import reconstitute
 
     sim = _day_of_telemetry()
     began = time.perf_counter()
     run = reconstitute(sim / "telemetry.csv", sim / "orbit.tle", folder / "rec", smooth=smooth)
     seconds = time.perf_counter() - began
-    epochs = int(run.filter_result["epochs"])
+    epochs = run.filter_result.counts["epochs"]
     return {"seconds": seconds, "epochs": epochs, "us_per_epoch": 1e6 * seconds / epochs}
 
 
@@ -118,11 +118,27 @@ def bench_estimate_smooth_day(folder: Path) -> dict:
     """What ``reconstitute`` computes for one day of 1 Hz telemetry: the environment table,
     the measurement stream, the start, the filter and the smoother. The telemetry is read
     before the clock starts and no product is written (``reconstitute_smooth_day`` times the
-    whole command)."""
-    from attrecon.estimation.reconstitute import load_knowledge, load_orbit, run_filter
-    from attrecon.estimation.smoother import smooth_run
+    whole command). ``python_s`` is the time outside the core's filter and smoother calls:
+    the environment table, the measurement stream, the start and the glue around them."""
+    from attrecon import _core
+    from attrecon.estimation.run import run_filter
+    from attrecon.orbit import load_orbit
     from attrecon.progress import Progress
+    from attrecon.scenario import load_knowledge
     from attrecon.telemetry import read_telemetry
+
+    core_s = 0.0
+    estimator_run = _core.estimator_run
+
+    def timed_estimator_run(*args, **kwargs):
+        nonlocal core_s
+        began = time.perf_counter()
+        try:
+            return estimator_run(*args, **kwargs)
+        finally:
+            core_s += time.perf_counter() - began
+
+    _core.estimator_run = timed_estimator_run
 
     sim = _day_of_telemetry()
     knowledge = load_knowledge(sim / "spacecraft.toml")
@@ -131,13 +147,16 @@ def bench_estimate_smooth_day(folder: Path) -> dict:
     began = time.perf_counter()
     run = run_filter(telemetry, orbit, knowledge, Progress(enabled=False), keep_record=True)
     filtered = time.perf_counter()
-    smooth_run(run)
+    run.filter_result.smooth(consistency=False)
     seconds = time.perf_counter() - began
-    epochs = int(run.filter_result["epochs"])
+    core_s += seconds - (filtered - began)
+    _core.estimator_run = estimator_run
+    epochs = run.filter_result.counts["epochs"]
     return {
         "seconds": seconds,
         "filter_s": filtered - began,
         "smoother_s": seconds - (filtered - began),
+        "python_s": seconds - core_s,
         "us_per_epoch": 1e6 * seconds / epochs,
     }
 
@@ -150,7 +169,7 @@ ATTITUDE_AT_STEP_S = 0.01
 
 def _orbit_solution() -> Path:
     """One orbit of the default scenario, simulated and reconstituted once and reused."""
-    from attrecon.estimation.reconstitute import reconstitute
+    from attrecon.pipeline import reconstitute
     from attrecon.scenario import load_scenario
     from attrecon.simulation.run import simulate
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attrecon.estimation.reconstitute import reconstitute
+from attrecon.pipeline import reconstitute
 from attrecon.products.attitude_at import attitude_at
 from attrecon.products.evaluate import Truth, evaluate
 from attrecon.products.solution import Solution

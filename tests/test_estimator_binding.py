@@ -200,8 +200,13 @@ def config(**changes):
         "mag_sigma_nT": 70.0,
         "horizon_timing_sigma_s": 0.005,
         "co2_height_km": 40.0,
-        "co2_height_sigma_km": 3.0,
+        "co2_height_error_km": 3.0,
         "disturbance_torque_random_walk_N_m_per_sqrt_s": 1e-9,
+        # The knobs' defaults are the spacecraft file's; these checks keep the field-model
+        # error off and the process noise at every time update unless a test says otherwise.
+        "field_model_error_nT": 0.0,
+        "process_noise_interval_s": 0.0,
+        "field_model_error_noise_interval_s": 0.0,
     }
     c.update(changes)
     return c
@@ -425,7 +430,10 @@ def test_transition_matrix_matches_finite_differences(t0_s, dt_s, field_error_co
     field = (
         {}
         if field_error_correlation_s is None
-        else {"field_error_sigma_nT": 50.0, "field_error_correlation_s": field_error_correlation_s}
+        else {
+            "field_model_error_nT": 50.0,
+            "field_model_error_correlation_s": field_error_correlation_s,
+        }
     )
     # The finite-difference runs integrate tighter, so their error is far below the step.
     tight = config(integrator_rtol=1e-14, integrator_atol=1e-16, **field)
@@ -656,16 +664,32 @@ def test_reported_rate_sigma_is_the_body_axes_rates(scenario):
     # The filter works on the rate error δω = A(δq)ᵀ ω_true − ω_ref; the product's rate is in
     # body axes, whose error is δω + [ω x] δθ: its sigma carries the attitude's part.
     result = run(scenario, scenario[4])
-    r = result["final_r"]
+    r = result.final_r
     p_filter = np.linalg.inv(r.T @ r)
     t = np.eye(N_ERROR)
-    t[DX_OMEGA : DX_OMEGA + 3, DX_THETA : DX_THETA + 3] = skew3(result["final_x"][0:3])
+    t[DX_OMEGA : DX_OMEGA + 3, DX_THETA : DX_THETA + 3] = skew3(result.final_x[0:3])
     p_body = t @ p_filter @ t.T
-    sigma = result["sigma"][-1]
+    sigma = result.sigma[-1]
     np.testing.assert_allclose(sigma, np.sqrt(np.diag(p_body)), rtol=COVARIANCE_REL_TOL)
     # ω x δθ at 0.126 rad/s moves the transverse sigmas by tens of percent here.
     sigma_filter = np.sqrt(np.diag(p_filter))
     assert np.all(np.abs(sigma[0:2] / sigma_filter[0:2] - 1.0) > 0.1)
+
+
+RESIDUAL_COLUMNS = (
+    "index",
+    "t_s",
+    "kind",
+    "component",
+    "sigma",
+    "prefit",
+    "postfit",
+    "prefit_whitened",
+    "innovation_sigma",
+    "chi_square",
+    "status",
+    "horizon_rate_rad_s",
+)
 
 
 def test_closed_loop_converges_and_reports_its_layout(scenario):
@@ -694,7 +718,7 @@ def test_closed_loop_converges_and_reports_its_layout(scenario):
         "res_horizon_rate_rad_s",
     ):
         shapes[key] = (rows,)
-    steps = result["time_updates"]
+    steps = result.counts["time_updates"]
     shapes.update(
         {
             "record_t_start_s": (steps,),
@@ -708,25 +732,35 @@ def test_closed_loop_converges_and_reports_its_layout(scenario):
             "record_noise_indices": (3,),
         }
     )
+    arrays = {
+        **{key: getattr(result, key) for key in ("t_s", "x", "sigma", "final_x", "final_r")},
+        **_core.filter_record(result),
+    }
+    residuals = result.take_residuals()
+    arrays.update({f"res_{name}": getattr(residuals, name) for name in RESIDUAL_COLUMNS})
     for key, shape in shapes.items():
-        assert result[key].shape == shape, key
-        assert result[key].flags.c_contiguous, key
-    np.testing.assert_array_equal(result["record_noise_indices"], [6, 7, 8])
-    # The field-model error is off by default: its transition is 1.
-    np.testing.assert_array_equal(result["record_phi_field"], 1.0)
-    assert np.all(result["res_status"] == 0)
-    assert result["measurements_used"] == 2 * n and result["measurements_rejected"] == 0
-    np.testing.assert_array_equal(result["res_kind"][:5], [0, 0, 1, 1, 1])
-    np.testing.assert_array_equal(result["res_component"][:5], [0, 1, 0, 1, 2])
+        assert arrays[key].shape == shape, key
+        assert arrays[key].flags.c_contiguous, key
+        # The run's own arrays are read-only views; the record's are copies for this check.
+        assert key.startswith("record_") or not arrays[key].flags.writeable, key
+    np.testing.assert_array_equal(arrays["record_noise_indices"], [6, 7, 8])
+    # The field-model error is off here: its transition is 1.
+    np.testing.assert_array_equal(arrays["record_phi_field"], 1.0)
+    assert np.all(residuals.status == 0)
+    assert (
+        result.counts["measurements_used"] == 2 * n and result.counts["measurements_rejected"] == 0
+    )
+    np.testing.assert_array_equal(residuals.kind[:5], [0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(residuals.component[:5], [0, 1, 0, 1, 2])
     # Attitude error against the truth (the truth's own integration is tighter).
-    q_est, q_true = result["x"][:, 3:7], truth[:, 3:7]
+    q_est, q_true = result.x[:, 3:7], truth[:, 3:7]
     error_deg = _core.quat_angle_deg(q_est, q_true)
     assert error_deg[0] < 1.0
     assert np.max(error_deg[-100:]) < NOISE_FREE_ATTITUDE_DEG, np.max(error_deg[-100:])
     # The sigma of every element is positive; noise-free postfits are tiny against sigma.
-    assert np.all(result["sigma"] > 0)
-    late = result["res_t_s"] > 300
-    assert np.max(np.abs(result["res_postfit"][late] / result["res_sigma"][late])) < 1e-2
+    assert np.all(result.sigma > 0)
+    late = residuals.t_s > 300
+    assert np.max(np.abs(residuals.postfit[late] / residuals.sigma[late])) < 1e-2
 
 
 # 10 s lumps over 1 s updates leave nine quiet updates in ten (fewer where a gap's pieces
@@ -748,9 +782,9 @@ def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenari
             **env,
             config={
                 **c,
-                "field_error_sigma_nT": 50.0,
+                "field_model_error_nT": 50.0,
                 "process_noise_interval_s": walks_interval_s,
-                "field_error_noise_interval_s": field_interval_s,
+                "field_model_error_noise_interval_s": field_interval_s,
             },
             meas_t_s=meas[0],
             meas_kind=meas[1],
@@ -766,12 +800,19 @@ def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenari
 
     every, lumped, mixed = run_with(0.0, 0.0), run_with(10.0, 10.0), run_with(2.0, 10.0)
     # Inputs: the three torque walks, then the three field-model error axes.
-    np.testing.assert_array_equal(every["record_noise_indices"], [6, 7, 8, 16, 17, 18])
-    step_s = every["record_t_end_s"] - every["record_t_start_s"]
-    np.testing.assert_array_equal(every["record_noise_span_s"], np.repeat(step_s[:, None], 6, 1))
-    start, end = lumped["record_t_start_s"], lumped["record_t_end_s"]
-    span = lumped["record_noise_span_s"][:, 0]
-    np.testing.assert_array_equal(lumped["record_noise_span_s"], np.repeat(span[:, None], 6, 1))
+    every_record, lumped_record, mixed_record = (
+        _core.filter_record(r) for r in (every, lumped, mixed)
+    )
+    np.testing.assert_array_equal(every_record["record_noise_indices"], [6, 7, 8, 16, 17, 18])
+    step_s = every_record["record_t_end_s"] - every_record["record_t_start_s"]
+    np.testing.assert_array_equal(
+        every_record["record_noise_span_s"], np.repeat(step_s[:, None], 6, 1)
+    )
+    start, end = lumped_record["record_t_start_s"], lumped_record["record_t_end_s"]
+    span = lumped_record["record_noise_span_s"][:, 0]
+    np.testing.assert_array_equal(
+        lumped_record["record_noise_span_s"], np.repeat(span[:, None], 6, 1)
+    )
     noisy = span > 0
     # A lump at the first update and at every first update of a new 10 s span: the 1 s updates
     # between carry none, and the lumps cover the whole arc without overlap.
@@ -779,9 +820,12 @@ def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenari
     np.testing.assert_allclose(np.diff(start[noisy]), span[noisy][:-1], atol=1e-6)
     assert start[noisy][-1] + span[noisy][-1] >= end[-1]
     np.testing.assert_array_equal(span[noisy], np.maximum(10.0, (end - start)[noisy]))
-    assert lumped["record_starred"].shape == (6 * noisy.sum(), 6 + N_ERROR + 1)
+    assert lumped_record["record_starred"].shape == (6 * noisy.sum(), 6 + N_ERROR + 1)
     # Two schedules: the walks every 2 s, the field error every 10 s, each covering the arc.
-    walks, field = mixed["record_noise_span_s"][:, 0], mixed["record_noise_span_s"][:, 3]
+    walks, field = (
+        mixed_record["record_noise_span_s"][:, 0],
+        mixed_record["record_noise_span_s"][:, 3],
+    )
     for lump_span, interval_s in ((walks, 2.0), (field, 10.0)):
         due = lump_span > 0
         np.testing.assert_array_equal(lump_span[due], np.maximum(interval_s, step_s[due]))
@@ -790,7 +834,7 @@ def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenari
     # The record keeps the starred rows of the inputs that carried noise. At a step where only
     # the walks' lump was due the rows kept are zero in the field inputs' noise columns, so
     # the field inputs' rows left out ([e_j | 0 | 0]) are coupled to nothing.
-    starred = mixed["record_starred"]
+    starred = mixed_record["record_starred"]
     rows_per_step = 3 * (walks > 0) + 3 * (field > 0)
     assert starred.shape == (rows_per_step.sum(), 6 + N_ERROR + 1)
     first_row = np.concatenate([[0], np.cumsum(rows_per_step)[:-1]])
@@ -802,16 +846,14 @@ def test_process_noise_in_lumps_covers_the_arc_and_the_smoother_reads_it(scenari
     # sigma of the run with noise at every update and their sigmas within 10 % (measured: 0.2 %
     # and 2.5 % for the filter, 0.02 % and 7.4 % for the smoother; the walks are slow against a
     # 10 s span), and the smoother never less certain than the filter.
+    smoothed = {id(r): r.smooth() for r in (every, lumped, mixed)}
     for run in (lumped, mixed):
-        for a, b in ((every, run), (_core.estimator_smooth(every), _core.estimator_smooth(run))):
-            difference_deg = _core.quat_angle_deg(a["x"][:, 3:7], b["x"][:, 3:7])
-            sigma_deg = np.degrees(np.linalg.norm(a["sigma"][:, 3:6], axis=1))
+        for a, b in ((every, run), (smoothed[id(every)], smoothed[id(run)])):
+            difference_deg = _core.quat_angle_deg(a.x[:, 3:7], b.x[:, 3:7])
+            sigma_deg = np.degrees(np.linalg.norm(a.sigma[:, 3:6], axis=1))
             assert np.max(difference_deg / sigma_deg) < LUMPED_ATTITUDE_SIGMAS
-            np.testing.assert_allclose(
-                b["sigma"][:, 3:6], a["sigma"][:, 3:6], rtol=LUMPED_SIGMA_RTOL
-            )
-        smoothed = _core.estimator_smooth(run)
-        assert np.all(smoothed["sigma"][:, :6] <= run["sigma"][:, :6] * (1 + SIGMA_ROUNDING))
+            np.testing.assert_allclose(b.sigma[:, 3:6], a.sigma[:, 3:6], rtol=LUMPED_SIGMA_RTOL)
+        assert np.all(smoothed[id(run)].sigma[:, :6] <= run.sigma[:, :6] * (1 + SIGMA_ROUNDING))
 
 
 def test_a_grossly_wrong_measurement_is_rejected_and_the_rest_unaffected(scenario):
@@ -824,14 +866,15 @@ def test_a_grossly_wrong_measurement_is_rejected_and_the_rest_unaffected(scenari
     without = run(
         scenario, (meas_t[keep], kind[keep], value[keep], env[keep]), misalignment_deg=1.0
     )
-    rows = with_bad["res_index"] == bad_row
+    bad_residuals, good_residuals = with_bad.take_residuals(), without.take_residuals()
+    rows = bad_residuals.index == bad_row
     assert rows.sum() == 3
-    np.testing.assert_array_equal(with_bad["res_status"][rows], 1)
-    assert np.all(with_bad["res_chi_square"][rows] > 1e3)
-    assert with_bad["measurements_rejected"] == 1
-    np.testing.assert_array_equal(with_bad["x"], without["x"])
-    np.testing.assert_array_equal(with_bad["sigma"], without["sigma"])
-    np.testing.assert_array_equal(with_bad["res_postfit"][~rows], without["res_postfit"])
+    np.testing.assert_array_equal(bad_residuals.status[rows], 1)
+    assert np.all(bad_residuals.chi_square[rows] > 1e3)
+    assert with_bad.counts["measurements_rejected"] == 1
+    np.testing.assert_array_equal(with_bad.x, without.x)
+    np.testing.assert_array_equal(with_bad.sigma, without.sigma)
+    np.testing.assert_array_equal(bad_residuals.postfit[~rows], good_residuals.postfit)
 
 
 def test_triad_and_rate_from_fixes():
@@ -854,15 +897,15 @@ def test_triad_and_rate_from_fixes():
 
 
 def test_layout_names():
-    layout = _core.estimator_layout()
+    layout = _core.schema()
     assert len(layout["state_names"]) == N_STATE and len(layout["error_names"]) == N_ERROR
     field_names = ["b_err_x_gcrs_nT", "b_err_y_gcrs_nT", "b_err_z_gcrs_nT"]
     assert layout["state_names"][X_B_ERR : X_B_ERR + 3] == field_names
     assert layout["error_names"][DX_B_ERR : DX_B_ERR + 3] == field_names
     assert layout["state_names"][3] == "q_w_body_gcrs"
     assert layout["error_names"][DX_B_MAG] == "b_mag_x_nT"
-    assert layout["status_names"][:2] == ["used", "rejected_gate"]
-    assert layout["kind_names"] == ["sun", "mag", "horizon"]
+    assert layout["rejection_reasons"][:2] == ["", "gate"]
+    assert layout["measurement_kinds"] == ["sun", "mag", "horizon"]
 
 
 def test_the_gil_is_released_while_the_filter_runs(scenario):
@@ -885,7 +928,8 @@ def test_the_gil_is_released_while_the_filter_runs(scenario):
     finally:
         stop.set()
         worker.join()
-    print(f"estimator_run: {elapsed * 1e6 / result['epochs']:.1f} us per epoch (GIL shared)")
+    epochs = result.counts["epochs"]
+    print(f"estimator_run: {elapsed * 1e6 / epochs:.1f} us per epoch (GIL shared)")
     # Holding the GIL would freeze the counter for the whole call.
     assert during > 1000, during
 

@@ -12,7 +12,7 @@ import pytest
 
 from attrecon.cli import main
 from attrecon.errors import AttreconError
-from attrecon.estimation.reconstitute import reconstitute
+from attrecon.pipeline import reconstitute
 from attrecon.products.aem import fixed_point, read_aem, write_aem
 from attrecon.products.attitude_at import attitude_at
 from attrecon.products.evaluate import Truth, evaluate, rate_errors
@@ -472,7 +472,7 @@ def test_an_element_set_far_from_the_arc_is_warned_of_or_refused():
     from types import SimpleNamespace
 
     from attrecon.errors import AttreconWarning
-    from attrecon.estimation.reconstitute import _check_element_set_age
+    from attrecon.estimation.run import _check_element_set_age
 
     first = Time.from_utc("1993-07-15T00:00:00Z")
     last = first + 86400.0

@@ -12,7 +12,7 @@ import pytest
 
 from attrecon.cli import main
 from attrecon.errors import AttreconError, ConfigError
-from attrecon.estimation.reconstitute import reconstitute
+from attrecon.pipeline import reconstitute
 from attrecon.products.evaluate import Truth, evaluate
 from attrecon.products.solution import Solution, read_table
 from attrecon.scenario import load_scenario
@@ -157,7 +157,7 @@ def test_the_estimator_needs_no_truth_and_refuses_it(tmp_path):
         )
     # The estimation code does not even import the simulator.
     code = (
-        "import sys, attrecon.estimation.reconstitute, attrecon.products.evaluate; "
+        "import sys, attrecon.pipeline, attrecon.products.evaluate; "
         "print(any(m.startswith('attrecon.simulation') for m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -222,8 +222,10 @@ def _time_text(path):
 def test_the_products_agree_on_their_epochs_and_the_record_is_freed(tmp_path):
     simulate(load_scenario("alexis"), tmp_path / "sim", duration_s=300.0, seed=6)
     run = reconstitute(tmp_path / "sim" / "telemetry.csv", tmp_path / "sim" / "orbit.tle", tmp_path)
-    # The smoother's input, the largest thing a run holds, is gone once it is smoothed.
-    assert not [name for name in run.filter_result if name.startswith("record_")]
+    # The smoother's input, the largest thing a run holds, is gone once it is smoothed, and
+    # the residual columns once they are written.
+    assert not run.filter_result.has_record
+    assert run.residuals is None
     epoch = Time.from_utc(json.loads((tmp_path / "summary.json").read_text())["epoch_utc"])
     t_s = read_table(tmp_path / "attitude.csv")["t_s"]
     stamps = (epoch + t_s).utc_iso(6)

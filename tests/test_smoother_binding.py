@@ -1,6 +1,6 @@
 """The smoother through the binding: attrecon._core.srif_smooth on linear problems against a
 Rauch-Tung-Striebel smoother written here in numpy (and its consistency ratios against the
-unit normal), and attrecon._core.estimator_smooth on a noisy closed-loop scenario (smoother
+unit normal), and FilterRun.smooth on a noisy closed-loop scenario (smoother
 better than the filter, sigmas no larger, the last output the filter's own), its layout,
 refused input and the released GIL."""
 
@@ -218,7 +218,10 @@ def config(**changes):
         "mag_sigma_nT": 70.0,
         "horizon_timing_sigma_s": 0.005,
         "co2_height_km": 40.0,
-        "co2_height_sigma_km": 3.0,
+        "co2_height_error_km": 3.0,
+        "field_model_error_nT": 0.0,
+        "process_noise_interval_s": 0.0,
+        "field_model_error_noise_interval_s": 0.0,
         "disturbance_torque_random_walk_N_m_per_sqrt_s": 1e-9,
     }
     c.update(changes)
@@ -294,26 +297,30 @@ def scenario():
     x0 = truth_start()
     x0[3:7] = quat_mul(from_rotvec(np.radians(1.0) * np.array([0.6, -0.7, 0.4]) / 1.0296), x0[3:7])
     x0[0:3] += 1e-4 * np.array([-0.3, 0.8, 0.5]) / np.linalg.norm([-0.3, 0.8, 0.5])
-    run = _core.estimator_run(
-        **env,
-        config=c,
-        meas_t_s=np.repeat(t, 2),
-        meas_kind=np.tile([0, 1], len(t)),
-        meas_value=value,
-        meas_env=env_rows,
-        x0=x0,
-        r0=priors(),
-        t0_s=0.0,
-        output_t_s=t,
-        keep_record=True,
-    )
-    return t, truth, run
+
+    def filter_run(keep_record=True):
+        return _core.estimator_run(
+            **env,
+            config=c,
+            meas_t_s=np.repeat(t, 2),
+            meas_kind=np.tile([0, 1], len(t)),
+            meas_value=value,
+            meas_env=env_rows,
+            x0=x0,
+            r0=priors(),
+            t0_s=0.0,
+            output_t_s=t,
+            keep_record=keep_record,
+        )
+
+    # smooth() consumes a run's record, so each test makes the runs it smooths.
+    return t, truth, filter_run
 
 
 def test_smoother_on_the_noisy_scenario(scenario):
-    t, truth, run = scenario
-    record_before = {k: v.copy() for k, v in run.items() if k.startswith("record_")}
-    smoothed = _core.estimator_smooth(run)
+    t, truth, filter_run = scenario
+    run = filter_run()
+    smoothed = run.smooth()
     shapes = {
         "t_s": (len(t),),
         "x": (len(t), N_STATE),
@@ -321,17 +328,16 @@ def test_smoother_on_the_noisy_scenario(scenario):
         "consistency": (len(t), N_ERROR),
         "consistency_rms": (N_ERROR,),
     }
-    assert set(smoothed) == set(shapes)
     for key, shape in shapes.items():
-        assert smoothed[key].shape == shape, key
-        assert smoothed[key].dtype == np.float64 and smoothed[key].flags.c_contiguous, key
-    np.testing.assert_array_equal(smoothed["t_s"], run["t_s"])
-    # The record is read in place and left as it was.
-    for key, before in record_before.items():
-        np.testing.assert_array_equal(run[key], before)
+        array = getattr(smoothed, key)
+        assert array.shape == shape, key
+        assert array.dtype == np.float64 and array.flags.c_contiguous, key
+        assert not array.flags.writeable, key
+    np.testing.assert_array_equal(smoothed.t_s, run.t_s)
+    assert not run.has_record
 
-    filter_error = _core.quat_angle_deg(run["x"][:, 3:7], truth[:, 3:7])
-    smooth_error = _core.quat_angle_deg(smoothed["x"][:, 3:7], truth[:, 3:7])
+    filter_error = _core.quat_angle_deg(run.x[:, 3:7], truth[:, 3:7])
+    smooth_error = _core.quat_angle_deg(smoothed.x[:, 3:7], truth[:, 3:7])
     early = t <= EARLY_ARC_S
 
     def rms(v):
@@ -340,71 +346,48 @@ def test_smoother_on_the_noisy_scenario(scenario):
     print(
         f"attitude error RMS: filter {rms(filter_error):.3e} deg, smoother "
         f"{rms(smooth_error):.3e} deg; first {EARLY_ARC_S:.0f} s {rms(filter_error[early]):.3e} "
-        f"vs {rms(smooth_error[early]):.3e}; consistency RMS {smoothed['consistency_rms']}"
+        f"vs {rms(smooth_error[early]):.3e}; consistency RMS {smoothed.consistency_rms}"
     )
     assert rms(smooth_error) < rms(filter_error)
     assert rms(smooth_error[~early]) < rms(filter_error[~early])
     assert rms(smooth_error[early]) * EARLY_IMPROVEMENT < rms(filter_error[early])
-    assert np.all(smoothed["sigma"] <= run["sigma"] * (1 + SIGMA_ROUNDING_REL))
+    assert np.all(smoothed.sigma <= run.sigma * (1 + SIGMA_ROUNDING_REL))
     # The last output is the filter's own, bit for bit, and has no consistency ratio.
-    np.testing.assert_array_equal(smoothed["x"][-1], run["x"][-1])
-    np.testing.assert_array_equal(smoothed["sigma"][-1], run["sigma"][-1])
-    assert np.all(np.isnan(smoothed["consistency"][-1]))
+    np.testing.assert_array_equal(smoothed.x[-1], run.x[-1])
+    np.testing.assert_array_equal(smoothed.sigma[-1], run.sigma[-1])
+    assert np.all(np.isnan(smoothed.consistency[-1]))
     # The dynamic states always learn from later data, so their ratios exist.
-    assert np.all(np.isfinite(smoothed["consistency_rms"][:10]))
+    assert np.all(np.isfinite(smoothed.consistency_rms[:10]))
     # Quaternions stay unit and canonical (w >= 0).
     for offset in (3, 20, 27, 31):
-        q = smoothed["x"][:, offset : offset + 4]
+        q = smoothed.x[:, offset : offset + 4]
         np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, rtol=0, atol=1e-12)
         assert np.all(q[:, 0] >= 0)
 
 
-def _first_span_row(run, value):
-    """The record's noise spans with the first time update's set to ``value``."""
-    spans = run["record_noise_span_s"].copy()
-    spans[0] = value
-    return spans
-
-
-@pytest.mark.parametrize(
-    ("change", "match"),
-    [
-        (lambda r: r.update(record_dx_hat=r["record_dx_hat"][:-1]), r"record_dx_hat'\] has shape"),
-        (lambda r: r.update(record_t_start_s=r["record_t_start_s"][1:]), "record_t_start_s"),
-        (lambda r: r.update(sigma=r["sigma"][:, :21]), r"run\['sigma'\] has shape"),
-        (lambda r: r.update(t_s=r["t_s"][:-1]), r"run\['sigma'\] has shape"),
-        (lambda r: r.update(record_noise_indices=np.array([6, 7, 40])), "record_noise_indices"),
-        (lambda r: r.pop("record_starred"), "run has no 'record_starred'"),
-        # A step with starred rows said to carry no noise, or a span that is not one.
-        (
-            lambda r: r.update(record_noise_span_s=_first_span_row(r, 0.0)),
-            "one row per noise input and time update where it carried noise",
-        ),
-        (
-            lambda r: r.update(record_noise_span_s=_first_span_row(r, np.inf)),
-            r"record_noise_span_s\[0, 0\] is inf",
-        ),
-        (lambda r: r.update(final_r=np.zeros((N_ERROR, N_ERROR))), "no information"),
-        (lambda r: r.update(t_s=r["t_s"] + 0.5), r"output_t_s\[0\] is 0.5 s"),
-    ],
-)
-def test_bad_input_raises_value_error(scenario, change, match):
-    _, _, run = scenario
-    bad = dict(run)
-    change(bad)
-    with pytest.raises(ValueError, match=match):
-        _core.estimator_smooth(bad)
+def test_smoothing_consumes_the_record(scenario):
+    _, _, filter_run = scenario
+    run = filter_run()
+    assert run.has_record
+    run.smooth(consistency=False)
+    assert not run.has_record
+    with pytest.raises(_core.EstimatorError, match="consumed it already"):
+        run.smooth()
+    # The filter's own products stay readable after the smoother has run.
+    assert run.x.shape[1] == N_STATE
 
 
 def test_a_run_without_its_record_is_refused(scenario):
-    _, _, run = scenario
-    without = {k: v for k, v in run.items() if not k.startswith("record_")}
-    with pytest.raises(ValueError, match="keep_record=True"):
-        _core.estimator_smooth(without)
+    _, _, filter_run = scenario
+    without = filter_run(keep_record=False)
+    assert not without.has_record
+    with pytest.raises(_core.EstimatorError, match="without keep_record"):
+        without.smooth()
 
 
 def test_the_gil_is_released_while_smoothing(scenario):
-    _, _, run = scenario
+    _, _, filter_run = scenario
+    runs = [filter_run() for _ in range(3)]
     stamps = []
     stop = threading.Event()
 
@@ -417,9 +400,9 @@ def test_the_gil_is_released_while_smoothing(scenario):
     calls = []
     try:
         time.sleep(0.01)
-        for _ in range(10):
+        for run in runs:
             started = time.perf_counter()
-            _core.estimator_smooth(run)
+            run.smooth()
             calls.append((started, time.perf_counter()))
     finally:
         stop.set()
@@ -431,7 +414,7 @@ def test_the_gil_is_released_while_smoothing(scenario):
     inside = [np.any((stamps > start) & (stamps < end)) for start, end in calls]
     duration = np.median([end - start for start, end in calls])
     print(
-        f"estimator_smooth: {duration * 1e3:.2f} ms per call with another thread spinning; "
+        f"FilterRun.smooth: {duration * 1e3:.2f} ms per call with another thread spinning; "
         f"it ran inside {sum(inside)} of {len(calls)} calls"
     )
     assert any(inside)

@@ -27,7 +27,7 @@ _PUBLIC = {
     "igrf_ned_nT": "attrecon.environment.magfield",
     "load_history": "attrecon.products.compare",
     "load_scenario": "attrecon.scenario",
-    "reconstitute": "attrecon.estimation.reconstitute",
+    "reconstitute": "attrecon.pipeline",
     "simulate": "attrecon.simulation.run",
     "sun_gcrs": "attrecon.environment.sun",
 }

@@ -171,9 +171,9 @@ def _load_orbit(path: str):
 
 
 def _environment_table(orbit, start, stop, step_s: float, out: Path) -> list[str]:
-    from attrecon.environment.product import environment_columns, summary_lines
     from attrecon.environment.table import EnvironmentTable
     from attrecon.io import write_csv
+    from attrecon.products.environment import environment_columns, summary_lines
     from attrecon.times import Time
 
     if not np.isfinite(step_s) or step_s <= 0:
@@ -241,7 +241,7 @@ def _command_simulate(args) -> None:
 
 
 def _command_reconstitute(args) -> None:
-    from attrecon.estimation.reconstitute import reconstitute
+    from attrecon.pipeline import reconstitute
     from attrecon.progress import Progress
 
     run = reconstitute(
@@ -389,8 +389,8 @@ def _command_demo(args) -> None:
     """One orbit of the default scenario: simulate, reconstitute, evaluate."""
     import json
 
-    from attrecon.estimation.reconstitute import reconstitute
     from attrecon.io import atomic_path
+    from attrecon.pipeline import reconstitute
     from attrecon.products.evaluate import Truth, evaluate
     from attrecon.products.solution import Solution
     from attrecon.progress import Progress

@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+from attrecon import _core
 from attrecon.errors import ConfigError
-from attrecon.orbit.synthetic import raan_for_beta_deg, synthetic_tle
+from attrecon.orbit_design import raan_for_beta_deg, synthetic_tle
 from attrecon.textfiles import read_text
 from attrecon.times import Time
 
@@ -290,29 +291,20 @@ class GroundTuning:
     hor_misalignment_prior_deg: float
     #: Each inertia element's 1-sigma as a fraction of its nominal value (0: not estimated).
     inertia_prior_fraction: float
-    disturbance_torque_random_walk_N_m_per_sqrt_s: float
-    #: Body z, about the spin axis; the transverse walk's value when the file does not say.
-    disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s: float
-    rate_random_walk_rad_s_per_sqrt_s: float
-    field_model_error_nT: float
-    field_model_error_correlation_s: float
-    #: The field-model error's noise enters in lumps of its own span (0: at every update).
-    field_model_error_noise_interval_s: float
-    co2_height_error_km: float
     #: 1-sigma of the CO2 horizon height's constant error and of its latitude term's amplitude
     #: (`cos 2φ` at the tangent point), both estimated; 0: not estimated.
     co2_height_bias_prior_km: float
     co2_height_latitude_prior_km: float
-    gate_probability: float
-    #: The process noise enters in lumps of this span (0: at every time update).
-    process_noise_interval_s: float
     start_fix_separation_s: float
     output_step_s: float
     #: Rows of parameters.csv: the calibration states change over hours, not seconds.
     parameter_step_s: float
+    #: The estimator's tuning knobs by their schema names (``attrecon._core.schema()``).
+    knobs: dict = field(default_factory=dict)
 
 
-# Key, (low, high), default: the [ground] table's schema.
+# Key, (low, high), default: the [ground] table's priors and output settings; its tuning
+# knobs come from the core's schema.
 _GROUND_KEYS = {
     "attitude_prior_deg": ((1e-4, 180.0), 3.0),
     "rate_prior_rad_s": ((1e-9, 1.0), 1e-3),
@@ -324,17 +316,8 @@ _GROUND_KEYS = {
     "sun_misalignment_prior_deg": ((1e-4, 30.0), 1.0),
     "hor_misalignment_prior_deg": ((1e-4, 30.0), 1.0),
     "inertia_prior_fraction": ((0.0, 0.5), 0.0),
-    "disturbance_torque_random_walk_N_m_per_sqrt_s": ((0.0, 1.0), 1e-9),
-    "disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s": ((0.0, 1.0), None),
-    "rate_random_walk_rad_s_per_sqrt_s": ((0.0, 1.0), 0.0),
-    "field_model_error_nT": ((0.0, 1e4), 50.0),
-    "field_model_error_correlation_s": ((1.0, 1e6), 600.0),
-    "field_model_error_noise_interval_s": ((0.0, 600.0), 10.0),
-    "co2_height_error_km": ((0.0, 100.0), 3.0),
     "co2_height_bias_prior_km": ((0.0, 100.0), 0.0),
     "co2_height_latitude_prior_km": ((0.0, 100.0), 0.0),
-    "gate_probability": ((0.5, 1.0 - 1e-15), 1.0 - 1e-6),
-    "process_noise_interval_s": ((0.0, 600.0), 2.0),
     "start_fix_separation_s": ((0.1, 600.0), 5.0),
     "output_step_s": ((0.01, 3600.0), 1.0),
     "parameter_step_s": ((0.01, 86400.0), 10.0),
@@ -503,9 +486,13 @@ def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledg
         key: g.number(key, low, high, default=default)
         for key, ((low, high), default) in _GROUND_KEYS.items()
     }
-    spin_axis_walk = "disturbance_torque_spin_axis_random_walk_N_m_per_sqrt_s"
-    if values[spin_axis_walk] is None:
-        values[spin_axis_walk] = values["disturbance_torque_random_walk_N_m_per_sqrt_s"]
+    knobs = {}
+    for knob in _core.schema()["estimator_knobs"]:
+        default = knob["default"]
+        if default is None:
+            default = knobs[knob["default_same_as"]]
+        knobs[knob["name"]] = g.number(knob["name"], knob["low"], knob["high"], default=default)
+    values["knobs"] = knobs
     ground = GroundTuning(**values)
     g.finish()
     return Knowledge(name, spacecraft, sun_sensor, magnetometer, horizon, ground)

@@ -37,6 +37,29 @@ pub type AttitudeState = SVector<f64, 7>;
 /// tensor: rounding of a matrix written out to 12 digits, not a different tensor.
 pub const INERTIA_SYMMETRY_TOLERANCE: f64 = 1e-12;
 
+/// The torque terms' names, in the order the truth propagation reports them.
+pub const TORQUE_NAMES: [&str; 6] = [
+    "gravity_gradient",
+    "eddy_current",
+    "residual_dipole",
+    "aerodynamic",
+    "solar_pressure",
+    "coil",
+];
+
+/// The truth parameters' names, as the binding's parameter dict and the scenario's truth
+/// tables give them.
+pub const TRUTH_PARAMETER_NAMES: [&str; 8] = [
+    "inertia_body_kg_m2",
+    "eddy_coefficient_N_m_s_T2",
+    "residual_dipole_body_A_m2",
+    "drag_coefficient",
+    "area_m2",
+    "centre_of_pressure_body_m",
+    "windmill_torque_N_m",
+    "torques",
+];
+
 /// Which torques act. All off is the free rigid body.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct TorqueSelection {
@@ -66,6 +89,19 @@ impl TorqueSelection {
         solar_pressure: true,
         coil: true,
     };
+
+    /// Each torque's name (the truth table's `torque_<name>_body_N_m` columns) and its switch,
+    /// in the order of [`TORQUE_NAMES`].
+    pub fn switches(&mut self) -> [(&'static str, &mut bool); 6] {
+        [
+            (TORQUE_NAMES[0], &mut self.gravity_gradient),
+            (TORQUE_NAMES[1], &mut self.eddy_current),
+            (TORQUE_NAMES[2], &mut self.residual_dipole),
+            (TORQUE_NAMES[3], &mut self.aerodynamic),
+            (TORQUE_NAMES[4], &mut self.solar_pressure),
+            (TORQUE_NAMES[5], &mut self.coil),
+        ]
+    }
 
     /// True when some torque reads the environment grid.
     pub fn needs_environment(&self) -> bool {

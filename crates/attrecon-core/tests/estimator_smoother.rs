@@ -14,7 +14,8 @@ mod scenario;
 
 use attrecon_core::estimator::smoother::{
     consistency_ratio, estimator_reset_inverse_blocks, smooth_linear, smooth_record, smooth_run,
-    undo_reset, ConsistencyRms, LinearRecord, SmoothedRun, CONSISTENCY_MIN_VARIANCE_FRACTION,
+    undo_reset, ConsistencyRms, LinearRecord, RecordView, SmoothedRun,
+    CONSISTENCY_MIN_VARIANCE_FRACTION,
 };
 use attrecon_core::estimator::srif::{fold_and_reset, srif_time_update, TimeUpdateWork};
 use attrecon_core::estimator::state::*;
@@ -778,4 +779,91 @@ fn one_day_smoother_timing() {
         smoothed.consistency_rms
     );
     assert_sigmas_no_larger(&smoothed, &run);
+}
+
+/// A record that does not fit together is refused with the part named, before any step: the
+/// smoother's input check over what `smooth_record` may be handed from outside the filter.
+#[test]
+fn a_malformed_record_is_refused_with_its_part_named() {
+    let c = noisy_case(120.0, 305);
+    let run = filter(
+        &c,
+        &c.truth.t_s,
+        0.0,
+        &perturbed_start(&scenario::truth_start()),
+    );
+    let record = run.record.as_ref().expect("a kept record");
+    let final_r = SqrtInfo::from_row_slice(&run.final_r);
+    let check = |view: &RecordView<'_>, sigma: &[f64]| {
+        smooth_record(
+            view,
+            &final_r,
+            &run.output_t_s,
+            run.output_x.as_flattened(),
+            Some(sigma),
+            false,
+        )
+        .map(|_| ())
+        .unwrap_err()
+        .to_string()
+    };
+    let sigma = run.output_sigma.as_flattened();
+    let good = record.view();
+    assert!(smooth_record(
+        &good,
+        &final_r,
+        &run.output_t_s,
+        run.output_x.as_flattened(),
+        Some(sigma),
+        false
+    )
+    .is_ok());
+
+    let dx_short = &good.dx_hat[..good.dx_hat.len() - ERROR_LEN];
+    let message = check(
+        &RecordView {
+            dx_hat: dx_short,
+            ..good
+        },
+        sigma,
+    );
+    assert!(message.contains("record_dx_hat"), "{message}");
+
+    let mut spans = good.noise_span_s.to_vec();
+    spans[0] = f64::INFINITY;
+    let message = check(
+        &RecordView {
+            noise_span_s: &spans,
+            ..good
+        },
+        sigma,
+    );
+    assert!(
+        message.contains("record_noise_span_s[0, 0] is inf"),
+        "{message}"
+    );
+
+    let mut indices = good.noise_indices.to_vec();
+    *indices.last_mut().unwrap() = ERROR_LEN + 7;
+    let message = check(
+        &RecordView {
+            noise_indices: &indices,
+            ..good
+        },
+        sigma,
+    );
+    assert!(message.contains("record_noise_indices"), "{message}");
+
+    let starred_short = &good.starred[1..];
+    let message = check(
+        &RecordView {
+            starred: starred_short,
+            ..good
+        },
+        sigma,
+    );
+    assert!(message.contains("record_starred"), "{message}");
+
+    let message = check(&good, &sigma[..sigma.len() - 1]);
+    assert!(message.contains("filter sigmas"), "{message}");
 }

@@ -1,7 +1,8 @@
-"""Where each quantity sits in the estimator's reference state (37) and error state (33).
+"""Where each quantity sits in the estimator's reference state (37) and error state (33),
+and the names of its measurement kinds and rejection reasons.
 
-The Rust core owns the layout (``crates/attrecon-core/src/estimator/state.rs``); the slices
-here are found from the names it exports, so the two cannot disagree.
+The Rust core owns them (``crates/attrecon-core/src/estimator/state.rs`` and ``schema.rs``);
+the slices here are found from the names it exports, so the two cannot disagree.
 """
 
 from __future__ import annotations
@@ -11,9 +12,13 @@ from attrecon import _core
 #: The inertia error's elements, in the core's order.
 INERTIA_ELEMENTS = ("xx", "yy", "zz", "xy", "xz", "yz")
 
-_LAYOUT = _core.estimator_layout()
-STATE_NAMES: tuple[str, ...] = tuple(_LAYOUT["state_names"])
-ERROR_NAMES: tuple[str, ...] = tuple(_LAYOUT["error_names"])
+_SCHEMA = _core.schema()
+STATE_NAMES: tuple[str, ...] = tuple(_SCHEMA["state_names"])
+ERROR_NAMES: tuple[str, ...] = tuple(_SCHEMA["error_names"])
+#: Measurement kind names by code (the filter's ``meas_kind``, the residuals' ``kind``).
+KIND_NAMES: tuple[str, ...] = tuple(_SCHEMA["measurement_kinds"])
+#: Why a measurement was not used, by status code ("" for used).
+REJECTION_REASONS: tuple[str, ...] = tuple(_SCHEMA["rejection_reasons"])
 
 
 def _span(names: tuple[str, ...], members: list[str]) -> slice:

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from attrecon.environment.table import EnvironmentTable
+from attrecon.estimation.layout import KIND_NAMES
 from attrecon.telemetry import Telemetry
 from attrecon.times import Time
 
-SUN, MAG, HORIZON = 0, 1, 2
-KIND_NAMES = {SUN: "sun", MAG: "mag", HORIZON: "horizon"}
+SUN, MAG, HORIZON = (KIND_NAMES.index(name) for name in ("sun", "mag", "horizon"))
 
 
 @dataclass(frozen=True)

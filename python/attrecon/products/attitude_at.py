@@ -17,6 +17,7 @@ import numpy as np
 from attrecon import _core
 from attrecon.environment.table import EnvironmentTable
 from attrecon.errors import AttreconError
+from attrecon.estimation.config import filter_config
 from attrecon.estimation.layout import (
     INERTIA_ELEMENTS,
     STATE_NAMES,
@@ -32,7 +33,6 @@ from attrecon.estimation.layout import (
     X_Q_MAG,
     X_Q_SUN,
 )
-from attrecon.estimation.reconstitute import filter_config
 from attrecon.orbit import load_orbit
 from attrecon.products.solution import ORBIT_COPY, SPACECRAFT_COPY, Solution
 from attrecon.scenario import load_knowledge

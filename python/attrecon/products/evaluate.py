@@ -173,7 +173,7 @@ def common_misalignment_deg(solution: Solution, truth: Truth) -> dict | None:
     and only for the spin axis (the spin phase is nearly free). None without the spacecraft
     file.
     """
-    from attrecon.estimation.reconstitute import filter_config
+    from attrecon.estimation.config import filter_config
     from attrecon.products.solution import SPACECRAFT_COPY
     from attrecon.rotations import rotation_vector
     from attrecon.scenario import load_knowledge

@@ -56,14 +56,7 @@ SIMULATION_PRODUCTS = (
     "spacecraft.toml",
     "scenario.toml",
 )
-TORQUE_NAMES = (
-    "gravity_gradient",
-    "eddy_current",
-    "residual_dipole",
-    "aerodynamic",
-    "solar_pressure",
-    "coil",
-)
+TORQUE_NAMES = tuple(_core.schema()["torque_names"])
 
 
 @dataclass(frozen=True)
@@ -438,7 +431,11 @@ def spacecraft_knowledge(scenario: Scenario) -> dict:
             "timing_noise_s": s.horizon_sensor.timing_noise_s,
             "co2_height_km": s.horizon_sensor.co2_height_km,
         },
-        "ground": dataclasses.asdict(s.ground),
+        # Priors and output settings, then every tuning knob under its schema name.
+        "ground": {
+            **{k: v for k, v in dataclasses.asdict(s.ground).items() if k != "knobs"},
+            **s.ground.knobs,
+        },
     }
 
 

@@ -384,7 +384,7 @@ impl EstimatorConfig {
     }
 
     /// The normalized nominal mountings (validated as unit first).
-    pub(crate) fn mountings(&self) -> (Quaternion, Quaternion, Quaternion) {
+    pub fn mountings(&self) -> (Quaternion, Quaternion, Quaternion) {
         let n = |q: &Quaternion| q.normalize().unwrap_or(*q);
         (
             n(&self.q_sun_body_nominal),

@@ -1,10 +1,11 @@
 //! The attitude estimator: an extended Kalman filter in square-root information form
-//! (Bierman 1977) over the paper's 26-element state plus a 3-element field-model error,
-//! carried as a 29-element reference state plus a 25-element error state
-//! (docs/models/estimator.md has the math).
+//! (Bierman 1977) over the paper's 26-element state plus the inertia error, the field-model
+//! error and the CO2 horizon's profile, carried as a 37-element reference state (quaternions
+//! whole) and a 33-element error state (docs/models/estimator.md has the math).
 //!
-//! * [`state`]: the 29/25 layout and its index constants, `⊕` and `⊖`.
+//! * [`state`]: the 37/33 layout and its index constants, `⊕` and `⊖`.
 //! * [`config`]: the ground's spacecraft model, sensor noise, process noise and settings.
+//! * [`schema`]: the tuning knobs, each defined once (name, unit, range, default).
 //! * [`dynamics`]: the filter's own dynamics (not the truth simulator's), the variational
 //!   equations, the environment grid and the coil schedule.
 //! * [`measurements`]: sun sensor, magnetometer and horizon crossing models with analytic
@@ -19,6 +20,7 @@ pub mod dynamics;
 pub mod measurements;
 mod offload;
 pub mod run;
+pub mod schema;
 pub mod smoother;
 pub mod srif;
 pub mod start;

@@ -1,0 +1,9 @@
+//! The estimator's Python face: configuration and inputs in, a `FilterRun` object out, the
+//! smoother on it, the a-priori information, the start's pieces and the attitude at any time.
+
+pub(crate) mod config;
+pub(crate) mod inputs;
+pub(crate) mod prior;
+pub(crate) mod propagate;
+pub(crate) mod run;
+pub(crate) mod start;

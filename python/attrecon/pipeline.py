@@ -1,0 +1,86 @@
+"""``attrecon reconstitute``: telemetry, an orbit and the spacecraft file in; the attitude
+history and everything needed to trust it out.
+
+The pipeline composes the layers: read the inputs (the telemetry with bad rows dropped and
+counted, the orbit, the ground's knowledge), run the estimation (environment, measurement
+stream, start, filter; then the smoother) and write the products of docs/products.md. Only the
+ground's knowledge is read: the spacecraft file refuses truth tables, and nothing here opens a
+simulator's truth.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from attrecon.errors import AttreconError
+from attrecon.estimation.run import Reconstitution, run_filter, smooth_run
+from attrecon.io import check_output_folder, staged_folder
+from attrecon.orbit import load_orbit
+from attrecon.products.writers import (
+    SOLUTION_PRODUCTS,
+    write_filter_attitude,
+    write_residuals,
+    write_solution,
+)
+from attrecon.progress import Progress
+from attrecon.scenario import load_knowledge
+from attrecon.telemetry import read_telemetry
+
+
+def reconstitute(
+    telemetry_path: str | Path,
+    orbit_path: str | Path,
+    out_dir: str | Path,
+    spacecraft_path: str | Path | None = None,
+    smooth: bool = True,
+    progress: Progress | None = None,
+    aem_version: int = 2,
+) -> Reconstitution:
+    progress = progress or Progress(enabled=False)
+    telemetry_path = Path(telemetry_path)
+    if spacecraft_path is None:
+        spacecraft_path = telemetry_path.parent / "spacecraft.toml"
+        if not spacecraft_path.is_file():
+            raise AttreconError(
+                f"no spacecraft file given and none beside the telemetry ({spacecraft_path}); "
+                f"pass --spacecraft FILE.toml"
+            )
+    knowledge = load_knowledge(spacecraft_path)
+    check_output_folder(out_dir)
+    telemetry = read_telemetry(telemetry_path)
+    dropped = sum(telemetry.rejected.values())
+    progress.stage(
+        f"telemetry: {telemetry.counts()} rows" + (f", {dropped} dropped" if dropped else "")
+    )
+    orbit = load_orbit(orbit_path)
+    run = run_filter(telemetry, orbit, knowledge, progress, keep_record=smooth)
+    sets = getattr(orbit, "element_sets", None)
+    if sets:
+        designator = sets[0].international_designator.strip()
+        if len(designator) >= 5 and designator[:2].isdigit():
+            century = "19" if int(designator[:2]) >= 57 else "20"
+            run.summary["object_id"] = f"{century}{designator[:2]}-{designator[2:]}"
+    # The products are staged beside the folder and moved in when all are complete. The
+    # smoother runs on a second thread (the core releases the GIL) while the residuals and the
+    # filter's attitude are written.
+    with staged_folder(Path(out_dir), SOLUTION_PRODUCTS) as staging:
+        smoothed = None
+        if smooth:
+            with ThreadPoolExecutor(max_workers=1) as pool:
+                smoothing = pool.submit(smooth_run, run)
+                write_residuals(staging, run)
+                write_filter_attitude(staging, run)
+                smoothed = smoothing.result()
+            progress.stage("smoothed")
+        else:
+            write_residuals(staging, run)
+        write_solution(
+            staging,
+            run,
+            smoothed,
+            {"orbit": Path(orbit_path), "spacecraft": Path(spacecraft_path)},
+            aem_version=aem_version,
+        )
+    progress.stage(f"solution written to {out_dir}")
+    return run
