@@ -28,7 +28,7 @@ VALLADO_V_ITRF_KM_S = np.array([-3.225636520, -2.872451450, 5.531924446])
 VALLADO_R_GCRF_KM = np.array([5102.508958, 6123.011401, 6378.136928])
 VALLADO_V_GCRF_KM_S = np.array([-4.743220157, 0.790536497, 5.533755727])
 
-# The brief's acceptance: 1 m and 1 mm/s. Measured: about 9 mm (ITRF) and 3 mm (GCRF); what is
+# The acceptance bound: 1 m and 1 mm/s. Measured: about 9 mm (ITRF) and 3 mm (GCRF); what is
 # left is the FK5 versus IAU 2006 modelling and the rounding of the published digits.
 VALLADO_POSITION_TOL_KM = 1e-3
 VALLADO_VELOCITY_TOL_KM_S = 1e-6
@@ -36,7 +36,7 @@ VALLADO_VELOCITY_TOL_KM_S = 1e-6
 # A rotation and its inverse reproduce a 7000 km vector to float rounding.
 ROUND_TRIP_TOL_KM = 1e-9
 ROUND_TRIP_TOL_KM_S = 1e-12
-# The grid-interpolated X, Y, s against direct ERFA calls. The design asks for "far below
+# The grid-interpolated X, Y, s against direct ERFA calls. The accuracy required is "far below
 # 1 mas" (4.8e-9 rad); what is measured is float rounding, about 4e-16 rad.
 CIP_INTERPOLATION_TOL_RAD = 1e-14
 # The whole matrix against erfa.c2t06a (no grid): the same bound as an angle.

@@ -30,9 +30,9 @@ SUCHAI3_TLE = AUTHORITIES / "tle-history" / "sat000052191.txt"
 OEM_EXAMPLE_1 = AUTHORITIES / "ccsds" / "oem" / "OEMExample1.txt"
 OEM_EXAMPLE_3 = AUTHORITIES / "ccsds" / "oem" / "OEMExample3.txt"
 
-# The brief's acceptance for tcppver.out. tcppver.out prints 8 decimals of km and 9 of km/s;
-# the worst difference measured is 1.6e-7 km, at 1.8 million minutes from epoch (20413), where
-# the float time since epoch itself rounds at that level.
+# The acceptance bound for tcppver.out: 1 mm and 1 mm/s. tcppver.out prints 8 decimals of km
+# and 9 of km/s; the worst difference measured is 1.6e-7 km, at 1.8 million minutes from epoch
+# (20413), where the float time since epoch itself rounds at that level.
 SGP4_POSITION_TOL_KM = 1e-6
 SGP4_VELOCITY_TOL_KM_S = 1e-6
 # python-sgp4's own suite (sgp4/tests.py) expects these codes, in file order.

@@ -13,7 +13,8 @@
 //!   output, over fixed-size states.
 //! * [`truth`]: the truth rigid-body attitude dynamics and their propagation to output times.
 //! * [`csv`]: named columns written as CSV text, floats in their shortest round-trip digits.
-//! * [`estimator`]: the square-root information filter over the 26-element state, with its
+//! * [`estimator`]: the square-root information filter over the paper's 26-element state plus the
+//!   inertia, field-model and CO2 horizon errors (37 numbers, 33 error states), with its
 //!   own dynamics and sensor models, the deterministic start and the sequential driver.
 
 pub mod csv;

@@ -15,7 +15,7 @@ use common::SplitMix64;
 /// n * eps relative to the size of the quantities compared.
 const REL_TOL: f64 = 1e-12;
 
-/// (n states, p measurement rows): scalar, the 22-state filter with 1-3 rows, a big batch.
+/// (n states, p measurement rows): scalar, the paper's 22 error states with 1-3 rows, a big batch.
 const SIZES: [(usize, usize); 6] = [(1, 1), (6, 1), (22, 1), (22, 3), (22, 40), (5, 0)];
 
 fn rel_err(actual: &DMatrix<f64>, expected: &DMatrix<f64>) -> f64 {
