@@ -1,7 +1,9 @@
 """attrecon benchmarks: wall time (median of repeated runs) and peak memory.
 
-Usage: ``python benchmarks/run.py [NAME ...] [--repeat N]`` (``make bench`` runs them all).
-Each benchmark runs in a fresh subprocess so its peak resident memory is its own.
+Usage: ``python benchmarks/run.py [NAME ...] [--repeat N] [--against DIR]`` (``make bench``
+runs them all). Each benchmark runs in a fresh subprocess so its peak resident memory is its own.
+``--against DIR`` takes another checkout with its own ``.venv`` built and alternates its runs
+with this build's, so that both see the same hour of a shared machine.
 Results print as a table; copy them into benchmarks/README.md with the machine they ran on.
 """
 
@@ -207,10 +209,37 @@ def _prepare(names) -> None:
         subprocess.run([sys.executable, __file__, "--prepare"], check=True)
 
 
+def _commit(folder: Path) -> str:
+    """The checkout's commit, for the table's header ("?" outside git)."""
+    out = subprocess.run(
+        ["git", "-C", str(folder), "rev-parse", "--short", "HEAD"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    return out.stdout.strip() or "?"
+
+
+def _child(python: str, script: str, name: str) -> dict:
+    out = subprocess.run(
+        [python, script, "--child", name], capture_output=True, text=True, check=False
+    )
+    if out.returncode != 0:
+        last = (out.stderr.strip().splitlines() or ["no message"])[-1]
+        sys.exit(f"{name} failed with {script}: {last}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", metavar="NAME", help=", ".join(BENCHMARKS))
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument(
+        "--against",
+        type=Path,
+        metavar="DIR",
+        help="another attrecon checkout with its .venv built; its runs alternate with these",
+    )
     parser.add_argument("--child", help=argparse.SUPPRESS)
     parser.add_argument("--prepare", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -222,37 +251,46 @@ def main() -> None:
         print(json.dumps(_run_one(args.child)))
         return
     names = args.names or list(BENCHMARKS)
-    _prepare(names)
     unknown = [n for n in names if n not in BENCHMARKS]
     if unknown:
         parser.error(f"unknown benchmark {unknown[0]}; choose from {', '.join(BENCHMARKS)}")
+    here = Path(__file__).resolve().parent.parent
+    builds = [("this", sys.executable, __file__, here)]
+    if args.against is not None:
+        other = args.against.resolve()
+        python, script = other / ".venv" / "bin" / "python", other / "benchmarks" / "run.py"
+        if not python.is_file() or not script.is_file():
+            parser.error(f"--against {args.against}: expected {python} and {script}")
+        builds.append(("against", str(python), str(script), other))
+    _prepare(names)
     print(
         f"machine: {platform.machine()}, {platform.processor() or platform.platform()}, "
         f"python {platform.python_version()}"
     )
-    print(f"{'benchmark':<24} {'median s':>9} {'min s':>8} {'max s':>8} {'peak MB':>8}  runs")
+    for label, _, _, folder in builds:
+        print(f"build {label}: {folder} at {_commit(folder)}")
+    print(f"{'benchmark':<32} {'median s':>9} {'min s':>8} {'max s':>8} {'peak MB':>8}  runs")
     for name in names:
-        runs = []
-        for _ in range(args.repeat):
-            out = subprocess.run(
-                [sys.executable, __file__, "--child", name],
-                check=True,
-                capture_output=True,
-                text=True,
-            ).stdout
-            runs.append(json.loads(out.strip().splitlines()[-1]))
-        seconds = [r["seconds"] for r in runs]
-        peak = max(r["peak_rss_mb"] for r in runs)
-        extra = {
-            key: statistics.median(r[key] for r in runs)
-            for key in runs[0]
-            if key not in ("seconds", "peak_rss_mb")
-        }
-        detail = ", ".join(f"{k} {v:.3f}" for k, v in extra.items())
-        print(
-            f"{name:<24} {statistics.median(seconds):9.3f} {min(seconds):8.3f} "
-            f"{max(seconds):8.3f} {peak:8.0f}  {len(runs)}" + (f"  ({detail})" if detail else "")
-        )
+        runs = {label: [] for label, *_ in builds}
+        for i in range(args.repeat):
+            # Alternate which build goes first, so that neither always runs in the other's wake.
+            for label, python, script, _ in builds if i % 2 == 0 else builds[::-1]:
+                runs[label].append(_child(python, script, name))
+        for label, build_runs in runs.items():
+            row = name if len(builds) == 1 else f"{name} ({label})"
+            seconds = [r["seconds"] for r in build_runs]
+            peak = max(r["peak_rss_mb"] for r in build_runs)
+            extra = {
+                key: statistics.median(r[key] for r in build_runs)
+                for key in build_runs[0]
+                if key not in ("seconds", "peak_rss_mb")
+            }
+            detail = ", ".join(f"{k} {v:.3f}" for k, v in extra.items())
+            print(
+                f"{row:<32} {statistics.median(seconds):9.3f} {min(seconds):8.3f} "
+                f"{max(seconds):8.3f} {peak:8.0f}  {len(build_runs)}"
+                + (f"  ({detail})" if detail else "")
+            )
 
 
 if __name__ == "__main__":
