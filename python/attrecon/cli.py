@@ -44,7 +44,7 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Write what the environment models predict along an orbit, as CSV.",
     )
     source = env.add_mutually_exclusive_group(required=True)
-    source.add_argument("--tle", metavar="FILE", help="two-line element set(s)")
+    source.add_argument("--tle", metavar="FILE", help="two-line element set(s) or a CCSDS OMM")
     source.add_argument("--oem", metavar="FILE", help="CCSDS orbit ephemeris message (KVN)")
     env.add_argument("--start", required=True, metavar="ISO", help="UTC start, ISO 8601")
     env.add_argument("--stop", required=True, metavar="ISO", help="UTC stop, ISO 8601")
@@ -81,7 +81,9 @@ def _build_parser() -> argparse.ArgumentParser:
         "smoother over the telemetry, and write the attitude history and its records.",
     )
     rec.add_argument("telemetry", metavar="TELEMETRY", help="telemetry file (.csv or .parquet)")
-    rec.add_argument("--orbit", required=True, metavar="FILE", help="TLE file or CCSDS OEM")
+    rec.add_argument(
+        "--orbit", required=True, metavar="FILE", help="TLE file, CCSDS OMM or CCSDS OEM"
+    )
     rec.add_argument(
         "--spacecraft",
         metavar="FILE.toml",

@@ -1,4 +1,4 @@
-"""Orbit sources: SGP4 from two-line element sets, or a CCSDS OEM ephemeris.
+"""Orbit sources: SGP4 from two-line element sets or CCSDS OMMs, or a CCSDS OEM ephemeris.
 
 Both kinds offer the same interface (:class:`Orbit`): ``state_gcrs(time, eop=None)`` returns
 GCRS position [km] and velocity [km/s], and ``span`` is the (start, stop) pair of times the
@@ -14,10 +14,12 @@ import numpy as np
 
 from attrecon.errors import AttreconError
 from attrecon.orbit.oem import OemMessage, OemOrbit, OemSegment, parse_oem, read_oem_file
+from attrecon.orbit.omm import omm_layout, parse_omm, read_omm_file
 from attrecon.orbit.tle import (
     SGP4_ERROR_MEANINGS,
     ElementSet,
     TleOrbit,
+    _select_satellite,
     parse_tles,
     read_tle_file,
     sgp4_minutes,
@@ -35,14 +37,17 @@ __all__ = [
     "TleOrbit",
     "load_orbit",
     "parse_oem",
+    "parse_omm",
     "parse_tles",
     "read_oem_file",
+    "read_omm_file",
     "read_tle_file",
     "sgp4_minutes",
     "tle_checksum",
 ]
 
 _OEM_SUFFIXES = (".oem",)
+_OMM_SUFFIXES = (".omm",)
 _TLE_SUFFIXES = (".tle", ".3le", ".2le")
 
 
@@ -57,12 +62,14 @@ class Orbit(Protocol):
 
 
 def load_orbit(path: str | Path, *, satnum: int | None = None) -> TleOrbit | OemOrbit:
-    """Open a TLE file or a CCSDS OEM (KVN) as an orbit source.
+    """Open a TLE file, a CCSDS OMM (KVN, XML, JSON or CSV) or a CCSDS OEM (KVN) as an orbit
+    source.
 
     The content decides: a file whose first significant line starts with ``CCSDS_OEM_VERS`` is
-    an OEM, one with TLE lines (``1 ...`` / ``2 ...``) a TLE file; the extension (``.oem``,
-    ``.tle``, ``.3le``) is used only when the content says neither. ``satnum`` picks one
-    satellite from a TLE file holding several.
+    an OEM, one that :func:`~attrecon.orbit.omm.omm_layout` recognises an OMM, one with TLE
+    lines (``1 ...`` / ``2 ...``) a TLE file; the extension (``.oem``, ``.omm``, ``.tle``,
+    ``.3le``) is used only when the content says none of these. TLE and OMM element sets give a
+    :class:`TleOrbit`; ``satnum`` picks one satellite from a file holding several.
     """
     path = Path(path)
     try:
@@ -74,15 +81,20 @@ def load_orbit(path: str | Path, *, satnum: int | None = None) -> TleOrbit | Oem
         if satnum is not None:
             raise AttreconError(f"{path} is an OEM; satnum= applies only to TLE files")
         return OemOrbit(parse_oem(text, str(path)))
+    if kind == "omm":
+        return TleOrbit(_select_satellite(parse_omm(text, str(path)), satnum, str(path)))
     if kind == "tle":
         return TleOrbit.from_file(path, satnum=satnum)
     raise AttreconError(
-        f"{path} is neither a TLE file (lines '1 ...' and '2 ...') nor a CCSDS OEM in KVN "
-        f"layout (first line CCSDS_OEM_VERS = ...)"
+        f"{path} is neither a TLE file (lines '1 ...' and '2 ...'), nor a CCSDS OMM (KVN, XML, "
+        f"JSON or CSV with the OMM field names), nor a CCSDS OEM in KVN layout (first line "
+        f"CCSDS_OEM_VERS = ...)"
     )
 
 
 def _sniff(text: str) -> str | None:
+    if omm_layout(text):
+        return "omm"
     # The first few significant lines decide (a TLE file may open with a name line).
     significant = 0
     for raw in text.splitlines():
@@ -105,6 +117,8 @@ def _by_suffix(path: Path) -> str | None:
     suffix = path.suffix.lower()
     if suffix in _OEM_SUFFIXES:
         return "oem"
+    if suffix in _OMM_SUFFIXES:
+        return "omm"
     if suffix in _TLE_SUFFIXES:
         return "tle"
     return None

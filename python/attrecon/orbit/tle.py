@@ -205,6 +205,13 @@ class ElementSet:
     verification_span_min: tuple[float, float, float] | None = None
 
     @property
+    def origin(self) -> str:
+        """Where the set was read, for messages (an OMM in XML or JSON has no line)."""
+        if self.line_number:
+            return f"at line {self.line_number} of {self.source}"
+        return f"in {self.source}"
+
+    @property
     def label(self) -> str:
         """Satellite number and name for messages."""
         return f"{self.satnum} ({self.name})" if self.name else f"{self.satnum}"
@@ -769,7 +776,7 @@ class TleOrbit:
         raise OrbitError(
             f"SGP4 failed for satellite {element_set.label} at {t[first].utc_iso()}, "
             f"{minutes:.3f} min from the epoch {element_set.epoch.utc_iso()} of the element set "
-            f"at line {element_set.line_number} of {element_set.source}: error {code}, "
+            f"{element_set.origin}: error {code}, "
             f"{SGP4_ERROR_MEANINGS.get(code, 'an unknown error code')}.{more}"
         )
 
