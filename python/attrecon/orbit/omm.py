@@ -190,8 +190,7 @@ def _element_set(fields: dict, source: str, ordinal: int, line: int) -> ElementS
     missing = [key for key in REQUIRED_FIELDS if not fields.get(key)]
     if missing:
         raise TleError(
-            f"{label}: the OMM lacks {', '.join(missing)}; SGP4 needs "
-            f"{', '.join(REQUIRED_FIELDS)}"
+            f"{label}: the OMM lacks {', '.join(missing)}; SGP4 needs {', '.join(REQUIRED_FIELDS)}"
         )
     for key, allowed in _STATED_VALUES.items():
         value = fields.get(key, "").upper()
