@@ -72,7 +72,24 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--format", choices=("csv", "parquet"), default="csv", help="telemetry file format"
     )
+    sim.add_argument(
+        "--packets",
+        action="store_true",
+        help="also write the telemetry as CCSDS space packets (the shipped XTCE example)",
+    )
     sim.add_argument("--out", required=True, metavar="DIR", help="output folder")
+
+    ing = commands.add_parser(
+        "ingest",
+        help="decode CCSDS space packets with an XTCE definition into the telemetry table",
+        description="Decode space packets with an XTCE definition, map their parameters to the "
+        "telemetry columns and their on-board times to UTC (docs/telemetry.md, From packets).",
+    )
+    ing.add_argument("packets", nargs="+", metavar="PACKETS", help="files of space packets")
+    ing.add_argument("--xtce", required=True, metavar="DEFINITION.xml", help="XTCE definition")
+    ing.add_argument("--map", required=True, metavar="MAP.toml", help="parameters to columns")
+    ing.add_argument("--clock", required=True, metavar="CLOCK.csv", help="clock correlation table")
+    ing.add_argument("--out", required=True, metavar="FILE", help="telemetry .csv or .parquet")
 
     rec = commands.add_parser(
         "reconstitute",
@@ -238,8 +255,17 @@ def _command_simulate(args) -> None:
         seed=seed,
         telemetry_format=args.format,
         progress=Progress(enabled=True),
+        packets=args.packets,
     )
     print("\n".join(result.summary_lines()))
+
+
+def _command_ingest(args) -> None:
+    from attrecon.ingest import ingest
+
+    result = ingest(args.packets, args.xtce, args.map, args.clock, args.out)
+    print("\n".join(result.summary_lines()))
+    print(f"wrote     {args.out}")
 
 
 def _command_reconstitute(args) -> None:
@@ -441,6 +467,7 @@ def main(argv: list[str] | None = None) -> int:
         commands = {
             "environment": _command_environment,
             "simulate": _command_simulate,
+            "ingest": _command_ingest,
             "reconstitute": _command_reconstitute,
             "evaluate": _command_evaluate,
             "compare": _command_compare,

@@ -11,7 +11,9 @@ telemetry. Outputs (all in one folder, each file written whole or not at all):
 - ``truth.csv``: time, ``q_body_gcrs``, ``omega_body_rad_s`` and every torque term at 1 Hz;
 - ``truth_parameters.json``: inertia, misalignments, bias, eddy factor, CO2 height model;
 - ``spacecraft.toml``: the ground's knowledge only (no truth value);
-- ``scenario.toml``: the resolved scenario.
+- ``scenario.toml``: the resolved scenario;
+- with ``packets=True``, the telemetry also as CCSDS space packets of the shipped XTCE example,
+  with their clock correlation table (:mod:`attrecon.simulation.packets`).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from attrecon.orbit.tle import TleOrbit
 from attrecon.progress import Progress
 from attrecon.rotations import conjugate
 from attrecon.scenario import Scenario, read_scenario_toml
+from attrecon.simulation.packets import PACKET_PRODUCTS, write_packets
 from attrecon.simulation.sensors import find_crossings
 from attrecon.simulation.truth import Truth, draw_truth, random_streams
 from attrecon.telemetry import Telemetry, write_telemetry
@@ -55,6 +58,7 @@ SIMULATION_PRODUCTS = (
     "truth_parameters.json",
     "spacecraft.toml",
     "scenario.toml",
+    *PACKET_PRODUCTS,
 )
 TORQUE_NAMES = (
     "gravity_gradient",
@@ -182,6 +186,7 @@ def simulate(
     seed: int = 1,
     telemetry_format: str = "csv",
     progress: Progress | None = None,
+    packets: bool = False,
 ) -> SimulationResult:
     progress = progress or Progress(enabled=False)
     if telemetry_format not in ("csv", "parquet"):
@@ -272,6 +277,7 @@ def simulate(
         omega,
         torques,
         epoch,
+        packets,
     )
     progress.stage("outputs written")
     return result
@@ -471,11 +477,14 @@ def _write_outputs(
     omega,
     torques,
     epoch,
+    packets=False,
 ) -> None:
     """Write every product into a staging folder beside ``out_dir``, then move them in; a
     failure leaves ``out_dir`` as it was."""
     with staged_folder(out_dir, SIMULATION_PRODUCTS) as staging:
         write_telemetry(staging / f"telemetry.{telemetry_format}", telemetry)
+        if packets:
+            write_packets(staging, telemetry, epoch, duration_s)
         name = f"{scenario.name.upper()} (simulated)"
         (staging / "orbit.tle").write_text(f"{name}\n{ground_lines[0]}\n{ground_lines[1]}\n")
         write_csv(staging / "truth.csv", _truth_columns(epoch, out_t, q, omega, torques))
