@@ -71,6 +71,8 @@ def ingest(
 ) -> IngestResult:
     """Decode the packet files into telemetry, written to ``out_path`` (``.csv`` or
     ``.parquet``) when given."""
+    if out_path is not None and Path(out_path).suffix not in (".csv", ".parquet"):
+        raise TelemetryError(f"{out_path}: telemetry files end in .csv or .parquet")
     pmap, definition = read_packet_map(map_path, xtce_path)
     clock = read_clock_correlation(clock_path)
     paths = [Path(p) for p in packet_paths]
@@ -88,7 +90,7 @@ def ingest(
     if sum(telemetry.counts().values()) == 0:
         reasons = "; ".join(f"{n} {reason}" for reason, n in dropped.most_common())
         raise TelemetryError(
-            f"the {read} packets hold no usable measurement ({reasons or 'no packets'})"
+            f"the packet files hold no usable measurement ({reasons or 'no packets'})"
         )
     if out_path is not None:
         write_telemetry(out_path, telemetry)
