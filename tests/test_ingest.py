@@ -401,3 +401,11 @@ def test_simulate_packets_ingest_reconstitute_round_trip(tmp_path, capsys):
     sun_half_count_deg = half_count(definition, "FSS_ALPHA")
     assert difference["epochs"] == 601
     assert difference["attitude_difference_deg"]["max"] < sun_half_count_deg
+
+
+def test_the_writer_refuses_a_value_its_field_cannot_hold(example):
+    _, definition = read_packet_map(example[1], example[0])
+    with pytest.raises(ConfigError, match=r"FSS_ALPHA: 95\.0 does not fit its 16-bit field"):
+        definition.encode({"FSS_ALPHA": 95.0}, apid=321, sequence_count=0)
+    with pytest.raises(ConfigError, match="HCI_EDGE_1 has no label 'IN'"):
+        definition.encode({"HCI_EDGE_1": "IN"}, apid=321, sequence_count=0)
