@@ -44,7 +44,7 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Write what the environment models predict along an orbit, as CSV.",
     )
     source = env.add_mutually_exclusive_group(required=True)
-    source.add_argument("--tle", metavar="FILE", help="two-line element set(s)")
+    source.add_argument("--tle", metavar="FILE", help="two-line element set(s) or a CCSDS OMM")
     source.add_argument("--oem", metavar="FILE", help="CCSDS orbit ephemeris message (KVN)")
     env.add_argument("--start", required=True, metavar="ISO", help="UTC start, ISO 8601")
     env.add_argument("--stop", required=True, metavar="ISO", help="UTC stop, ISO 8601")
@@ -72,7 +72,24 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--format", choices=("csv", "parquet"), default="csv", help="telemetry file format"
     )
+    sim.add_argument(
+        "--packets",
+        action="store_true",
+        help="also write the telemetry as CCSDS space packets (the shipped XTCE example)",
+    )
     sim.add_argument("--out", required=True, metavar="DIR", help="output folder")
+
+    ing = commands.add_parser(
+        "ingest",
+        help="decode CCSDS space packets with an XTCE definition into the telemetry table",
+        description="Decode space packets with an XTCE definition, map their parameters to the "
+        "telemetry columns and their on-board times to UTC (docs/telemetry.md, From packets).",
+    )
+    ing.add_argument("packets", nargs="+", metavar="PACKETS", help="files of space packets")
+    ing.add_argument("--xtce", required=True, metavar="DEFINITION.xml", help="XTCE definition")
+    ing.add_argument("--map", required=True, metavar="MAP.toml", help="parameters to columns")
+    ing.add_argument("--clock", required=True, metavar="CLOCK.csv", help="clock correlation table")
+    ing.add_argument("--out", required=True, metavar="FILE", help="telemetry .csv or .parquet")
 
     rec = commands.add_parser(
         "reconstitute",
@@ -81,7 +98,9 @@ def _build_parser() -> argparse.ArgumentParser:
         "smoother over the telemetry, and write the attitude history and its records.",
     )
     rec.add_argument("telemetry", metavar="TELEMETRY", help="telemetry file (.csv or .parquet)")
-    rec.add_argument("--orbit", required=True, metavar="FILE", help="TLE file or CCSDS OEM")
+    rec.add_argument(
+        "--orbit", required=True, metavar="FILE", help="TLE file, CCSDS OMM or CCSDS OEM"
+    )
     rec.add_argument(
         "--spacecraft",
         metavar="FILE.toml",
@@ -236,8 +255,17 @@ def _command_simulate(args) -> None:
         seed=seed,
         telemetry_format=args.format,
         progress=Progress(enabled=True),
+        packets=args.packets,
     )
     print("\n".join(result.summary_lines()))
+
+
+def _command_ingest(args) -> None:
+    from attrecon.ingest import ingest
+
+    result = ingest(args.packets, args.xtce, args.map, args.clock, args.out)
+    print("\n".join(result.summary_lines()))
+    print(f"wrote     {args.out}")
 
 
 def _command_reconstitute(args) -> None:
@@ -439,6 +467,7 @@ def main(argv: list[str] | None = None) -> int:
         commands = {
             "environment": _command_environment,
             "simulate": _command_simulate,
+            "ingest": _command_ingest,
             "reconstitute": _command_reconstitute,
             "evaluate": _command_evaluate,
             "compare": _command_compare,
