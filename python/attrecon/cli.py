@@ -97,6 +97,32 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     rec.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
+    cal = commands.add_parser(
+        "calibrate-mag",
+        help="magnetometer bias, scale and non-orthogonality from |B| against IGRF-14",
+        description="Fit the magnetometer's bias and symmetric scale/non-orthogonality matrix "
+        "to the raw readings' magnitude against IGRF-14 along the orbit, without the attitude "
+        "(TWOSTEP), and write the calibration as a fragment of the spacecraft file.",
+    )
+    cal.add_argument("telemetry", metavar="TELEMETRY", help="telemetry file (.csv or .parquet)")
+    cal.add_argument("--orbit", required=True, metavar="FILE", help="TLE file or CCSDS OEM")
+    cal.add_argument(
+        "--spacecraft",
+        metavar="FILE.toml",
+        help="raw range and noise (default: spacecraft.toml beside the telemetry, if any)",
+    )
+    cal.add_argument(
+        "--noise-nT", type=float, metavar="NT", help="reading noise per axis, 1-sigma [nT]"
+    )
+    cal.add_argument(
+        "--model",
+        choices=("auto", "full", "diagonal", "bias"),
+        default="auto",
+        help="parameters to fit (default auto: the fullest model the data determine)",
+    )
+    cal.add_argument("--residuals", metavar="FILE.csv", help="also write the per-reading |B|")
+    cal.add_argument("--out", required=True, metavar="FILE.toml", help="calibration to write")
+
     at = commands.add_parser(
         "attitude-at",
         help="attitude at requested times, propagated from the nearest solution epoch",
@@ -266,6 +292,35 @@ def _solution_lines(summary: dict) -> list[str]:
     for reason, count in summary["telemetry_rows_rejected"].items():
         lines.append(f"dropped   {count} telemetry rows: {reason}")
     return lines
+
+
+def _command_calibrate_mag(args) -> None:
+    from attrecon import __version__
+    from attrecon.calibration.magnetometer import (
+        calibrate_telemetry,
+        calibration_toml,
+        residual_columns,
+    )
+    from attrecon.io import atomic_path, write_csv
+
+    run = calibrate_telemetry(
+        args.telemetry, args.orbit, args.spacecraft, noise_nT=args.noise_nT, model=args.model
+    )
+    text = calibration_toml(
+        run.fit,
+        {
+            "software": f"attrecon {__version__}",
+            "telemetry": str(args.telemetry),
+            "orbit": str(args.orbit),
+            "span_utc": [run.times[0].utc_iso(0), run.times[-1].utc_iso(0)],
+        },
+    )
+    if args.residuals:
+        write_csv(args.residuals, residual_columns(run))
+    with atomic_path(args.out) as temporary:
+        temporary.write_text(text)
+    print("\n".join(run.summary_lines()))
+    print(f"wrote     {args.out}" + (f" and {args.residuals}" if args.residuals else ""))
 
 
 #: Times per chunk of ``attitude-at`` (about 40 MB of tables each).
@@ -440,6 +495,7 @@ def main(argv: list[str] | None = None) -> int:
             "environment": _command_environment,
             "simulate": _command_simulate,
             "reconstitute": _command_reconstitute,
+            "calibrate-mag": _command_calibrate_mag,
             "evaluate": _command_evaluate,
             "compare": _command_compare,
             "attitude-at": _command_attitude_at,

@@ -42,5 +42,9 @@ class TelemetryError(AttreconError):
     """Telemetry that cannot be used at all."""
 
 
+class CalibrationError(AttreconError):
+    """Calibration data that cannot determine the parameters asked for, or a fit that fails."""
+
+
 class AttreconWarning(UserWarning):
     """A stated fallback was taken (for example Earth orientation held past the table's end)."""

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from attrecon.calibration.magnetometer import FIT_KEYS, MODELS, MagnetometerCalibration
 from attrecon.errors import ConfigError
 from attrecon.orbit.synthetic import raan_for_beta_deg, synthetic_tle
 from attrecon.textfiles import read_text
@@ -258,6 +259,11 @@ class SunSensorSpec:
     illumination_threshold: float
 
 
+#: Raw readings whose |B| falls outside this range [nT] are corrupt, not measurements (the
+#: default's top, 100 000 nT, is twice the strongest field in low orbit).
+DEFAULT_RAW_FIELD_RANGE_NT = (0.0, 1.0e5)
+
+
 @dataclass(frozen=True)
 class MagnetometerSpec:
     available: bool
@@ -265,6 +271,10 @@ class MagnetometerSpec:
     q_sensor_body: np.ndarray
     noise_nT: float
     quantization_nT: float
+    #: The plausible range of a raw reading's |B| (each component too must lie below the top).
+    raw_field_range_nT: tuple[float, float] = DEFAULT_RAW_FIELD_RANGE_NT
+    #: Applied to the raw readings before the filter (``[magnetometer.calibration]``).
+    calibration: MagnetometerCalibration | None = None
 
 
 @dataclass(frozen=True)
@@ -426,6 +436,7 @@ _KNOWN_TABLES = {
     "spacecraft",
     "sun_sensor",
     "magnetometer",
+    "magnetometer.calibration.fit",
     "horizon_sensor",
     "ground",
     "truth.spacecraft",
@@ -453,6 +464,52 @@ def _unit_vector(section: Section, key: str, default) -> np.ndarray:
     if norm == 0.0:
         raise ConfigError(f"{section.source}: {section._key(key)} must not be the zero vector")
     return v / norm
+
+
+def _field_range(section: Section, key: str) -> tuple[float, float]:
+    low, high = section.vector(key, length=2, low=0.0, high=1e7, default=DEFAULT_RAW_FIELD_RANGE_NT)
+    if not low < high:
+        raise ConfigError(
+            f"{section.source}: {section._key(key)} = [{low:g}, {high:g}] should be "
+            f"[lowest, highest] with lowest < highest"
+        )
+    return float(low), float(high)
+
+
+#: The largest |D| element a calibration may hold: beyond it the sensor is not what the
+#: file says (a 50 % scale error), or the file is not a calibration.
+MAX_CALIBRATION_D = 0.5
+
+
+def _magnetometer_calibration(data: dict, source: str) -> MagnetometerCalibration | None:
+    """``[magnetometer.calibration]`` as ``attrecon calibrate-mag`` writes it, or None."""
+    if not isinstance(data.get("magnetometer", {}).get("calibration"), dict):
+        return None
+    c = Section(data, "magnetometer.calibration", source)
+    model = c.text("model", choices=tuple(MODELS))
+    bias = c.vector("bias_nT", low=-1e7, high=1e7)
+    c.vector("bias_sigma_nT", low=0.0, default=None)
+    d = c.matrix("d")
+    sigma = c.matrix("d_sigma", default=np.zeros((3, 3)))
+    c.finish()
+    if not np.all(np.isfinite(d)) or not np.allclose(d, d.T, rtol=0.0, atol=1e-12):
+        raise ConfigError(f"{source}: magnetometer.calibration.d must be a symmetric matrix")
+    if np.max(np.abs(d)) > MAX_CALIBRATION_D:
+        raise ConfigError(
+            f"{source}: magnetometer.calibration.d has an element of {np.max(np.abs(d)):.3g}, "
+            f"beyond {MAX_CALIBRATION_D:g}"
+        )
+    fitted = {"bias": np.zeros((3, 3)), "diagonal": np.diag(np.diag(d))}.get(model, d)
+    if not np.array_equal(fitted, d) or np.any(~np.isfinite(sigma)) or np.any(sigma < 0):
+        raise ConfigError(
+            f"{source}: magnetometer.calibration.d holds elements the {model} model does not "
+            f"fit, or d_sigma is not a matrix of non-negative numbers"
+        )
+    fit = Section(data, "magnetometer.calibration.fit", source, required=False)
+    for key in FIT_KEYS:
+        fit.raw(key, default=None)
+    fit.finish()
+    return MagnetometerCalibration(bias, (d + d.T) / 2.0, model)
 
 
 def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledge:
@@ -486,6 +543,8 @@ def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledg
         q_sensor_body=_unit_quaternion(s, "q_sensor_body"),
         noise_nT=s.number("noise_nT", 0.0, 1e5),
         quantization_nT=s.number("quantization_nT", 0.0, 1e4, default=0.0),
+        raw_field_range_nT=_field_range(s, "raw_field_range_nT"),
+        calibration=_magnetometer_calibration(data, source),
     )
     s.finish()
 
@@ -511,7 +570,14 @@ def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledg
     return Knowledge(name, spacecraft, sun_sensor, magnetometer, horizon, ground)
 
 
-_KNOWLEDGE_TABLES = {"spacecraft", "sun_sensor", "magnetometer", "horizon_sensor", "ground"}
+_KNOWLEDGE_TABLES = {
+    "spacecraft",
+    "sun_sensor",
+    "magnetometer",
+    "magnetometer.calibration.fit",
+    "horizon_sensor",
+    "ground",
+}
 
 
 def load_knowledge(path: str | Path) -> Knowledge:

@@ -15,7 +15,9 @@ and value columns whose names carry their units:
 
 Cells that do not apply to a row's kind are empty (CSV) or null (Parquet). The reader never
 stops at a bad row: it drops it and counts it under a reason, so that a run can report what it
-did not use; it fails only when nothing usable remains.
+did not use; it fails only when nothing usable remains. The magnetometer's readings are raw:
+the reader checks them against the spacecraft file's plausible range and then applies its
+calibration, when it has one (``[magnetometer.calibration]``).
 """
 
 from __future__ import annotations
@@ -30,8 +32,10 @@ import pyarrow.compute as pa_compute
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pa_parquet
 
+from attrecon.calibration.magnetometer import MagnetometerCalibration
 from attrecon.errors import TelemetryError
 from attrecon.io import atomic_path, csv_write_options
+from attrecon.scenario import DEFAULT_RAW_FIELD_RANGE_NT
 from attrecon.times import Time, parse_utc_lenient, tai_ns_of_plain_utc
 
 KINDS = ("sun", "mag", "horizon", "coil")
@@ -48,9 +52,9 @@ COLUMNS = (
     "horizon_edge",
     *VALUE_COLUMNS["coil"],
 )
-#: Plausibility bounds: a reading outside them is corrupt, not a measurement.
+#: Plausibility bounds: a reading outside them is corrupt, not a measurement. The raw
+#: field's range is the spacecraft file's (``magnetometer.raw_field_range_nT``).
 MAX_SUN_ANGLE_DEG = 90.0
-MAX_FIELD_NT = 1.0e5
 MAX_COIL_DIPOLE_A_M2 = 1.0e3
 
 
@@ -345,8 +349,14 @@ def _codes(column: pa.ChunkedArray, values: tuple[str, ...]) -> np.ndarray:
     return index.fill_null(-1).to_numpy(zero_copy_only=False)
 
 
-def read_telemetry(path: str | Path) -> Telemetry:
-    """Read a telemetry file; bad rows are dropped and counted in ``Telemetry.rejected``."""
+def read_telemetry(
+    path: str | Path,
+    raw_field_range_nT: tuple[float, float] = DEFAULT_RAW_FIELD_RANGE_NT,
+    mag_calibration: MagnetometerCalibration | None = None,
+) -> Telemetry:
+    """Read a telemetry file; bad rows are dropped and counted in ``Telemetry.rejected``.
+    A magnetometer reading is kept when its components lie below the range's top and its
+    |B| in ``[low, high)``; ``mag_calibration`` is then applied to the kept readings."""
     path = Path(path)
     rejected: Counter = Counter()
     table = _read_table(path, rejected)
@@ -422,12 +432,17 @@ def read_telemetry(path: str | Path) -> Telemetry:
     telemetry.sun_alpha_deg, telemetry.sun_beta_deg = sun_values.T.copy()
 
     mag = np.column_stack([_fast_numbers(table, n) for n in VALUE_COLUMNS["mag"]])
+    low_nT, high_nT = raw_field_range_nT
     # Each component first: a corrupt 1e200 would overflow the norm's squares.
-    mag_ok = np.all(np.isfinite(mag) & (np.abs(mag) < MAX_FIELD_NT), axis=1)
-    mag_ok[mag_ok] = np.linalg.norm(mag[mag_ok], axis=1) < MAX_FIELD_NT
+    mag_ok = np.all(np.isfinite(mag) & (np.abs(mag) < high_nT), axis=1)
+    norm = np.linalg.norm(mag[mag_ok], axis=1)
+    mag_ok[mag_ok] = (norm >= low_nT) & (norm < high_nT)
+    outside = f"beyond {high_nT:g} nT" if low_nT == 0.0 else f"outside {low_nT:g} .. {high_nT:g} nT"
     telemetry.mag_time, telemetry.mag_sensor_nT = select(
-        "mag", mag, mag_ok, f"component missing, not a number or |B| beyond {MAX_FIELD_NT:g} nT"
+        "mag", mag, mag_ok, f"component missing, not a number or |B| {outside}"
     )
+    if mag_calibration is not None:
+        telemetry.mag_sensor_nT = mag_calibration.apply(telemetry.mag_sensor_nT)
 
     edges = _codes(table.column("horizon_edge"), ("in", "out"))
     telemetry.horizon_time, edge_values = select(

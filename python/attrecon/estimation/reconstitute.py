@@ -460,7 +460,11 @@ def reconstitute(
             )
     knowledge = load_knowledge(spacecraft_path)
     check_output_folder(out_dir)
-    telemetry = read_telemetry(telemetry_path)
+    telemetry = read_telemetry(
+        telemetry_path,
+        raw_field_range_nT=knowledge.magnetometer.raw_field_range_nT,
+        mag_calibration=knowledge.magnetometer.calibration,
+    )
     dropped = sum(telemetry.rejected.values())
     progress.stage(
         f"telemetry: {telemetry.counts()} rows" + (f", {dropped} dropped" if dropped else "")

@@ -408,6 +408,19 @@ def longest_run(mask: np.ndarray) -> int:
 # Outputs
 
 
+def _calibration_table(calibration) -> dict:
+    """The scenario's ``[magnetometer.calibration]`` for the spacecraft file (values only)."""
+    if calibration is None:
+        return {}
+    return {
+        "calibration": {
+            "model": calibration.model,
+            "bias_nT": calibration.bias_nT.tolist(),
+            "d": calibration.d.tolist(),
+        }
+    }
+
+
 def spacecraft_knowledge(scenario: Scenario) -> dict:
     """The ground's knowledge: the scenario's knowledge tables, nothing from [truth.*]."""
     s = scenario
@@ -431,6 +444,8 @@ def spacecraft_knowledge(scenario: Scenario) -> dict:
             "q_sensor_body": s.magnetometer.q_sensor_body.tolist(),
             "noise_nT": s.magnetometer.noise_nT,
             "quantization_nT": s.magnetometer.quantization_nT,
+            "raw_field_range_nT": list(s.magnetometer.raw_field_range_nT),
+            **_calibration_table(s.magnetometer.calibration),
         },
         "horizon_sensor": {
             "available": s.horizon_sensor.available,
