@@ -26,8 +26,8 @@ demo: build
 	$(BIN)/attrecon demo --out $(OUT)
 
 lint: $(VENV)/.deps
-	$(BIN)/ruff check python tests benchmarks
-	$(BIN)/ruff format --check python tests benchmarks
+	$(BIN)/ruff check python tests benchmarks examples
+	$(BIN)/ruff format --check python tests benchmarks examples
 	cargo fmt --all --check
 	cargo clippy --workspace --all-targets --quiet -- -D warnings
 
