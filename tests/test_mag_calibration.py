@@ -299,3 +299,44 @@ def test_calibrate_mag_on_degenerate_data_exits_with_one_line(tmp_path, capsys):
     assert status == 2
     assert error.count("\n") == 1 and "no calibration model is determined" in error
     assert not (folder / "cal.toml").exists()
+
+
+def test_reconstitute_applies_the_calibration_before_the_filter(tmp_path):
+    import csv
+
+    from attrecon.estimation.reconstitute import reconstitute
+    from attrecon.simulation.run import simulate
+
+    simulate(load_scenario("alexis"), tmp_path / "sim", duration_s=200.0, seed=3)
+    sim = tmp_path / "sim"
+    reconstitute(sim / "telemetry.csv", sim / "orbit.tle", tmp_path / "plain", smooth=False)
+    # The same readings through a hard- and soft-iron error, and the spacecraft file given
+    # the calibration that undoes it: the filter must see the same readings.
+    distorted = read_telemetry(sim / "telemetry.csv")
+    distorted.mag_sensor_nT = np.linalg.solve(
+        np.eye(3) + TRUE_D, (distorted.mag_sensor_nT + TRUE_BIAS_NT).T
+    ).T
+    ground = tmp_path / "ground"
+    ground.mkdir()
+    write_telemetry(ground / "telemetry.csv", distorted)
+    calibration = toml_writer.dumps(
+        {"magnetometer": {"calibration": {"model": "full", "bias_nT": TRUE_BIAS_NT, "d": TRUE_D}}}
+    )
+    spacecraft = (
+        (sim / "spacecraft.toml")
+        .read_text()
+        .replace("raw_field_range_nT = [0.0, 100000.0]", "raw_field_range_nT = [0.0, 300000.0]")
+    )
+    (ground / "spacecraft.toml").write_text(spacecraft + "\n" + calibration)
+    reconstitute(ground / "telemetry.csv", sim / "orbit.tle", tmp_path / "calibrated", smooth=False)
+
+    def mag_prefit(folder):
+        with (folder / "residuals.csv").open() as handle:
+            return np.array(
+                [float(r["prefit"]) for r in csv.DictReader(handle) if r["sensor"] == "mag"]
+            )
+
+    plain, calibrated = mag_prefit(tmp_path / "plain"), mag_prefit(tmp_path / "calibrated")
+    assert len(plain) == len(calibrated) > 0
+    # The telemetry file's digits (shortest round trip) and the calibration's rounding.
+    np.testing.assert_allclose(calibrated, plain, atol=1e-6)
