@@ -31,8 +31,8 @@ demo: build
 	$(BIN)/attrecon demo --out $(OUT)
 
 lint: $(VENV)/.deps
-	$(BIN)/ruff check python tests benchmarks
-	$(BIN)/ruff format --check python tests benchmarks
+	$(BIN)/ruff check python tests benchmarks examples
+	$(BIN)/ruff format --check python tests benchmarks examples
 	$(BIN)/lint-imports --no-cache pyproject.toml
 	cargo fmt --all --check
 	cargo clippy --workspace --all-targets --all-features --quiet -- -D warnings

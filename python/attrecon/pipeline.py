@@ -14,6 +14,12 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from attrecon.errors import AttreconError
+from attrecon.estimation.calibration import (
+    check_compatible,
+    from_run,
+    read_calibration,
+    write_calibration,
+)
 from attrecon.estimation.run import Reconstitution, run_filter, smooth_run
 from attrecon.io import check_output_folder, staged_folder
 from attrecon.orbit import load_orbit
@@ -36,7 +42,12 @@ def reconstitute(
     smooth: bool = True,
     progress: Progress | None = None,
     aem_version: int = 2,
+    calibration_in: str | Path | None = None,
+    calibration_out: str | Path | None = None,
 ) -> Reconstitution:
+    """Reconstitute one arc into ``out_dir`` (docs/products.md). ``calibration_in``: a
+    calibration file of an earlier arc (or a leave-one-out prior) that the constants start
+    from; ``calibration_out``: where to write this arc's (docs/models/calibration-carry.md)."""
     progress = progress or Progress(enabled=False)
     telemetry_path = Path(telemetry_path)
     if spacecraft_path is None:
@@ -47,14 +58,22 @@ def reconstitute(
                 f"pass --spacecraft FILE.toml"
             )
     knowledge = load_knowledge(spacecraft_path)
+    calibration = None
+    if calibration_in is not None:
+        calibration = read_calibration(calibration_in)
+        check_compatible(calibration, knowledge)
     check_output_folder(out_dir)
-    telemetry = read_telemetry(telemetry_path)
+    telemetry = read_telemetry(
+        telemetry_path,
+        raw_field_range_nT=knowledge.magnetometer.raw_field_range_nT,
+        mag_calibration=knowledge.magnetometer.calibration,
+    )
     dropped = sum(telemetry.rejected.values())
     progress.stage(
         f"telemetry: {telemetry.counts()} rows" + (f", {dropped} dropped" if dropped else "")
     )
     orbit = load_orbit(orbit_path)
-    run = run_filter(telemetry, orbit, knowledge, progress, keep_record=smooth)
+    run = run_filter(telemetry, orbit, knowledge, progress, smooth, calibration)
     sets = getattr(orbit, "element_sets", None)
     if sets:
         designator = sets[0].international_designator.strip()
@@ -83,4 +102,22 @@ def reconstitute(
             aem_version=aem_version,
         )
     progress.stage(f"solution written to {out_dir}")
+    if calibration_out is not None:
+        f = run.filter_result
+        carried = from_run(
+            f.final_x,
+            f.final_r,
+            run.constants_prior,
+            knowledge,
+            tuple(run.summary["span_utc"]),
+            {
+                "software": run.summary["software"],
+                "telemetry": str(telemetry_path),
+                "orbit": str(orbit_path),
+                "spacecraft_file": str(spacecraft_path),
+                "calibration_in": None if calibration_in is None else str(calibration_in),
+            },
+        )
+        write_calibration(calibration_out, carried)
+        progress.stage(f"calibration written to {calibration_out}")
     return run

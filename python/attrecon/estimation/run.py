@@ -12,6 +12,7 @@ import numpy as np
 from attrecon import __version__, _core
 from attrecon.environment.table import EnvironmentTable
 from attrecon.errors import AttreconError, AttreconWarning, TelemetryError
+from attrecon.estimation.calibration import Calibration, Gaussian, constants_prior, prior_from
 from attrecon.estimation.config import filter_config, prior
 from attrecon.estimation.layout import ERROR_NAMES, KIND_NAMES, REJECTION_REASONS
 from attrecon.estimation.start import Start, deterministic_start
@@ -67,6 +68,8 @@ class Reconstitution:
     #: The residual columns until the product writer takes them (about 40 MB a day).
     residuals: _core.Residuals | None
     summary: dict
+    #: The constants' prior the run started from (parameter space), for the calibration out.
+    constants_prior: Gaussian
 
 
 def _usable(telemetry: Telemetry, knowledge: Knowledge) -> dict[str, bool]:
@@ -78,8 +81,15 @@ def _usable(telemetry: Telemetry, knowledge: Knowledge) -> dict[str, bool]:
 
 
 def run_filter(
-    telemetry: Telemetry, orbit, knowledge: Knowledge, progress: Progress, keep_record: bool
+    telemetry: Telemetry,
+    orbit,
+    knowledge: Knowledge,
+    progress: Progress,
+    keep_record: bool,
+    calibration: Calibration | None = None,
 ) -> Reconstitution:
+    """The filter over the telemetry; with ``calibration``, the constants start from it (aged
+    to this arc's start) instead of the spacecraft file's priors."""
     usable = _usable(telemetry, knowledge)
     if not any(usable.values()):
         disabled = [
@@ -120,6 +130,11 @@ def run_filter(
     start = deterministic_start(stream, knowledge)
     progress.stage(f"start: {start.method} at {(epoch + start.t_s).utc_iso(3)}")
     x0, r0 = prior(knowledge, start)
+    if calibration is None:
+        constants = constants_prior(x0, r0)
+    else:
+        x0, r0, constants = prior_from(calibration, x0, r0, knowledge, epoch + start.t_s)
+        progress.stage(f"calibration carried from {calibration.span_utc[1]}")
     step = knowledge.ground.output_step_s
     # Output epochs on whole multiples of the step from the arc's epoch.
     # (+ 0.0: a start at 0 would otherwise give the first epoch as -0.0.)
@@ -178,7 +193,13 @@ def run_filter(
         },
     }
     # The measurement stream (about 25 MB a day) is not kept: only its counts are needed.
-    return Reconstitution(epoch, start, table, result, residuals, summary)
+    if calibration is not None:
+        summary["calibration_in"] = {
+            "spacecraft": calibration.spacecraft,
+            "span_utc": list(calibration.span_utc),
+            "provenance": calibration.provenance,
+        }
+    return Reconstitution(epoch, start, table, result, residuals, summary, constants)
 
 
 def _measurement_counts(stream: MeasurementStream, residuals: _core.Residuals) -> dict:

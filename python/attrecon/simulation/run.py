@@ -407,6 +407,19 @@ def longest_run(mask: np.ndarray) -> int:
 # Outputs
 
 
+def _calibration_table(calibration) -> dict:
+    """The scenario's ``[magnetometer.calibration]`` for the spacecraft file (values only)."""
+    if calibration is None:
+        return {}
+    return {
+        "calibration": {
+            "model": calibration.model,
+            "bias_nT": calibration.bias_nT.tolist(),
+            "d": calibration.d.tolist(),
+        }
+    }
+
+
 def spacecraft_knowledge(scenario: Scenario) -> dict:
     """The ground's knowledge: the scenario's knowledge tables, nothing from [truth.*]."""
     s = scenario
@@ -430,6 +443,8 @@ def spacecraft_knowledge(scenario: Scenario) -> dict:
             "q_sensor_body": s.magnetometer.q_sensor_body.tolist(),
             "noise_nT": s.magnetometer.noise_nT,
             "quantization_nT": s.magnetometer.quantization_nT,
+            "raw_field_range_nT": list(s.magnetometer.raw_field_range_nT),
+            **_calibration_table(s.magnetometer.calibration),
         },
         "horizon_sensor": {
             "available": s.horizon_sensor.available,
@@ -437,10 +452,15 @@ def spacecraft_knowledge(scenario: Scenario) -> dict:
             "timing_noise_s": s.horizon_sensor.timing_noise_s,
             "co2_height_km": s.horizon_sensor.co2_height_km,
         },
-        # Priors and output settings, then every tuning knob under its schema name.
+        # Priors and output settings, every tuning knob under its schema name, the drifts.
         "ground": {
-            **{k: v for k, v in dataclasses.asdict(s.ground).items() if k != "knobs"},
+            **{
+                k: v
+                for k, v in dataclasses.asdict(s.ground).items()
+                if k not in ("knobs", "calibration_drift")
+            },
             **s.ground.knobs,
+            **s.ground.calibration_drift,
         },
     }
 
