@@ -23,10 +23,14 @@ from pathlib import Path
 import numpy as np
 
 from attrecon import _core
-from attrecon.calibration.magnetometer import FIT_KEYS, MODELS, MagnetometerCalibration
+from attrecon.calibration.magnetometer import (
+    DEFAULT_RAW_FIELD_RANGE_NT,
+    FIT_KEYS,
+    MODELS,
+    MagnetometerCalibration,
+)
 from attrecon.errors import ConfigError
 from attrecon.orbit_design import raan_for_beta_deg, synthetic_tle
-from attrecon.telemetry import DEFAULT_RAW_FIELD_RANGE_NT
 from attrecon.textfiles import read_text
 from attrecon.times import Time
 

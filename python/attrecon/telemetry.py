@@ -32,14 +32,10 @@ import pyarrow.compute as pa_compute
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pa_parquet
 
-from attrecon.calibration.magnetometer import MagnetometerCalibration
+from attrecon.calibration.magnetometer import DEFAULT_RAW_FIELD_RANGE_NT, MagnetometerCalibration
 from attrecon.errors import TelemetryError
 from attrecon.io import atomic_path, csv_write_options
 from attrecon.times import Time, parse_utc_lenient, tai_ns_of_plain_utc
-
-#: Raw readings whose |B| falls outside this range [nT] are corrupt, not measurements (the
-#: default's top, 100 000 nT, is twice the strongest field in low orbit).
-DEFAULT_RAW_FIELD_RANGE_NT = (0.0, 1.0e5)
 
 KINDS = ("sun", "mag", "horizon", "coil")
 VALUE_COLUMNS = {

@@ -47,6 +47,9 @@ import numpy as np
 
 from attrecon.errors import CalibrationError
 
+#: A raw magnetometer reading whose |B| falls outside this range [nT] is corrupt, not a
+#: measurement (the default's top, 100 000 nT, is twice the strongest field in low orbit).
+DEFAULT_RAW_FIELD_RANGE_NT = (0.0, 1.0e5)
 #: The parameters in the order of the covariance: the bias, then D's six elements.
 PARAMETER_NAMES = ("b_x", "b_y", "b_z", "d_xx", "d_yy", "d_zz", "d_xy", "d_xz", "d_yz")
 _D_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))

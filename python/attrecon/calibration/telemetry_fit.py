@@ -10,6 +10,7 @@ import numpy as np
 
 from attrecon.calibration.magnetometer import (
     _D_INDEX,
+    DEFAULT_RAW_FIELD_RANGE_NT,
     MODELS,
     PARAMETER_NAMES,
     CalibrationFit,
@@ -19,7 +20,7 @@ from attrecon.calibration.magnetometer import (
 from attrecon.errors import AttreconError, CalibrationError
 from attrecon.orbit import load_orbit
 from attrecon.scenario import load_knowledge
-from attrecon.telemetry import DEFAULT_RAW_FIELD_RANGE_NT, read_telemetry
+from attrecon.telemetry import read_telemetry
 
 
 @dataclass(frozen=True)
