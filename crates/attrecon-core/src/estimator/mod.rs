@@ -11,13 +11,18 @@
 //!   Jacobians.
 //! * [`srif`]: Bierman's time update, the chi-square gate, fold and reset, 1-sigma values.
 //! * [`start`]: TRIAD, the rate from two fixes, the a-priori information.
-//! * [`run`]: the sequential driver and its products (outputs, residuals, smoother record).
+//! * [`run`]: the sequential driver and its products (outputs, residuals), over the
+//!   measurement stream.
+//! * [`record`]: what the driver keeps of every time update for the smoother.
 //! * [`smoother`]: the fixed-interval square-root information smoother over that record.
+//! * [`propagate`]: the reference and its transition matrix propagated without measurements.
 
 pub mod config;
 pub mod dynamics;
 pub mod measurements;
 mod offload;
+pub mod propagate;
+pub mod record;
 pub mod run;
 pub mod smoother;
 pub mod srif;
@@ -26,11 +31,13 @@ pub mod state;
 
 pub use config::{EstimatorConfig, FieldErrorModel, ProcessNoise};
 pub use dynamics::{CoilCommand, CoilSchedule, FilterDynamics, FilterEnvironment};
+pub use propagate::{propagate_from_epochs, propagate_states};
+pub use record::{RecordView, SmootherRecord};
 pub use run::{
-    propagate_from_epochs, propagate_states, run_filter, FilterRun, HorizonEdge, Measurement,
-    MeasurementData, MeasurementKind, MeasurementStatus, ResidualRecord, SmootherRecord,
+    run_filter, FilterRun, HorizonEdge, Measurement, MeasurementData, MeasurementKind,
+    MeasurementStatus, ResidualRecord,
 };
-pub use smoother::{smooth_record, smooth_run, RecordView, SmoothedRun};
+pub use smoother::{smooth_record, smooth_run, SmoothedRun};
 pub use state::{ErrorVector, ReferenceState, SqrtInfo};
 
 use crate::householder::LinalgError;

@@ -30,7 +30,7 @@
 //! sensors turned back with it) then leaves `δω` at zero wherever the reference sits, where
 //! the body-axes difference `ω_true − ω_ref` would be `ω_ref × δθ` and move with every
 //! correction of the rate (docs/design.md §29). The body-axes rate error the products report
-//! is `δω + ω_ref × δθ` ([`super::run::rate_error_columns`]). The other elements are
+//! is `δω + ω_ref × δθ` ([`rate_error_columns`]). The other elements are
 //! additive.
 //!
 //! Only the first [`DYNAMIC_LEN`] error states (δω, δθ, δn_d, δk_e, δI) have dynamics (the
@@ -43,8 +43,9 @@
 // Unit symbols keep their case in names (`N_m`, `nT`), as docs/conventions.md asks.
 #![allow(non_snake_case)]
 
-use crate::quaternion::{Quaternion, UNIT_NORM_TOLERANCE};
+use crate::quaternion::{skew, Quaternion, UNIT_NORM_TOLERANCE};
 use nalgebra::{SMatrix, SVector, Vector3, Vector6};
+use std::ops::AddAssign;
 
 /// Length of the reference state.
 pub const STATE_LEN: usize = 37;
@@ -391,4 +392,16 @@ impl ReferenceState {
         dx[DX_CO2_HEIGHT + 1] = self.co2_height_latitude_km - reference.co2_height_latitude_km;
         dx
     }
+}
+
+/// Moves a square-root information matrix between the body-axes rate error `δω_b` and the
+/// filter's `δω` (state module), `δω_b = δω + [ω x] δθ`: `sign` 1 takes `R` about
+/// `[δω_b, δθ, ...]` to `R` about `[δω, δθ, ...]` (`R ← R (I + L)`), −1 back (`R (I − L)`).
+/// `R` must be upper triangular: then only the attitude columns' first three rows change,
+/// by the rate columns' (the only rows they fill) times `±[ω x]`, and `R` stays triangular.
+/// Nothing below the diagonal is read.
+pub fn rate_error_columns(r: &mut SqrtInfo, omega_rad_s: &Vector3<f64>, sign: f64) {
+    let change = r.fixed_view::<3, 3>(DX_OMEGA, DX_OMEGA) * skew(omega_rad_s) * sign;
+    r.fixed_view_mut::<3, 3>(DX_OMEGA, DX_THETA)
+        .add_assign(&change);
 }

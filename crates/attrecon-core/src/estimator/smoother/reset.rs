@@ -1,0 +1,118 @@
+//! The filter's reference resets undone on the smoothed information: with
+//! `δx⁻ = dx_hat + M δx⁺`, `[R | z]` about `δx⁺` becomes `[R M⁻¹ | z + R M⁻¹ dx_hat]` about
+//! `δx⁻`; and the blocks of `M⁻¹`, in closed form for the estimator's reset.
+//! docs/models/estimator.md ("Fold and reset", "Smoother") has the maths.
+
+use super::input;
+use super::sweep::SweepArray;
+use crate::estimator::state::{DX_OMEGA, DX_THETA, MULTIPLICATIVE_BLOCKS};
+use crate::estimator::EstimatorError;
+use crate::quaternion::{skew, Quaternion};
+use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+
+/// Maps `[R | z]` about the error after a reset, `δx⁺`, to the error before it: with
+/// `δx⁻ = dx_hat + M δx⁺`, `R δx⁺ = z − v` becomes `(R M⁻¹) δx⁻ = z + R M⁻¹ dx_hat − v`.
+/// `inverse_blocks` are the blocks of `M⁻¹` (first index, 3 x 3 block, inside the states). `R`
+/// must be upper triangular (only the rows down to a block's end meet its columns).
+pub(super) fn undo_reset_info(
+    array: &mut SweepArray,
+    dx_hat: &[f64],
+    inverse_blocks: &[(usize, Matrix3<f64>)],
+) {
+    let n = array.n;
+    for &(offset, m_inv) in inverse_blocks {
+        for i in 0..offset + 3 {
+            let row = &mut array.info_row_mut(i)[offset..offset + 3];
+            let mapped = nalgebra::RowVector3::new(row[0], row[1], row[2]) * m_inv;
+            row.copy_from_slice(mapped.as_slice());
+        }
+    }
+    if dx_hat.iter().any(|v| *v != 0.0) {
+        for i in 0..n {
+            let row = array.info_row_mut(i);
+            let shift: f64 = row[..n].iter().zip(dx_hat).map(|(r, d)| r * d).sum();
+            row[n] += shift;
+        }
+    }
+}
+
+/// The blocks of `M⁻¹` from those of `M`, refusing one outside the states or singular.
+pub(super) fn inverse_blocks(
+    blocks: &[(usize, Matrix3<f64>)],
+    n: usize,
+) -> Result<Vec<(usize, Matrix3<f64>)>, EstimatorError> {
+    blocks
+        .iter()
+        .map(|&(offset, m)| {
+            if offset + 3 > n {
+                return Err(input(format!(
+                    "a reset block starts at {offset}; expected a 3 x 3 block inside the {n} \
+                     states"
+                )));
+            }
+            match m.try_inverse() {
+                Some(m_inv) if m_inv.iter().all(|v| v.is_finite()) => Ok((offset, m_inv)),
+                _ => Err(input(format!(
+                    "the reset block at {offset} is {m:?}; expected a finite invertible matrix"
+                ))),
+            }
+        })
+        .collect()
+}
+
+/// The sweep's reset mapping on a matrix and vector (for tests): `inverse_blocks` are the
+/// blocks of `M⁻¹` (first index, 3 x 3 block; `M` is the identity elsewhere), as
+/// [`estimator_reset_inverse_blocks`] gives them; `r` upper triangular. The result is no
+/// longer triangular inside the blocks.
+pub fn undo_reset(
+    r: &mut DMatrix<f64>,
+    z: &mut DVector<f64>,
+    dx_hat: &[f64],
+    inverse_blocks: &[(usize, Matrix3<f64>)],
+) -> Result<(), EstimatorError> {
+    let n = r.nrows();
+    if r.ncols() != n || z.len() != n || dx_hat.len() != n {
+        return Err(input(format!(
+            "undo_reset got r ({}, {}), z ({}) and dx_hat ({}); expected ({n}, {n}), ({n}) and \
+             ({n})",
+            r.nrows(),
+            r.ncols(),
+            z.len(),
+            dx_hat.len()
+        )));
+    }
+    if let Some((offset, _)) = inverse_blocks.iter().find(|(o, _)| o + 3 > n) {
+        return Err(input(format!(
+            "a reset block starts at {offset}; expected a 3 x 3 block inside the {n} states"
+        )));
+    }
+    let mut array = SweepArray::new(r, z, 0);
+    undo_reset_info(&mut array, dx_hat, inverse_blocks);
+    (*r, *z) = array.to_parts();
+    Ok(())
+}
+
+/// The blocks of `M⁻¹` for the filter's reset, `M = I + ½[δθ̂×]` in each rotation block with
+/// a non-zero correction and `M = A(δq(δθ̂))ᵀ` in the rate's (the matrices that
+/// `srif::fold_and_reset` multiplies `R` by on the right). In closed form: the rate's inverse
+/// is `A` itself, and `(I + S)⁻¹ = I − (S − S²) / (1 + s²)` for `S = ½[δθ̂×]`, `s = |δθ̂| / 2`
+/// (as `S³ = −s² S`): no general inversion per block and step.
+pub fn estimator_reset_inverse_blocks(
+    dx_hat: &[f64],
+    inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>,
+) {
+    inverse_blocks.clear();
+    let theta_body = Vector3::new(dx_hat[DX_THETA], dx_hat[DX_THETA + 1], dx_hat[DX_THETA + 2]);
+    if theta_body != Vector3::zeros() {
+        let rotation = Quaternion::from_rotation_vector(&theta_body).to_dcm();
+        inverse_blocks.push((DX_OMEGA, rotation));
+    }
+    for (_, offset) in MULTIPLICATIVE_BLOCKS {
+        let theta = Vector3::new(dx_hat[offset], dx_hat[offset + 1], dx_hat[offset + 2]);
+        if theta != Vector3::zeros() {
+            let half = skew(&theta) * 0.5;
+            let scale = 1.0 / (1.0 + 0.25 * theta.norm_squared());
+            inverse_blocks.push((offset, Matrix3::identity() - (half - half * half) * scale));
+        }
+    }
+}
