@@ -16,7 +16,7 @@ use attrecon_core::estimator::measurements::{
     horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry,
 };
 use attrecon_core::estimator::state::*;
-use attrecon_core::estimator::FilterDynamics;
+use attrecon_core::estimator::{error_state_transition, FieldErrorModel, FilterDynamics};
 use attrecon_core::integrator::Dop853Options;
 use attrecon_core::nalgebra::{DMatrix, Matrix3, Vector3, Vector6};
 use attrecon_core::quaternion::skew;
@@ -380,14 +380,8 @@ fn check_transition_matrix(t0_s: f64, dt_s: f64) -> f64 {
     // The reference's field error decays with the same factor.
     let phi_field = (-dt_s / FIELD_ERROR_TEST_CORRELATION_S).exp();
     assert!((x_end.b_err_gcrs_nT - x.b_err_gcrs_nT * phi_field).amax() < 1e-12);
-    let mut phi_full = DMatrix::<f64>::identity(ERROR_LEN, ERROR_LEN);
-    for i in 0..DYNAMIC_LEN {
-        for j in 0..DYNAMIC_LEN {
-            phi_full[(i, j)] = phi[(i, j)];
-        }
-    }
+    let phi_full = error_state_transition(&phi, dynamics.field_error(), dt_s);
     for i in DX_B_ERR..DX_B_ERR + 3 {
-        phi_full[(i, i)] = dynamics.field_error().transition(dt_s);
         assert!((phi_full[(i, i)] - phi_field).abs() < 1e-15);
     }
     let scales = error_scales();
@@ -435,6 +429,52 @@ fn transition_matrix_matches_finite_differences_over_10_s_across_a_coil_switch()
         "transition matrix over 10 s with a coil switch: worst relative difference {worst:.2e}"
     );
     assert!(worst < TRANSITION_10_S_REL_TOL, "{worst:e}");
+}
+
+/// The whole transition matrix from a dynamic block: that block copied, the field-model
+/// error's decay `exp(-dt/τ)` on its three axes (1 when it is off), the identity on the
+/// calibration block and zeros between the blocks.
+#[test]
+fn error_state_transition_has_the_dynamic_block_the_field_decay_and_the_identity() {
+    // Distinct entries, none 0 or 1, so that a misplaced or missing copy shows.
+    let dynamic = DynamicTransition::from_fn(|i, j| 2.0 + (i * DYNAMIC_LEN + j) as f64);
+    let dt_s = 10.0;
+    let on = FieldErrorModel {
+        sigma_nT: 50.0,
+        correlation_s: FIELD_ERROR_TEST_CORRELATION_S,
+    };
+    let off = FieldErrorModel {
+        sigma_nT: 0.0,
+        ..on
+    };
+    let decay_on = (-dt_s / FIELD_ERROR_TEST_CORRELATION_S).exp();
+    let calibration = DX_B_ERR + FIELD_ERROR_LEN;
+    let calibration_len = ERROR_LEN - calibration;
+    for (field, decay) in [(on, decay_on), (off, 1.0)] {
+        let phi = error_state_transition(&dynamic, &field, dt_s);
+        assert_eq!(phi.fixed_view::<DYNAMIC_LEN, DYNAMIC_LEN>(0, 0), dynamic);
+        assert_eq!(
+            phi.fixed_view::<FIELD_ERROR_LEN, FIELD_ERROR_LEN>(DX_B_ERR, DX_B_ERR),
+            Matrix3::identity() * decay
+        );
+        assert_eq!(
+            phi.view(
+                (calibration, calibration),
+                (calibration_len, calibration_len)
+            ),
+            DMatrix::<f64>::identity(calibration_len, calibration_len)
+        );
+        let block = |i: usize| match i {
+            i if i < DYNAMIC_LEN => 0,
+            i if i < calibration => 1,
+            _ => 2,
+        };
+        for i in 0..ERROR_LEN {
+            for j in (0..ERROR_LEN).filter(|&j| block(j) != block(i)) {
+                assert_eq!(phi[(i, j)], 0.0, "({i}, {j}) lies between the blocks");
+            }
+        }
+    }
 }
 
 #[test]

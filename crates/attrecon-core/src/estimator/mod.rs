@@ -15,7 +15,8 @@
 //!   measurement stream.
 //! * [`record`]: what the driver keeps of every time update for the smoother.
 //! * [`smoother`]: the fixed-interval square-root information smoother over that record.
-//! * [`propagate`]: the reference and its transition matrix propagated without measurements.
+//! * [`propagate`]: the reference and its transition matrix propagated without measurements,
+//!   and the whole error state's transition matrix from the dynamic block's.
 
 pub mod config;
 pub mod dynamics;
@@ -31,7 +32,7 @@ pub mod state;
 
 pub use config::{EstimatorConfig, FieldErrorModel, ProcessNoise};
 pub use dynamics::{CoilCommand, CoilSchedule, FilterDynamics, FilterEnvironment};
-pub use propagate::{propagate_from_epochs, propagate_states};
+pub use propagate::{error_state_transition, propagate_from_epochs, propagate_states};
 pub use record::{RecordView, SmootherRecord};
 pub use run::{
     run_filter, FilterRun, HorizonEdge, Measurement, MeasurementData, MeasurementKind,

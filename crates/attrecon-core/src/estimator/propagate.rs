@@ -1,20 +1,24 @@
 //! Prediction without measurements: the reference propagated with the filter's dynamics from
 //! one state to output times, with the transition matrix of the error state's dynamic block
-//! ([`propagate_states`]), and the state at any time from a set of solution epochs
+//! ([`propagate_states`]) and the whole error state's built from it
+//! ([`error_state_transition`]), and the state at any time from a set of solution epochs
 //! ([`propagate_from_epochs`]). docs/models/estimator.md ("Dynamics and variational
-//! equations") has the maths.
+//! equations", "Field-model error") has the maths.
 
-use super::config::EstimatorConfig;
+use super::config::{EstimatorConfig, FieldErrorModel};
 use super::dynamics::{
     check_output_times, CoilSchedule, FilterDynamics, FilterEnvironment, PropagationStats,
 };
-use super::state::{DynamicTransition, ReferenceState};
+use super::state::{
+    DynamicTransition, ReferenceState, DX_B_ERR, DYNAMIC_LEN, ERROR_LEN, FIELD_ERROR_LEN,
+};
 use super::EstimatorError;
+use nalgebra::SMatrix;
 
 /// The reference propagated from `(t0_s, x0)` to each of `output_t_s` (non-decreasing, none
 /// before `t0_s`) with the filter dynamics, and the transition matrix of the whole error
-/// state's dynamic block from `t0_s` to each (the calibration block is the identity and the
-/// field-model error's is `FieldErrorModel::transition(t - t0_s)`, both left to the caller).
+/// state's dynamic block from `t0_s` to each ([`error_state_transition`] makes the whole
+/// error state's).
 pub fn propagate_states(
     environment: &FilterEnvironment,
     coils: &CoilSchedule,
@@ -40,6 +44,24 @@ pub fn propagate_states(
         out.push((x, phi));
     }
     Ok(out)
+}
+
+/// The whole error state's transition matrix over `dt_s` from its dynamic block `dynamic`
+/// (as [`propagate_states`] gives it): `blockdiag(Φ_d, φ I, I)`, with the field-model error's
+/// `φ = field.transition(dt_s)` (1 when it is off) and the identity on the calibration block.
+pub fn error_state_transition(
+    dynamic: &DynamicTransition,
+    field: &FieldErrorModel,
+    dt_s: f64,
+) -> SMatrix<f64, ERROR_LEN, ERROR_LEN> {
+    let mut phi = SMatrix::<f64, ERROR_LEN, ERROR_LEN>::identity();
+    phi.fixed_view_mut::<DYNAMIC_LEN, DYNAMIC_LEN>(0, 0)
+        .copy_from(dynamic);
+    let phi_field = field.transition(dt_s);
+    for i in DX_B_ERR..DX_B_ERR + FIELD_ERROR_LEN {
+        phi[(i, i)] = phi_field;
+    }
+    phi
 }
 
 /// The state at each of `output_t_s` (non-decreasing), each propagated from the latest of
