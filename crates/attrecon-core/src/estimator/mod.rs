@@ -1,9 +1,10 @@
 //! The attitude estimator: an extended Kalman filter in square-root information form
-//! (Bierman 1977) over the paper's 26-element state plus a 3-element field-model error,
-//! carried as a 29-element reference state plus a 25-element error state
-//! (docs/models/estimator.md has the math).
+//! (Bierman 1977) over the paper's 26-element state plus a 6-element inertia error, a
+//! 3-element field-model error and a 2-element horizon height profile, carried as a
+//! 37-element reference state plus a 33-element error state (docs/models/estimator.md has
+//! the math).
 //!
-//! * [`state`]: the 29/25 layout and its index constants, `⊕` and `⊖`.
+//! * [`state`]: the 37/33 layout and its index constants, `⊕` and `⊖`.
 //! * [`config`]: the ground's spacecraft model, sensor noise, process noise and settings.
 //! * [`dynamics`]: the filter's own dynamics (not the truth simulator's), the variational
 //!   equations, the environment grid and the coil schedule.

@@ -139,9 +139,10 @@ pub fn run_filter(
         )));
     }
     if r0.iter().any(|v| !v.is_finite()) {
-        return Err(EstimatorError::Input(
-            "r0 holds a number that is not finite; expected a finite (25, 25) matrix".to_string(),
-        ));
+        return Err(EstimatorError::Input(format!(
+            "r0 holds a number that is not finite; expected a finite ({ERROR_LEN}, \
+             {ERROR_LEN}) matrix"
+        )));
     }
     let mut r = *r0;
     householder::triangularize(&mut r, ERROR_LEN)?;

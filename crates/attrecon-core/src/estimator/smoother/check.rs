@@ -157,10 +157,10 @@ pub(super) fn check_record(
         }
     }
     if final_r.iter().any(|v| !v.is_finite()) {
-        return Err(input(
-            "final_r holds a number that is not finite; expected a finite (25, 25) matrix"
-                .to_string(),
-        ));
+        return Err(input(format!(
+            "final_r holds a number that is not finite; expected a finite ({ERROR_LEN}, \
+             {ERROR_LEN}) matrix"
+        )));
     }
     if let Some(sigma) = filter_sigma {
         if sigma.len() != output_t_s.len() * ERROR_LEN {

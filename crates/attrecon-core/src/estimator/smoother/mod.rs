@@ -60,13 +60,13 @@ fn input(message: String) -> EstimatorError {
 /// Smooths the filter's record and reports at `output_t_s`, which must be epochs of the record
 /// (the filter's own output times are). `final_r` is the filter's final square-root
 /// information (its z is zero). `filter_x` is the filter's state at the same outputs
-/// (row-major K x 35): the reference at each output epoch (z = 0 after every fold), about
+/// (row-major K x 37): the reference at each output epoch (z = 0 after every fold), about
 /// which the smoothed error is read, so `x_s = x_f ⊕ δx̂_s`. With `filter_sigma` (the filter's
-/// 1-sigma there, K x 31) also the consistency ratios.
+/// 1-sigma there, K x 33) also the consistency ratios.
 ///
 /// The record is checked as a whole first; the sweep then reads it in place and needs `O(1)`
 /// memory besides the outputs. `per_epoch_consistency` keeps the ratios of every output
-/// (`K x 31` numbers); without it only their RMS per state is kept.
+/// (`K x 33` numbers); without it only their RMS per state is kept.
 pub fn smooth_record(
     record: &RecordView<'_>,
     final_r: &SqrtInfo,
