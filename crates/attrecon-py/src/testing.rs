@@ -9,12 +9,10 @@ use crate::errors::linalg_error;
 use crate::estimator::config::{estimator_config, fixed_vector, reference_state};
 use crate::estimator::inputs::{filter_coils, filter_environment};
 use attrecon_core::estimator::measurements::{self, HorizonGeometry, Prediction};
-use attrecon_core::estimator::propagate_states;
 use attrecon_core::estimator::smoother::{smooth_linear, LinearRecord};
 use attrecon_core::estimator::srif::{self, TimeUpdateWork};
-use attrecon_core::estimator::state::{
-    DX_B_ERR, DYNAMIC_LEN, ERROR_LEN, FIELD_ERROR_LEN, STATE_LEN,
-};
+use attrecon_core::estimator::state::{DYNAMIC_LEN, ERROR_LEN, STATE_LEN};
+use attrecon_core::estimator::{error_state_transition, propagate_states};
 use attrecon_core::householder::{self, LinalgError};
 use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use attrecon_core::quaternion::{is_rotation_matrix, ROTATION_MATRIX_TOLERANCE};
@@ -156,22 +154,11 @@ pub(crate) fn estimator_propagate<'py>(
     let x: Vec<[f64; STATE_LEN]> = states.iter().map(|(x, _)| x.to_array()).collect();
     let mut phi = vec![0.0; k * ERROR_LEN * ERROR_LEN];
     let field = config.field_error();
-    for (n, (_, p)) in states.iter().enumerate() {
+    for (n, (_, dynamic)) in states.iter().enumerate() {
         let base = n * ERROR_LEN * ERROR_LEN;
-        let phi_field = field.transition(outputs[n] - t0_s);
-        for i in 0..ERROR_LEN {
-            for j in 0..ERROR_LEN {
-                phi[base + ERROR_LEN * i + j] = if i < DYNAMIC_LEN && j < DYNAMIC_LEN {
-                    p[(i, j)]
-                } else if i != j {
-                    0.0
-                } else if (DX_B_ERR..DX_B_ERR + FIELD_ERROR_LEN).contains(&i) {
-                    phi_field
-                } else {
-                    1.0
-                };
-            }
-        }
+        let whole = error_state_transition(dynamic, &field, outputs[n] - t0_s);
+        // nalgebra stores columns; numpy wants rows.
+        phi[base..base + ERROR_LEN * ERROR_LEN].copy_from_slice(whole.transpose().as_slice());
     }
     let out = PyDict::new(py);
     out.set_item("x", rows_to_array(&x)?.into_pyarray(py))?;

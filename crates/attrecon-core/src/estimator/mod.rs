@@ -1,7 +1,8 @@
 //! The attitude estimator: an extended Kalman filter in square-root information form
-//! (Bierman 1977) over the paper's 26-element state plus the inertia error, the field-model
-//! error and the CO2 horizon's profile, carried as a 37-element reference state (quaternions
-//! whole) and a 33-element error state (docs/models/estimator.md has the math).
+//! (Bierman 1977) over the paper's 26-element state plus a 6-element inertia error, a
+//! 3-element field-model error and a 2-element horizon height profile, carried as a
+//! 37-element reference state plus a 33-element error state (docs/models/estimator.md has
+//! the math).
 //!
 //! * [`state`]: the 37/33 layout and its index constants, `⊕` and `⊖`.
 //! * [`config`]: the ground's spacecraft model, sensor noise, process noise and settings.
@@ -12,13 +13,19 @@
 //!   Jacobians.
 //! * [`srif`]: Bierman's time update, the chi-square gate, fold and reset, 1-sigma values.
 //! * [`start`]: TRIAD, the rate from two fixes, the a-priori information.
-//! * [`run`]: the sequential driver and its products (outputs, residuals, smoother record).
+//! * [`run`]: the sequential driver and its products (outputs, residuals), over the
+//!   measurement stream.
+//! * [`record`]: what the driver keeps of every time update for the smoother.
 //! * [`smoother`]: the fixed-interval square-root information smoother over that record.
+//! * [`propagate`]: the reference and its transition matrix propagated without measurements,
+//!   and the whole error state's transition matrix from the dynamic block's.
 
 pub mod config;
 pub mod dynamics;
 pub mod measurements;
 mod offload;
+pub mod propagate;
+pub mod record;
 pub mod run;
 pub mod schema;
 pub mod smoother;
@@ -28,11 +35,13 @@ pub mod state;
 
 pub use config::{EstimatorConfig, FieldErrorModel, ProcessNoise};
 pub use dynamics::{CoilCommand, CoilSchedule, FilterDynamics, FilterEnvironment};
+pub use propagate::{error_state_transition, propagate_from_epochs, propagate_states};
+pub use record::{RecordView, SmootherRecord};
 pub use run::{
-    propagate_from_epochs, propagate_states, run_filter, FilterRun, HorizonEdge, Measurement,
-    MeasurementData, MeasurementKind, MeasurementStatus, ResidualRecord, SmootherRecord,
+    run_filter, FilterRun, HorizonEdge, Measurement, MeasurementData, MeasurementKind,
+    MeasurementStatus, ResidualRecord,
 };
-pub use smoother::{smooth_record, smooth_run, RecordView, SmoothedRun};
+pub use smoother::{smooth_record, smooth_run, SmoothedRun};
 pub use state::{ErrorVector, ReferenceState, SqrtInfo};
 
 use crate::householder::LinalgError;
