@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from attrecon import _core
+from support.synthetic import attitude_matrix
 
 SEED = 20_260_613
 N_ROWS = 500
@@ -16,21 +17,6 @@ LINALG_REL_TOL = 1e-12
 @pytest.fixture
 def rng():
     return np.random.default_rng(SEED)
-
-
-def attitude_matrix(q):
-    """A(q) = (w^2 - v.v) I + 2 v v^T - 2 w [v x] for (N, 4) q, written apart from the core."""
-    q = np.atleast_2d(q)
-    w, v = q[:, 0], q[:, 1:]
-    skew = np.zeros((len(q), 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2] = -v[:, 2], v[:, 1]
-    skew[:, 1, 0], skew[:, 1, 2] = v[:, 2], -v[:, 0]
-    skew[:, 2, 0], skew[:, 2, 1] = -v[:, 1], v[:, 0]
-    return (
-        (w**2 - np.sum(v * v, axis=1))[:, None, None] * np.eye(3)
-        + 2.0 * v[:, :, None] * v[:, None, :]
-        - 2.0 * w[:, None, None] * skew
-    )
 
 
 def random_quaternions(rng, n):

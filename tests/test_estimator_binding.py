@@ -11,20 +11,43 @@ import numpy as np
 import pytest
 
 from attrecon import _core
+from support.synthetic import (
+    DX_B_ERR,
+    DX_B_MAG,
+    DX_CO2_HEIGHT,
+    DX_D_INERTIA,
+    DX_K_E,
+    DX_N_D,
+    DX_OMEGA,
+    DX_THETA,
+    DX_THETA_HOR,
+    DX_THETA_MAG,
+    DX_THETA_SUN,
+    N_ERROR,
+    N_STATE,
+    ORBIT_RADIUS_KM,
+    SPIN_RAD_S,
+    X_B_ERR,
+    X_B_MAG,
+    X_CO2_HEIGHT,
+    X_D_INERTIA,
+    X_Q_HOR,
+    X_Q_MAG,
+    X_Q_SUN,
+    attitude_matrix,
+    config,
+    conj,
+    field_gcrs,
+    from_rotvec,
+    grid,
+    priors,
+    quat_mul,
+    state,
+    sun_gcrs,
+    to_rotvec,
+    truth_start,
+)
 
-SPIN_RAD_S = 2 * np.pi / 50.0
-MU_KM3_S2 = 398_600.4418
-EARTH_RADIUS_KM = 6378.137
-ORBIT_RADIUS_KM = EARTH_RADIUS_KM + 740.0
-EARTH_RATE_RAD_S = 7.292115e-5
-INCLINATION_RAD = np.radians(69.8)
-NOMINAL_INERTIA = np.array([[9.0, 0.1, 0.1], [0.1, 10.0, 0.1], [0.1, 0.1, 14.0]])
-N_ERROR = 33
-N_STATE = 37
-# Error-state offsets (docs/models/estimator.md).
-DX_OMEGA, DX_THETA, DX_N_D, DX_K_E, DX_D_INERTIA, DX_B_ERR = 0, 3, 6, 9, 10, 16
-DX_THETA_MAG, DX_B_MAG, DX_THETA_SUN, DX_THETA_HOR, DX_CO2_HEIGHT = 19, 22, 25, 28, 31
-X_D_INERTIA, X_B_ERR, X_Q_MAG, X_B_MAG, X_Q_SUN, X_Q_HOR, X_CO2_HEIGHT = 11, 17, 20, 24, 27, 31, 35
 # Reference-state offsets of the four quaternions and their error offsets.
 QUATERNION_BLOCKS = [
     (3, DX_THETA),
@@ -75,63 +98,13 @@ MODEL_TOL = 1e-12
 NOISE_FREE_ATTITUDE_DEG = 2e-4
 
 
-# --- quaternion algebra, written apart from the core -----------------------------------------
-
-
-def quat_mul(p, q):
-    """p ⊗ q with A(p ⊗ q) = A(p) A(q): scalar pw qw - pv.qv, vector pw qv + qw pv - pv x qv."""
-    pw, pv = p[..., 0], p[..., 1:]
-    qw, qv = q[..., 0], q[..., 1:]
-    w = pw * qw - np.sum(pv * qv, axis=-1)
-    v = pw[..., None] * qv + qw[..., None] * pv - np.cross(pv, qv)
-    return np.concatenate([w[..., None], v], axis=-1)
-
-
-def conj(q):
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def dcm(q):
-    """A(q) = (w^2 - v.v) I + 2 v v^T - 2 w [v x] for one (4,) q."""
-    w, v = q[0], q[1:]
-    skew = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
-    return (w * w - v @ v) * np.eye(3) + 2 * np.outer(v, v) - 2 * w * skew
-
-
-def dcm_many(q):
-    w, v = q[:, 0], q[:, 1:]
-    skew = np.zeros((len(q), 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2] = -v[:, 2], v[:, 1]
-    skew[:, 1, 0], skew[:, 1, 2] = v[:, 2], -v[:, 0]
-    skew[:, 2, 0], skew[:, 2, 1] = -v[:, 1], v[:, 0]
-    return (
-        (w**2 - np.sum(v * v, axis=1))[:, None, None] * np.eye(3)
-        + 2.0 * v[:, :, None] * v[:, None, :]
-        - 2.0 * w[:, None, None] * skew
-    )
-
-
-def from_rotvec(theta):
-    angle = np.linalg.norm(theta)
-    if angle == 0.0:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * theta / angle])
-
-
-def to_rotvec(q):
-    q = q if q[0] >= 0 else -q
-    s = np.linalg.norm(q[1:])
-    if s == 0.0:
-        return np.zeros(3)
-    return q[1:] * 2 * np.arctan2(s, q[0]) / s
-
-
 def oplus(x, dx):
     """x ⊕ δx: q <- δq(δθ) ⊗ q for the four quaternions, ω <- A(δq(δθ)) (ω + δω) for the
     body rate (its error in the axes the attitude error leaves: unchanged by a rotation of
     the body frame), addition for the rest."""
     y = np.array(x, dtype=float)
-    y[0:3] = dcm(from_rotvec(dx[DX_THETA : DX_THETA + 3])) @ (y[0:3] + dx[DX_OMEGA : DX_OMEGA + 3])
+    turn = attitude_matrix(from_rotvec(dx[DX_THETA : DX_THETA + 3]))
+    y[0:3] = turn @ (y[0:3] + dx[DX_OMEGA : DX_OMEGA + 3])
     for xi, di in QUATERNION_BLOCKS:
         q = quat_mul(from_rotvec(dx[di : di + 3]), y[xi : xi + 4])
         y[xi : xi + 4] = q / np.linalg.norm(q)
@@ -147,69 +120,8 @@ def ominus(x, x_ref):
     for xi, di, n in ADDITIVE_BLOCKS:
         dx[di : di + n] = x[xi : xi + n] - x_ref[xi : xi + n]
     dq_body = quat_mul(x[3:7], conj(x_ref[3:7]))
-    dx[DX_OMEGA : DX_OMEGA + 3] = dcm(dq_body).T @ x[0:3] - x_ref[0:3]
+    dx[DX_OMEGA : DX_OMEGA + 3] = attitude_matrix(dq_body).T @ x[0:3] - x_ref[0:3]
     return dx
-
-
-def state(
-    q,
-    omega,
-    n_d=(0, 0, 0),
-    k_e=0.0,
-    q_mag=None,
-    b_mag=(0, 0, 0),
-    q_sun=None,
-    q_hor=None,
-    b_err=(0, 0, 0),
-    d_inertia=(0, 0, 0, 0, 0, 0),
-    co2_height=(0, 0),
-):
-    ident = np.array([1.0, 0.0, 0.0, 0.0])
-    return np.concatenate(
-        [
-            omega,
-            q,
-            n_d,
-            [k_e],
-            d_inertia,
-            b_err,
-            ident if q_mag is None else q_mag,
-            b_mag,
-            ident if q_sun is None else q_sun,
-            ident if q_hor is None else q_hor,
-            co2_height,
-        ]
-    ).astype(float)
-
-
-def mounting_from_line_of_sight(los):
-    """q_sensor_body with sensor +z along the body direction los, sensor +x towards body +z."""
-    z = np.asarray(los, float) / np.linalg.norm(los)
-    x = np.array([0.0, 0.0, 1.0]) - z[2] * z
-    x /= np.linalg.norm(x)
-    return _core.dcm_to_quat(np.array([x, np.cross(z, x), z]))
-
-
-def config(**changes):
-    c = {
-        "inertia_body_kg_m2": NOMINAL_INERTIA,
-        "q_sun_body_nominal": [1.0, 0.0, 0.0, 0.0],
-        "q_mag_body_nominal": from_rotvec(np.array([0.0, 0.0, 0.3])),
-        "q_hor_body_nominal": mounting_from_line_of_sight([1.0, 0.0, 0.0]),
-        "sun_sigma_rad": np.radians(0.02),
-        "mag_sigma_nT": 70.0,
-        "horizon_timing_sigma_s": 0.005,
-        "co2_height_km": 40.0,
-        "co2_height_error_km": 3.0,
-        "disturbance_torque_random_walk_N_m_per_sqrt_s": 1e-9,
-        # The knobs' defaults are the spacecraft file's; these checks keep the field-model
-        # error off and the process noise at every time update unless a test says otherwise.
-        "field_model_error_nT": 0.0,
-        "process_noise_interval_s": 0.0,
-        "field_model_error_noise_interval_s": 0.0,
-    }
-    c.update(changes)
-    return c
 
 
 def small_rotation(rng, angle_rad):
@@ -261,7 +173,7 @@ def test_sun_sensor_model_and_jacobian():
     for _ in range(20):
         x = random_state(rng)
         q_sun = x[X_Q_SUN : X_Q_SUN + 4]
-        a_sensor_gcrs = dcm(quat_mul(quat_mul(q_sun, c["q_sun_body_nominal"]), x[3:7]))
+        a_sensor_gcrs = attitude_matrix(quat_mul(quat_mul(q_sun, c["q_sun_body_nominal"]), x[3:7]))
         s_sensor = np.array([0.0, 0.0, 1.0]) + rng.normal(size=3) * 0.2
         s_sensor /= np.linalg.norm(s_sensor)
         sun = a_sensor_gcrs.T @ s_sensor
@@ -282,7 +194,9 @@ def test_magnetometer_model_and_jacobian():
         x = random_state(rng)
         b = rng.normal(size=3) * 25_000.0
         y, h = _core.magnetometer_model(x, b, c)
-        a = dcm(quat_mul(quat_mul(x[X_Q_MAG : X_Q_MAG + 4], c["q_mag_body_nominal"]), x[3:7]))
+        a = attitude_matrix(
+            quat_mul(quat_mul(x[X_Q_MAG : X_Q_MAG + 4], c["q_mag_body_nominal"]), x[3:7])
+        )
         # The field-model error (GCRS) adds to the model field; its columns are that rotation.
         expected = a @ (b + x[X_B_ERR : X_B_ERR + 3]) + x[X_B_MAG : X_B_MAG + 3]
         np.testing.assert_allclose(y, expected, rtol=0, atol=MODEL_TOL * 1e5)
@@ -319,7 +233,7 @@ def test_horizon_model_and_jacobian():
     tested = 0
     while tested < 20:
         x = random_state(rng)
-        m = dcm(small_rotation(rng, 3.0))
+        m = attitude_matrix(small_rotation(rng, 3.0))
         r_itrs = rng.normal(size=3)
         r_itrs *= ORBIT_RADIUS_KM / np.linalg.norm(r_itrs)
         try:
@@ -328,7 +242,7 @@ def test_horizon_model_and_jacobian():
             continue
         tested += 1
         q_hor = x[X_Q_HOR : X_Q_HOR + 4]
-        a_sensor_gcrs = dcm(quat_mul(quat_mul(q_hor, c["q_hor_body_nominal"]), x[3:7]))
+        a_sensor_gcrs = attitude_matrix(quat_mul(quat_mul(q_hor, c["q_hor_body_nominal"]), x[3:7]))
         u_itrs = m @ (a_sensor_gcrs.T @ [0.0, 0.0, 1.0])
         h_km = co2_height_km(x, r_itrs, u_itrs)
         assert abs(y[0] - horizon_g(r_itrs, u_itrs, h_km)) < MODEL_TOL
@@ -343,78 +257,6 @@ def test_horizon_model_and_jacobian():
 
 
 # --- environment and transition matrix ---------------------------------------------------------
-
-
-def orbit(t):
-    n = np.sqrt(MU_KM3_S2 / ORBIT_RADIUS_KM**3)
-    u = n * np.asarray(t, float)
-    p = np.array([1.0, 0.0, 0.0])
-    q = np.array([0.0, np.cos(INCLINATION_RAD), np.sin(INCLINATION_RAD)])
-    r = ORBIT_RADIUS_KM * (np.cos(u)[:, None] * p + np.sin(u)[:, None] * q)
-    v = ORBIT_RADIUS_KM * n * (-np.sin(u)[:, None] * p + np.cos(u)[:, None] * q)
-    return r, v
-
-
-def gcrs_to_itrs(t):
-    angle = 0.3 + EARTH_RATE_RAD_S * np.asarray(t, float)
-    c, s = np.cos(angle), np.sin(angle)
-    m = np.zeros((len(angle), 3, 3))
-    m[:, 0, 0], m[:, 0, 1], m[:, 1, 0], m[:, 1, 1], m[:, 2, 2] = c, s, -s, c, 1.0
-    return m
-
-
-def field_gcrs(t):
-    """A centred dipole 10 deg from the ITRS z axis (30 000 nT at the equator), in GCRS."""
-    r, _ = orbit(t)
-    m = gcrs_to_itrs(t)
-    r_itrs = np.einsum("nij,nj->ni", m, r)
-    axis = -np.array([np.sin(np.radians(10)), 0.0, np.cos(np.radians(10))])
-    dist = np.linalg.norm(r_itrs, axis=1, keepdims=True)
-    r_hat = r_itrs / dist
-    b_itrs = (3 * (r_hat @ axis)[:, None] * r_hat - axis) * 30_000.0 * (EARTH_RADIUS_KM / dist) ** 3
-    return np.einsum("nji,nj->ni", m, b_itrs)
-
-
-def sun_gcrs():
-    p = np.array([1.0, 0.0, 0.0])
-    q = np.array([0.0, np.cos(INCLINATION_RAD), np.sin(INCLINATION_RAD)])
-    beta, lam = np.radians(10.0), np.radians(30.0)
-    s = np.cos(beta) * (np.cos(lam) * p + np.sin(lam) * q) + np.sin(beta) * np.cross(p, q)
-    return s / np.linalg.norm(s)
-
-
-def grid(t_end_s, step_s=10.0):
-    t = np.arange(int(np.ceil(t_end_s / step_s)) + 2) * step_s
-    r, v = orbit(t)
-    dt = 1e-3
-    return {
-        "grid_t0_s": 0.0,
-        "grid_step_s": step_s,
-        "r_gcrs_km": r,
-        "v_gcrs_km_s": v,
-        "b_gcrs_nT": field_gcrs(t),
-        "b_rate_gcrs_nT_s": (field_gcrs(t + dt) - field_gcrs(t - dt)) / (2 * dt),
-    }
-
-
-def truth_start():
-    sun = sun_gcrs()
-    x_axis = np.cross(sun, [0.0, 0.0, 1.0])
-    x_axis /= np.linalg.norm(x_axis)
-    aligned = _core.dcm_to_quat(np.array([x_axis, np.cross(sun, x_axis), sun]))
-    q = quat_mul(
-        from_rotvec(np.radians(1.5) * np.array([1.0, 0.4, 0.0]) / np.hypot(1, 0.4)), aligned
-    )
-    return state(
-        q,
-        [0.002, -0.001, SPIN_RAD_S],
-        [4e-8, -2.5e-8, 1e-8],
-        2e4,
-        from_rotvec(np.radians(0.5) * np.array([0.3, -1.0, 0.2]) / np.linalg.norm([0.3, -1, 0.2])),
-        [120.0, -80.0, 200.0],
-        from_rotvec(np.radians(0.25) * np.array([1.0, 1.0, 0.1]) / np.linalg.norm([1, 1, 0.1])),
-        from_rotvec(np.radians(0.3) * np.array([-0.2, 0.5, 1.0]) / np.linalg.norm([-0.2, 0.5, 1])),
-    )
 
 
 COILS = {"coil_t_s": [30.5, 95.25], "coil_dipole_body_A_m2": [[0, 0, 2.0], [0.5, -0.3, 0.0]]}
@@ -515,14 +357,14 @@ def sensor_measurements(t, x, c):
     """Noise-free sun and magnetometer measurements of truth states x (N, 26) in numpy, as the
     binding's arrays (sun and mag rows at each time, sun first)."""
     n = len(t)
-    a_body = dcm_many(x[:, 3:7])
+    a_body = attitude_matrix(x[:, 3:7])
     q_sun_full = quat_mul(x[:, X_Q_SUN : X_Q_SUN + 4], np.asarray(c["q_sun_body_nominal"], float))
     q_mag_full = quat_mul(x[:, X_Q_MAG : X_Q_MAG + 4], np.asarray(c["q_mag_body_nominal"], float))
     sun = sun_gcrs()
-    s = np.einsum("nij,njk,k->ni", dcm_many(q_sun_full), a_body, sun)
+    s = np.einsum("nij,njk,k->ni", attitude_matrix(q_sun_full), a_body, sun)
     b = field_gcrs(t)
     bias = x[:, X_B_MAG : X_B_MAG + 3]
-    y_mag = np.einsum("nij,njk,nk->ni", dcm_many(q_mag_full), a_body, b) + bias
+    y_mag = np.einsum("nij,njk,nk->ni", attitude_matrix(q_mag_full), a_body, b) + bias
     meas_t = np.repeat(t, 2)
     kind = np.tile([0, 1], n)
     value = np.zeros((2 * n, 3))
@@ -533,21 +375,6 @@ def sensor_measurements(t, x, c):
     env[0::2, :3] = sun
     env[1::2, :3] = b
     return meas_t, kind, value, env
-
-
-def priors(misalignment_deg):
-    return _core.a_priori_sqrt_info(
-        {
-            "omega_sigma_rad_s": 3e-4,
-            "attitude_sigma_rad": np.radians(2.0),
-            "n_d_sigma_N_m": 1e-6,
-            "k_e_sigma_N_m_s_T2": 1e4,
-            "mag_misalignment_sigma_rad": np.radians(misalignment_deg),
-            "mag_bias_sigma_nT": [300.0, 300.0, 300.0],
-            "sun_misalignment_sigma_rad": np.radians(misalignment_deg),
-            "hor_misalignment_sigma_rad": np.radians(misalignment_deg),
-        }
-    )
 
 
 # An inertia element that is not estimated is pinned with this prior (the core's
@@ -881,7 +708,7 @@ def test_triad_and_rate_from_fixes():
     rng = np.random.default_rng(20_260_705)
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
-    a = dcm(q)
+    a = attitude_matrix(q)
     sun = sun_gcrs()
     b = np.array([0.2, -0.5, 0.8]) * 25_000.0
     q_got, cov = _core.triad(a @ sun, sun, a @ b, b)

@@ -11,6 +11,18 @@ import numpy as np
 import pytest
 
 from attrecon import _core
+from support.synthetic import (
+    N_ERROR,
+    N_STATE,
+    config,
+    field_gcrs,
+    from_rotvec,
+    grid,
+    priors,
+    quat_mul,
+    sun_gcrs,
+    truth_start,
+)
 
 # Smoother against RTS: both exact in exact arithmetic, the difference is rounding over tens
 # of steps (state relative to its norm, covariance relative to its largest element).
@@ -32,16 +44,6 @@ CONSISTENCY_MAX_STANDARD_ERROR = 0.06
 # the noise realization.
 EARLY_ARC_S = 60.0
 EARLY_IMPROVEMENT = 2.0
-
-N_ERROR = 33
-N_STATE = 37
-DX_THETA = 3
-SPIN_RAD_S = 2 * np.pi / 50.0
-MU_KM3_S2 = 398_600.4418
-EARTH_RADIUS_KM = 6378.137
-ORBIT_RADIUS_KM = EARTH_RADIUS_KM + 740.0
-EARTH_RATE_RAD_S = 7.292115e-5
-INCLINATION_RAD = np.radians(69.8)
 
 
 # --- linear problems ---------------------------------------------------------------------------
@@ -145,131 +147,14 @@ def test_srif_smooth_refuses_shapes_that_do_not_fit():
 # --- the estimator on a noisy scenario ---------------------------------------------------------
 
 
-def quat_mul(p, q):
-    """p ⊗ q with A(p ⊗ q) = A(p) A(q) (scalar first)."""
-    pw, pv, qw, qv = p[0], p[1:], q[0], q[1:]
-    return np.concatenate([[pw * qw - pv @ qv], pw * qv + qw * pv - np.cross(pv, qv)])
-
-
-def from_rotvec(theta):
-    angle = np.linalg.norm(theta)
-    if angle == 0.0:
-        return np.array([1.0, 0.0, 0.0, 0.0])
-    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * theta / angle])
-
-
-def orbit_axes():
-    p = np.array([1.0, 0.0, 0.0])
-    q = np.array([0.0, np.cos(INCLINATION_RAD), np.sin(INCLINATION_RAD)])
-    return p, q
-
-
-def orbit(t_s):
-    """Circular 740 km orbit: position (km) and velocity (km/s), GCRS, (N, 3) each."""
-    p, q = orbit_axes()
-    rate = np.sqrt(MU_KM3_S2 / ORBIT_RADIUS_KM**3)
-    u = rate * np.asarray(t_s, float)[:, None]
-    r = ORBIT_RADIUS_KM * (np.cos(u) * p + np.sin(u) * q)
-    return r, ORBIT_RADIUS_KM * rate * (np.cos(u) * q - np.sin(u) * p)
-
-
-def field_gcrs_nT(t_s):
-    """A centred dipole 10 deg off the Earth's axis, rotating with the Earth (nT, GCRS)."""
-    r, _ = orbit(t_s)
-    angle = 0.3 + EARTH_RATE_RAD_S * np.asarray(t_s, float)
-    c, s = np.cos(angle), np.sin(angle)
-    tilt = np.radians(10.0)
-    # The dipole axis in GCRS: -z tilted towards the ITRS x axis, which turns with the Earth.
-    axis = -np.stack([np.sin(tilt) * c, np.sin(tilt) * s, np.full_like(c, np.cos(tilt))], 1)
-    dist = np.linalg.norm(r, axis=1, keepdims=True)
-    r_hat = r / dist
-    dot = np.sum(axis * r_hat, axis=1, keepdims=True)
-    return (3 * dot * r_hat - axis) * 30_000.0 * (EARTH_RADIUS_KM / dist) ** 3
-
-
-def sun_gcrs():
-    p, q = orbit_axes()
-    beta, lam = np.radians(10.0), np.radians(30.0)
-    s = np.cos(beta) * (np.cos(lam) * p + np.sin(lam) * q) + np.sin(beta) * np.cross(p, q)
-    return s / np.linalg.norm(s)
-
-
-def environment(t_end_s, step_s=10.0):
-    t = np.arange(int(np.ceil(t_end_s / step_s)) + 2) * step_s
-    r, v = orbit(t)
-    dt = 1e-3
-    return {
-        "grid_t0_s": 0.0,
-        "grid_step_s": step_s,
-        "r_gcrs_km": r,
-        "v_gcrs_km_s": v,
-        "b_gcrs_nT": field_gcrs_nT(t),
-        "b_rate_gcrs_nT_s": (field_gcrs_nT(t + dt) - field_gcrs_nT(t - dt)) / (2 * dt),
-    }
-
-
-def config(**changes):
-    c = {
-        "inertia_body_kg_m2": np.array([[9.0, 0.1, 0.1], [0.1, 10.0, 0.1], [0.1, 0.1, 14.0]]),
-        "q_sun_body_nominal": [1.0, 0.0, 0.0, 0.0],
-        "q_mag_body_nominal": from_rotvec(np.array([0.0, 0.0, 0.3])),
-        "q_hor_body_nominal": from_rotvec(np.array([0.0, np.pi / 2, 0.0])),
-        "sun_sigma_rad": np.radians(0.02),
-        "mag_sigma_nT": 70.0,
-        "horizon_timing_sigma_s": 0.005,
-        "co2_height_km": 40.0,
-        "co2_height_error_km": 3.0,
-        "field_model_error_nT": 0.0,
-        "process_noise_interval_s": 0.0,
-        "field_model_error_noise_interval_s": 0.0,
-        "disturbance_torque_random_walk_N_m_per_sqrt_s": 1e-9,
-    }
-    c.update(changes)
-    return c
-
-
-def truth_start():
-    """Body +z 1.5 deg from the Sun, spinning at 2π/50 s with nutation, eddy currents, a small
-    disturbance, a magnetometer bias and misalignments."""
-    sun = sun_gcrs()
-    x_axis = np.cross(sun, [0.0, 0.0, 1.0])
-    x_axis /= np.linalg.norm(x_axis)
-    aligned = _core.dcm_to_quat(np.array([x_axis, np.cross(sun, x_axis), sun]))
-    q = quat_mul(from_rotvec(np.radians(1.5) * np.array([0.8, 0.6, 0.0])), aligned)
-    return np.concatenate(
-        [
-            [0.002, -0.001, SPIN_RAD_S],
-            q,
-            [4e-8, -2.5e-8, 1e-8],
-            [2e4],
-            # No inertia error, and no field-model error: the model field is the truth's here.
-            [0.0] * 6,
-            [0.0, 0.0, 0.0],
-            from_rotvec(np.radians(0.5) * np.array([0.28, -0.96, 0.0])),
-            [120.0, -80.0, 200.0],
-            from_rotvec(np.radians(0.25) * np.array([0.6, 0.8, 0.0])),
-            [1.0, 0.0, 0.0, 0.0],
-            # The CO2 horizon at its nominal height (no horizon data here).
-            [0.0, 0.0],
-        ]
-    )
-
-
-def priors(misalignment_deg=0.01):
-    """Tight misalignment priors fix the attitude gauge (a common rotation of the body and the
-    sensors is otherwise seen only through the dynamics)."""
-    return _core.a_priori_sqrt_info(
-        {
-            "omega_sigma_rad_s": 3e-4,
-            "attitude_sigma_rad": np.radians(2.0),
-            "n_d_sigma_N_m": 1e-6,
-            "k_e_sigma_N_m_s_T2": 1e4,
-            "mag_misalignment_sigma_rad": np.radians(misalignment_deg),
-            "mag_bias_sigma_nT": [300.0, 300.0, 300.0],
-            "sun_misalignment_sigma_rad": np.radians(misalignment_deg),
-            "hor_misalignment_sigma_rad": np.radians(misalignment_deg),
-        }
-    )
+# The smoother's scenario turns the start and the sensors about other axes than the estimator
+# tests' (and leaves the horizon sensor aligned: no crossing is measured here).
+SMOOTHER_START_AXES = {
+    "offset_axis": (0.8, 0.6, 0.0),
+    "mag_axis": (0.28, -0.96, 0.0),
+    "sun_axis": (0.6, 0.8, 0.0),
+    "hor_axis": None,
+}
 
 
 @pytest.fixture(scope="module")
@@ -278,14 +163,18 @@ def scenario():
     made with the filter's own models on a truth flown with its own dynamics; the filter
     starts 1 deg and 1e-4 rad/s off."""
     duration_s = 600.0
-    env = environment(duration_s + 20.0)
+    env = grid(duration_s + 20.0)
     t = np.arange(0.0, duration_s + 1.0)
     c = config()
     truth = _core.estimator_propagate(
-        **env, config=config(integrator_rtol=1e-13), x0=truth_start(), t0_s=0.0, output_t_s=t
+        **env,
+        config=config(integrator_rtol=1e-13),
+        x0=truth_start(**SMOOTHER_START_AXES),
+        t0_s=0.0,
+        output_t_s=t,
     )["x"]
     rng = np.random.default_rng(20_260_802)
-    sun, field = sun_gcrs(), field_gcrs_nT(t)
+    sun, field = sun_gcrs(), field_gcrs(t)
     value = np.zeros((2 * len(t), 3))
     env_rows = np.zeros((2 * len(t), 12))
     for k, x in enumerate(truth):
@@ -294,7 +183,7 @@ def scenario():
         value[2 * k, :2] = angles + c["sun_sigma_rad"] * rng.normal(size=2)
         value[2 * k + 1] = reading + c["mag_sigma_nT"] * rng.normal(size=3)
         env_rows[2 * k, :3], env_rows[2 * k + 1, :3] = sun, field[k]
-    x0 = truth_start()
+    x0 = truth_start(**SMOOTHER_START_AXES)
     x0[3:7] = quat_mul(from_rotvec(np.radians(1.0) * np.array([0.6, -0.7, 0.4]) / 1.0296), x0[3:7])
     x0[0:3] += 1e-4 * np.array([-0.3, 0.8, 0.5]) / np.linalg.norm([-0.3, 0.8, 0.5])
 

@@ -9,12 +9,16 @@ import numpy as np
 import pytest
 
 from attrecon import _core
+from support.synthetic import (
+    EARTH_RADIUS_KM,
+    EARTH_RATE_RAD_S,
+    MU_KM3_S2,
+    NOMINAL_INERTIA,
+    SPIN_RAD_S,
+    attitude_matrix,
+)
 
-SPIN_RAD_S = 2 * np.pi / 50.0
 DAY_S = 86_400.0
-MU_KM3_S2 = 398_600.4418
-EARTH_RADIUS_KM = 6378.137
-EARTH_RATE_RAD_S = 7.292115e-5
 TORQUES = (
     "gravity_gradient",
     "eddy_current",
@@ -23,25 +27,8 @@ TORQUES = (
     "solar_pressure",
     "coil",
 )
-# The default scenario's nominal inertia: diag(9, 10, 14) kg m^2, products of 0.1 kg m^2.
-NOMINAL_INERTIA = np.array([[9.0, 0.1, 0.1], [0.1, 10.0, 0.1], [0.1, 0.1, 14.0]])
 # The core's torque formulas against numpy's: products of a few terms, a few ulps.
 TORQUE_REL_TOL = 1e-12
-
-
-def attitude_matrix(q):
-    """A(q) = (w^2 - v.v) I + 2 v v^T - 2 w [v x] for (N, 4) q, apart from the core."""
-    q = np.atleast_2d(q)
-    w, v = q[:, 0], q[:, 1:]
-    skew = np.zeros((len(q), 3, 3))
-    skew[:, 0, 1], skew[:, 0, 2] = -v[:, 2], v[:, 1]
-    skew[:, 1, 0], skew[:, 1, 2] = v[:, 2], -v[:, 0]
-    skew[:, 2, 0], skew[:, 2, 1] = -v[:, 1], v[:, 0]
-    return (
-        (w**2 - np.sum(v * v, axis=1))[:, None, None] * np.eye(3)
-        + 2.0 * v[:, :, None] * v[:, None, :]
-        - 2.0 * w[:, None, None] * skew
-    )
 
 
 def params(torques=TORQUES, inertia=NOMINAL_INERTIA, **changes):
