@@ -18,8 +18,7 @@ from attrecon.products.attitude_at import attitude_at
 from attrecon.products.evaluate import Truth, evaluate, rate_errors
 from attrecon.products.solution import Solution, parameter_rows, read_table
 from attrecon.rotations import error_rotation_vector
-from attrecon.scenario import load_scenario
-from attrecon.simulation.run import _hermite_quaternion, quaternion_rate, simulate
+from attrecon.simulation.run import _hermite_quaternion, quaternion_rate
 from attrecon.times import Time
 
 AUTHORITIES = Path(__file__).parent / "authorities" / "ccsds" / "aem"
@@ -33,15 +32,6 @@ FRAME_BIAS_COMPONENT = 2e-7
 DENSE_OUTPUT_AGREEMENT = 1e-10
 # attitude-at between epochs: within 10 % of the error at the solution's own epochs.
 BETWEEN_EPOCHS_RATIO = 0.10
-
-
-@pytest.fixture(scope="module")
-def one_orbit(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("orbit")
-    scenario = load_scenario("alexis")
-    simulate(scenario, folder / "sim", duration_s=scenario.period_s, seed=1)
-    reconstitute(folder / "sim" / "telemetry.csv", folder / "sim" / "orbit.tle", folder / "rec")
-    return folder
 
 
 def test_rate_error_splits_into_spin_rate_and_direction():

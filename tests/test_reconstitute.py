@@ -4,6 +4,7 @@ consistency over seeds, the separation from the truth, every scenario, and bad t
 import json
 import subprocess
 import sys
+from functools import partial
 
 import numpy as np
 import pyarrow as pa
@@ -13,8 +14,8 @@ import pytest
 from attrecon.cli import main
 from attrecon.errors import AttreconError, ConfigError
 from attrecon.pipeline import reconstitute
-from attrecon.products.evaluate import Truth, evaluate
-from attrecon.products.solution import Solution, read_table
+from attrecon.products.evaluate import evaluate
+from attrecon.products.solution import read_table
 from attrecon.scenario import load_scenario
 from attrecon.simulation.run import simulate
 from attrecon.times import Time
@@ -64,17 +65,6 @@ def _scenario(tmp_path, text, name="s.toml"):
     return load_scenario(path)
 
 
-def _run(scenario, folder, duration_s, seed=1, smooth=False):
-    simulate(scenario, folder / "sim", duration_s=duration_s, seed=seed)
-    reconstitute(
-        folder / "sim" / "telemetry.csv",
-        folder / "sim" / "orbit.tle",
-        folder / "rec",
-        smooth=smooth,
-    )
-    return Solution.load(folder / "rec"), Truth.load(folder / "sim")
-
-
 def _perfect_knowledge(spacecraft, noise_floor: bool) -> None:
     """Edit a spacecraft file to the knowledge a perfect model implies: mountings known (a
     rotation common to all sensors is otherwise pinned only slowly, by the dynamics), no
@@ -90,27 +80,26 @@ def _perfect_knowledge(spacecraft, noise_floor: bool) -> None:
     spacecraft.write_text("\n".join(lines) + "\n")
 
 
-def _perfect_run(scenario, folder, duration_s, seed, noise_free):
-    simulate(scenario, folder / "sim", duration_s=duration_s, seed=seed)
-    _perfect_knowledge(folder / "sim" / "spacecraft.toml", noise_floor=noise_free)
-    reconstitute(
-        folder / "sim" / "telemetry.csv", folder / "sim" / "orbit.tle", folder / "rec", smooth=False
-    )
-    return Solution.load(folder / "rec"), Truth.load(folder / "sim")
-
-
-def test_closed_loop_with_a_perfect_model_converges(tmp_path):
+def test_closed_loop_with_a_perfect_model_converges(tmp_path, short_arc):
     scenario = _scenario(tmp_path, PERFECT.replace("[ground]", NOISE_FREE + "[ground]"))
-    solution, truth = _perfect_run(scenario, tmp_path, 1800.0, seed=1, noise_free=True)
+    solution, truth = short_arc(
+        scenario, 1800.0, seed=1, edit_spacecraft=partial(_perfect_knowledge, noise_floor=True)
+    )
     metrics = evaluate(solution, truth, after_s=1200.0)
     assert metrics["attitude_error_deg"]["max"] < CLOSED_LOOP_ERROR_DEG
 
 
-def test_nees_is_consistent_over_twenty_seeds(tmp_path):
+def test_nees_is_consistent_over_twenty_seeds(tmp_path, short_arc):
     scenario = _scenario(tmp_path, PERFECT)
     values = []
     for seed in range(1, 21):
-        solution, truth = _perfect_run(scenario, tmp_path / f"s{seed}", 400.0, seed, False)
+        solution, truth = short_arc(
+            scenario,
+            400.0,
+            seed,
+            name=f"s{seed}",
+            edit_spacecraft=partial(_perfect_knowledge, noise_floor=False),
+        )
         # NEES at one epoch per seed (the last), so the 20 values are independent.
         metrics = evaluate(solution, truth, after_s=solution.t_s[-1] - 1.0)
         values.append(metrics["nees_mean"])
@@ -124,13 +113,13 @@ def test_nees_is_consistent_over_twenty_seeds(tmp_path):
 INERTIA_SCALE_BOUND_SIGMAS = 2.0
 
 
-def test_the_inertia_scale_does_not_drift_with_the_torque_walk(tmp_path):
+def test_the_inertia_scale_does_not_drift_with_the_torque_walk(tmp_path, short_arc):
     """The truth's inertia is the nominal and no unmodelled torque acts; the ground opens the
     inertia prior to 3 % and keeps its torque walk. The inertia's overall scale is seen by no
     measurement, so the filter's diagonal must stay where the prior put it."""
     text = PERFECT.replace("[ground]", "[ground]\ninertia_prior_fraction = 0.03")
     text = text.replace("[truth.spacecraft]", "[truth.spacecraft]\nnutation_half_cone_deg = 0.0")
-    solution, truth = _run(_scenario(tmp_path, text), tmp_path, 11_963.0, seed=4)
+    solution, truth = short_arc(_scenario(tmp_path, text), 11_963.0, seed=4)
     nominal = load_scenario("alexis").spacecraft.inertia_kg_m2
     for axis, element in (("xx", (0, 0)), ("yy", (1, 1)), ("zz", (2, 2))):
         name = f"d_inertia_{axis}_body_kg_m2"
@@ -165,9 +154,9 @@ def test_the_estimator_needs_no_truth_and_refuses_it(tmp_path):
 
 
 @pytest.mark.parametrize("name", ["alexis-no-mag", "alexis-dawn-dusk", "alexis-coils"])
-def test_variant_scenarios_run_end_to_end(tmp_path, name):
+def test_variant_scenarios_run_end_to_end(short_arc, name):
     duration = 1500.0 if name == "alexis-coils" else 600.0
-    solution, truth = _run(load_scenario(name), tmp_path, duration, seed=2)
+    solution, truth = short_arc(load_scenario(name), duration, seed=2)
     metrics = evaluate(solution, truth, after_s=300.0)
     assert np.isfinite(metrics["attitude_error_deg"]["rms"])
     if name == "alexis-no-mag":

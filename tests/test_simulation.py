@@ -13,6 +13,7 @@ from attrecon.errors import ConfigError
 from attrecon.scenario import embedded_scenarios, load_scenario
 from attrecon.simulation.run import simulate
 from attrecon.telemetry import read_telemetry
+from support import arcs
 
 # A noise sample of N values: its mean is within 4 sigma/sqrt(N) and its standard deviation
 # within 4 sigma/sqrt(2N) of the specification (false alarm rate about 6e-5 per check).
@@ -20,9 +21,9 @@ SAMPLING_SIGMAS = 4.0
 
 
 @pytest.fixture(scope="module")
-def noisy_and_clean(tmp_path_factory):
-    """One orbit of the default scenario, and the same seed with every noise set to zero:
-    the noise streams are separate, so the difference of the two is the noise exactly."""
+def noisy_and_clean(one_orbit, tmp_path_factory):
+    """The shared orbit of the default scenario, and the same seed with every noise set to
+    zero: the noise streams are separate, so the difference of the two is the noise exactly."""
     folder = tmp_path_factory.mktemp("noise")
     quiet = folder / "quiet.toml"
     quiet.write_text(
@@ -30,13 +31,16 @@ def noisy_and_clean(tmp_path_factory):
         "[sun_sensor]\nnoise_deg = 0.0\n[magnetometer]\nnoise_nT = 0.0\n"
         "[horizon_sensor]\ntiming_noise_s = 0.0\n"
     )
-    scenario = load_scenario("alexis")
-    duration = scenario.period_s
-    simulate(scenario, folder / "noisy", duration_s=duration, seed=11)
-    simulate(load_scenario(quiet), folder / "clean", duration_s=duration, seed=11)
+    scenario = load_scenario(arcs.ONE_ORBIT_SCENARIO)
+    simulate(
+        load_scenario(quiet),
+        folder / "clean",
+        duration_s=scenario.period_s,
+        seed=arcs.ONE_ORBIT_SEED,
+    )
     return (
         scenario,
-        read_telemetry(folder / "noisy" / "telemetry.csv"),
+        read_telemetry(one_orbit / "sim" / "telemetry.csv"),
         read_telemetry(folder / "clean" / "telemetry.csv"),
     )
 
