@@ -748,15 +748,11 @@ def test_the_gil_is_released_while_the_filter_runs(scenario):
     try:
         time.sleep(0.01)
         before = counter[0]
-        started = time.perf_counter()
-        result = run(scenario, scenario[4])
-        elapsed = time.perf_counter() - started
+        run(scenario, scenario[4])
         during = counter[0] - before
     finally:
         stop.set()
         worker.join()
-    epochs = result.counts["epochs"]
-    print(f"estimator_run: {elapsed * 1e6 / epochs:.1f} us per epoch (GIL shared)")
     # Holding the GIL would freeze the counter for the whole call.
     assert during > 1000, during
 

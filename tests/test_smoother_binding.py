@@ -301,9 +301,5 @@ def test_the_gil_is_released_while_smoothing(scenario):
     # released, it runs inside most of them, unless the operating system gives it no time
     # slice (a loaded two-core machine), so one call with a stamp inside is the proof.
     inside = [np.any((stamps > start) & (stamps < end)) for start, end in calls]
-    duration = np.median([end - start for start, end in calls])
-    print(
-        f"FilterRun.smooth: {duration * 1e3:.2f} ms per call with another thread spinning; "
-        f"it ran inside {sum(inside)} of {len(calls)} calls"
-    )
+    print(f"FilterRun.smooth: the other thread ran inside {sum(inside)} of {len(calls)} calls")
     assert any(inside)

@@ -3,8 +3,7 @@
 //! filter starts 1 deg and 1e-4 rad/s off and must converge to the truth. Also: a grossly wrong
 //! measurement is rejected and recorded without touching anything else, measurements before
 //! the start are recorded as such, the smoother record has one entry per time update, and
-//! refused input. The one-day timing run is ignored by default (run with
-//! `cargo test --release -p attrecon-core --test estimator_closed_loop -- --ignored --nocapture`).
+//! refused input. The filter's time over a day is a benchmark (`benches/day.rs`).
 
 #![allow(non_snake_case)]
 
@@ -17,21 +16,9 @@ use attrecon_core::estimator::{
     run_filter, EstimatorError, FilterRun, HorizonEdge, Measurement, MeasurementData,
     MeasurementKind, MeasurementStatus,
 };
-use attrecon_core::nalgebra::Vector3;
-use std::time::Instant;
-
-/// The acceptance bound on the attitude error (deg) of the noise-free closed loop.
-const CONVERGED_ATTITUDE_DEG: f64 = 1e-4;
-
-/// The scenario's ground priors: 1 deg on every misalignment.
-const MISALIGNMENT_PRIOR_DEG: f64 = 1.0;
-
-/// Misalignment priors that fix the attitude gauge. A common rotation of the body frame and
-/// of all three sensor frames leaves every measurement unchanged, so with 1 deg priors only
-/// the dynamics (inertia, body-fixed coil dipole) pin the rotation about the spin axis, which
-/// takes most of a day of noise-free data (the ignored one-day run checks that case). The
-/// filter starts at the true calibration, so these priors are truthful.
-const GAUGE_PRIOR_DEG: f64 = 0.01;
+use scenario::{
+    case, perturbed_start, Case, CONVERGED_ATTITUDE_DEG, GAUGE_PRIOR_DEG, MISALIGNMENT_PRIOR_DEG,
+};
 
 fn priors() -> SqrtInfo {
     scenario::priors(MISALIGNMENT_PRIOR_DEG, 0.0)
@@ -41,44 +28,9 @@ fn priors_with(misalignment_deg: f64) -> SqrtInfo {
     scenario::priors(misalignment_deg, 0.0)
 }
 
-/// The truth start moved by 1 deg in attitude and 1e-4 rad/s in rate.
-fn perturbed_start(truth: &ReferenceState) -> ReferenceState {
-    let mut x = *truth;
-    let axis = Vector3::new(0.6, -0.7, 0.4).normalize();
-    x.q_body_gcrs = x.q_body_gcrs.apply_error(&(axis * 1f64.to_radians()));
-    x.omega_body_rad_s += Vector3::new(-0.3, 0.8, 0.5).normalize() * 1e-4;
-    x
-}
-
 fn attitude_error_deg(run: &FilterRun, truth: &scenario::Truth, i: usize) -> f64 {
     let x = ReferenceState::from_array("x", &run.output_x[i]).unwrap();
     x.q_body_gcrs.angle_to(&truth.x[i].q_body_gcrs).to_degrees()
-}
-
-struct Case {
-    environment: attrecon_core::estimator::FilterEnvironment,
-    coils: attrecon_core::estimator::CoilSchedule,
-    config: attrecon_core::estimator::EstimatorConfig,
-    truth: scenario::Truth,
-}
-
-fn case(duration_s: f64) -> Case {
-    let environment = scenario::environment(duration_s + 20.0);
-    let coils = scenario::coils();
-    let config = scenario::config();
-    let truth = scenario::fly(
-        &environment,
-        &coils,
-        &config,
-        &scenario::truth_start(),
-        duration_s,
-    );
-    Case {
-        environment,
-        coils,
-        config,
-        truth,
-    }
 }
 
 fn run(c: &Case, measurements: &[Measurement], r0: &SqrtInfo, keep_record: bool) -> FilterRun {
@@ -352,71 +304,6 @@ fn refused_input_names_the_problem() {
         ),
         "{err}"
     );
-}
-
-/// One day of 1 Hz sun and magnetometer data and the horizon crossings of the day, release
-/// build: prints the time per epoch. No assertion on time.
-#[test]
-#[ignore]
-fn one_day_timing() {
-    let day_s = 86_400.0;
-    let started = Instant::now();
-    let c = case(day_s);
-    println!(
-        "truth and {} measurements ({} horizon crossings) made in {:.1} s",
-        c.truth.measurements.len(),
-        c.truth.horizon_count,
-        started.elapsed().as_secs_f64()
-    );
-    let outputs = c.truth.t_s.clone();
-    for (keep_record, misalignment_deg) in
-        [(false, MISALIGNMENT_PRIOR_DEG), (true, GAUGE_PRIOR_DEG)]
-    {
-        let started = Instant::now();
-        let result = run_filter(
-            &c.environment,
-            &c.coils,
-            &c.config,
-            &c.truth.measurements,
-            &perturbed_start(&scenario::truth_start()),
-            &priors_with(misalignment_deg),
-            0.0,
-            &outputs,
-            keep_record,
-        )
-        .unwrap();
-        let elapsed_s = started.elapsed().as_secs_f64();
-        let stats = result.stats;
-        let n = outputs.len();
-        let final_error_deg = attitude_error_deg(&result, &c.truth, n - 1);
-        println!(
-            "one day (record {keep_record}, misalignment priors {misalignment_deg} deg): \
-             {elapsed_s:.3} s, {} epochs, {:.2} us per epoch; \
-             {} time updates, {} integrator steps ({} rejected), {} evaluations, {} \
-             Jacobians; final attitude error {:.2e} deg",
-            stats.epochs,
-            elapsed_s / stats.epochs as f64 * 1e6,
-            stats.time_updates,
-            stats.propagation.steps_accepted,
-            stats.propagation.steps_rejected,
-            stats.propagation.derivative_evaluations,
-            stats.propagation.jacobian_evaluations,
-            final_error_deg
-        );
-        // Even with the gauge fixed only by the dynamics, a day of data gets there.
-        assert!(
-            final_error_deg < CONVERGED_ATTITUDE_DEG,
-            "{final_error_deg:e}"
-        );
-        if let Some(record) = &result.record {
-            println!(
-                "smoother record: {} steps x {} bytes = {:.1} MB",
-                record.len(),
-                record.bytes_per_step(),
-                (record.len() * record.bytes_per_step()) as f64 / 1e6
-            );
-        }
-    }
 }
 
 #[test]

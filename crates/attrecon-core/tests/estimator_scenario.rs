@@ -315,3 +315,92 @@ pub fn priors(misalignment_deg: f64, field_error_nT: f64) -> SqrtInfo {
     )
     .expect("the tests' priors are positive")
 }
+
+/// The noise-free closed loop's acceptance bound on the attitude error (deg).
+pub const CONVERGED_ATTITUDE_DEG: f64 = 1e-4;
+
+/// The scenario's ground priors: 1 deg on every misalignment.
+pub const MISALIGNMENT_PRIOR_DEG: f64 = 1.0;
+
+/// Misalignment priors that fix the attitude gauge. A common rotation of the body frame and
+/// of all three sensor frames leaves every measurement unchanged, so with 1 deg priors only
+/// the dynamics (inertia, body-fixed coil dipole) pin the rotation about the spin axis, which
+/// takes most of a day of noise-free data (the one-day benchmark, benches/day.rs, checks that
+/// case). The filter starts at the true calibration, so these priors are truthful.
+pub const GAUGE_PRIOR_DEG: f64 = 0.01;
+
+/// The truth start moved by 1 deg in attitude and 1e-4 rad/s in rate: where the filter starts.
+pub fn perturbed_start(truth: &ReferenceState) -> ReferenceState {
+    let mut x = *truth;
+    let axis = Vector3::new(0.6, -0.7, 0.4).normalize();
+    x.q_body_gcrs = x.q_body_gcrs.apply_error(&(axis * 1f64.to_radians()));
+    x.omega_body_rad_s += Vector3::new(-0.3, 0.8, 0.5).normalize() * 1e-4;
+    x
+}
+
+/// The scenario over a span: what the filter is given, and the truth.
+pub struct Case {
+    pub environment: FilterEnvironment,
+    pub coils: CoilSchedule,
+    pub config: EstimatorConfig,
+    pub truth: Truth,
+    /// The measurements the filter reads: the truth's own, noise-free, unless `add_noise`.
+    pub measurements: Vec<Measurement>,
+}
+
+/// The truth flown from `truth_start` for `duration_s` with the scenario's coils.
+pub fn case(duration_s: f64) -> Case {
+    let environment = environment(duration_s + 20.0);
+    let coils = coils();
+    let config = config();
+    let truth = fly(&environment, &coils, &config, &truth_start(), duration_s);
+    let measurements = truth.measurements.clone();
+    Case {
+        environment,
+        coils,
+        config,
+        truth,
+        measurements,
+    }
+}
+
+/// Replaces the case's measurements with the truth's plus white noise of the filter's own
+/// sigmas, drawn from `normal`: sun angles, magnetometer axes, and horizon crossing times
+/// (the crossing's geometry is then that of the reported time, as the ground would compute
+/// it). The measurements stay in time order.
+pub fn add_noise(case: &mut Case, mut normal: impl FnMut() -> f64) {
+    let config = &case.config;
+    let mut measurements: Vec<Measurement> = case
+        .truth
+        .measurements
+        .iter()
+        .map(|m| {
+            let mut m = *m;
+            match &mut m.data {
+                MeasurementData::Sun {
+                    alpha_rad,
+                    beta_rad,
+                    ..
+                } => {
+                    *alpha_rad += config.sun_sigma_rad * normal();
+                    *beta_rad += config.sun_sigma_rad * normal();
+                }
+                MeasurementData::Magnetometer { reading_nT, .. } => {
+                    *reading_nT += Vector3::new(normal(), normal(), normal()) * config.mag_sigma_nT;
+                }
+                MeasurementData::Horizon {
+                    r_itrs_km,
+                    gcrs_to_itrs: m_itrs,
+                    ..
+                } => {
+                    m.t_s += config.horizon_timing_sigma_s * normal();
+                    *m_itrs = gcrs_to_itrs(m.t_s);
+                    *r_itrs_km = *m_itrs * orbit(m.t_s).0;
+                }
+            }
+            m
+        })
+        .collect();
+    measurements.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    case.measurements = measurements;
+}

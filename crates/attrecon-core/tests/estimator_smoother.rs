@@ -3,8 +3,7 @@
 //! error coordinates), its consistency ratios on an exact linear model, the reset mapping
 //! against the filter's fold-and-reset, and on the estimator's noisy synthetic scenario
 //! (smoother better than the filter, sigmas no larger, equal at the end), plus refused input.
-//! The one-day timing run is ignored by default (run with
-//! `cargo test --release -p attrecon-core --test estimator_smoother -- --ignored --nocapture`).
+//! The smoother's time over a day is a benchmark (`benches/day.rs`).
 
 #![allow(non_snake_case)]
 
@@ -19,9 +18,7 @@ use attrecon_core::estimator::smoother::{
 };
 use attrecon_core::estimator::srif::{fold_and_reset, srif_time_update, TimeUpdateWork};
 use attrecon_core::estimator::state::*;
-use attrecon_core::estimator::{
-    run_filter, EstimatorError, FilterRun, Measurement, MeasurementData, ProcessNoise,
-};
+use attrecon_core::estimator::{run_filter, EstimatorError, FilterRun, ProcessNoise};
 use attrecon_core::householder::{
     covariance_from_sqrt_info, solve_upper_triangular_in_place, srif_measurement_update,
     triangularize,
@@ -29,7 +26,7 @@ use attrecon_core::householder::{
 use attrecon_core::nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use attrecon_core::quaternion::{skew, Quaternion};
 use common::SplitMix64;
-use std::time::Instant;
+use scenario::{perturbed_start, Case, GAUGE_PRIOR_DEG};
 
 /// Smoother against RTS, state (relative to its norm): both exact in exact arithmetic; the
 /// difference is rounding over tens of steps.
@@ -49,8 +46,6 @@ const CONSISTENCY_MAX_STANDARD_ERROR: f64 = 0.05;
 const EARLY_ARC_S: f64 = 60.0;
 /// There the smoother's RMS attitude error must be at least this factor below the filter's.
 const EARLY_IMPROVEMENT: f64 = 3.0;
-/// Misalignment priors that fix the attitude gauge (see estimator_closed_loop.rs).
-const GAUGE_PRIOR_DEG: f64 = 0.01;
 
 // --- linear problems -------------------------------------------------------------------------
 
@@ -387,76 +382,12 @@ fn priors() -> SqrtInfo {
     scenario::priors(GAUGE_PRIOR_DEG, 0.0)
 }
 
-/// The truth start moved by 1 deg in attitude and 1e-4 rad/s in rate.
-fn perturbed_start(truth: &ReferenceState) -> ReferenceState {
-    let mut x = *truth;
-    let axis = Vector3::new(0.6, -0.7, 0.4).normalize();
-    x.q_body_gcrs = x.q_body_gcrs.apply_error(&(axis * 1f64.to_radians()));
-    x.omega_body_rad_s += Vector3::new(-0.3, 0.8, 0.5).normalize() * 1e-4;
-    x
-}
-
-struct Case {
-    environment: attrecon_core::estimator::FilterEnvironment,
-    coils: attrecon_core::estimator::CoilSchedule,
-    config: attrecon_core::estimator::EstimatorConfig,
-    truth: scenario::Truth,
-    measurements: Vec<Measurement>,
-}
-
-/// The scenario with white noise of the filter's own sigmas on every measurement: sun angles,
-/// magnetometer axes, and horizon crossing times (the crossing's geometry is then that of the
-/// reported time, as the ground would compute it).
+/// The scenario with white noise of the filter's own sigmas on every measurement, seeded.
 fn noisy_case(duration_s: f64, seed: u64) -> Case {
-    let environment = scenario::environment(duration_s + 20.0);
-    let coils = scenario::coils();
-    let config = scenario::config();
-    let truth = scenario::fly(
-        &environment,
-        &coils,
-        &config,
-        &scenario::truth_start(),
-        duration_s,
-    );
+    let mut c = scenario::case(duration_s);
     let mut rng = SplitMix64::new(seed);
-    let mut measurements: Vec<Measurement> = truth
-        .measurements
-        .iter()
-        .map(|m| {
-            let mut m = *m;
-            match &mut m.data {
-                MeasurementData::Sun {
-                    alpha_rad,
-                    beta_rad,
-                    ..
-                } => {
-                    *alpha_rad += config.sun_sigma_rad * rng.normal();
-                    *beta_rad += config.sun_sigma_rad * rng.normal();
-                }
-                MeasurementData::Magnetometer { reading_nT, .. } => {
-                    *reading_nT += rng.vector3() * config.mag_sigma_nT;
-                }
-                MeasurementData::Horizon {
-                    r_itrs_km,
-                    gcrs_to_itrs,
-                    ..
-                } => {
-                    m.t_s += config.horizon_timing_sigma_s * rng.normal();
-                    *gcrs_to_itrs = scenario::gcrs_to_itrs(m.t_s);
-                    *r_itrs_km = *gcrs_to_itrs * scenario::orbit(m.t_s).0;
-                }
-            }
-            m
-        })
-        .collect();
-    measurements.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
-    Case {
-        environment,
-        coils,
-        config,
-        truth,
-        measurements,
-    }
+    scenario::add_noise(&mut c, || rng.normal());
+    c
 }
 
 fn filter(c: &Case, outputs: &[f64], t0_s: f64, x0: &ReferenceState) -> FilterRun {
@@ -714,71 +645,6 @@ fn refused_input_names_the_problem() {
     no_record.record = None;
     let message = first_error(smooth_run(&no_record));
     assert!(message.contains("keep_record"), "{message}");
-}
-
-fn memory_kb(field: &str) -> Option<u64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with(field))?;
-    line.split_whitespace().nth(1)?.parse().ok()
-}
-
-/// One day of 1 Hz sun and magnetometer data with its horizon crossings, release build:
-/// prints the smoother's time and memory. No assertion on time.
-#[test]
-#[ignore]
-fn one_day_smoother_timing() {
-    let day_s = 86_400.0;
-    let started = Instant::now();
-    let c = noisy_case(day_s, 307);
-    println!(
-        "truth and {} measurements made in {:.1} s",
-        c.measurements.len(),
-        started.elapsed().as_secs_f64()
-    );
-    let started = Instant::now();
-    let run = filter(
-        &c,
-        &c.truth.t_s,
-        0.0,
-        &perturbed_start(&scenario::truth_start()),
-    );
-    let filter_s = started.elapsed().as_secs_f64();
-    let record = run.record.as_ref().unwrap();
-    // Peak resident memory from here on (writing 5 to clear_refs resets VmHWM on Linux).
-    let _ = std::fs::write("/proc/self/clear_refs", "5");
-    let rss_before_kb = memory_kb("VmRSS:");
-    let started = Instant::now();
-    let smoothed = smooth_run(&run).unwrap();
-    let mut times_s = vec![started.elapsed().as_secs_f64()];
-    let peak_kb = memory_kb("VmHWM:");
-    // Best of five: wall-clock time on a shared machine varies by tens of percent.
-    for _ in 0..4 {
-        let started = Instant::now();
-        std::hint::black_box(smooth_run(&run).unwrap());
-        times_s.push(started.elapsed().as_secs_f64());
-    }
-    let smooth_s = times_s.iter().copied().fold(f64::INFINITY, f64::min);
-    let output_bytes = smoothed.x.len() * 8 * (1 + STATE_LEN + 2 * ERROR_LEN);
-    println!(
-        "one day: filter {filter_s:.3} s ({} time updates); smoother {smooth_s:.3} s (best of \
-         {times_s:.3?}), {:.2} us per time update; record {:.1} MB, smoother outputs {:.1} MB; resident before \
-         {:?} kB, peak during {:?} kB",
-        record.len(),
-        smooth_s / record.len() as f64 * 1e6,
-        (record.len() * record.bytes_per_step()) as f64 / 1e6,
-        output_bytes as f64 / 1e6,
-        rss_before_kb,
-        peak_kb
-    );
-    let filter_error = attitude_errors_deg(&run.output_x, &c.truth);
-    let smooth_error = attitude_errors_deg(&smoothed.x, &c.truth);
-    println!(
-        "attitude error RMS filter {:.3e} deg, smoother {:.3e} deg; consistency RMS {:?}",
-        rms(&filter_error),
-        rms(&smooth_error),
-        smoothed.consistency_rms
-    );
-    assert_sigmas_no_larger(&smoothed, &run);
 }
 
 /// A record that does not fit together is refused with the part named, before any step: the

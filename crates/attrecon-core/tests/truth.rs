@@ -1,77 +1,27 @@
 //! The truth attitude dynamics: free rigid body invariants over a day, the axisymmetric
 //! body's closed-form nutation, eddy-current spin decay against its averaged rate, each
-//! reported torque against its formula, coil switches, refused input, and (ignored by
-//! default; run with `--release -- --ignored --nocapture`) the one-day timing.
+//! reported torque against its formula, coil switches and refused input. The one-day run at
+//! 1 Hz with every torque is a benchmark (`benches/day.rs`).
 
 #![allow(non_snake_case)]
 
 mod common;
+#[path = "truth_scenario.rs"]
+mod scenario;
 
 use attrecon_core::integrator::Dop853Options;
-use attrecon_core::interp::{EnvironmentColumns, EnvironmentGrid, UniformGrid};
+use attrecon_core::interp::EnvironmentGrid;
 use attrecon_core::nalgebra::{Matrix3, Vector3};
 use attrecon_core::truth::{
     angular_momentum_gcrs, propagate, rotational_energy_J, CoilSegment, TorqueSelection,
-    TruthError, TruthParameters, TruthTrajectory,
+    TruthError, TruthParameters,
 };
 use attrecon_core::Quaternion;
 use common::SplitMix64;
+use scenario::{
+    grid_from, nominal_inertia, orbit_environment, params, run, times, DAY_S, SPIN_RAD_S,
+};
 use std::f64::consts::TAU;
-
-const SPIN_RAD_S: f64 = TAU / 50.0;
-const DAY_S: f64 = 86_400.0;
-const MU_KM3_S2: f64 = 398_600.441_8;
-const EARTH_RADIUS_KM: f64 = 6378.137;
-const EARTH_RATE_RAD_S: f64 = 7.292_115e-5;
-
-fn nominal_inertia() -> Matrix3<f64> {
-    // The default scenario's nominal tensor: diag(9, 10, 14) with products of 0.1 kg m^2.
-    Matrix3::new(9.0, 0.1, 0.1, 0.1, 10.0, 0.1, 0.1, 0.1, 14.0)
-}
-
-fn params(inertia: Matrix3<f64>, torques: TorqueSelection) -> TruthParameters {
-    TruthParameters {
-        inertia_body_kg_m2: inertia,
-        eddy_coefficient_N_m_s_T2: 2.0e4,
-        residual_dipole_body_A_m2: Vector3::new(0.02, -0.01, 0.05),
-        drag_coefficient: 2.2,
-        area_m2: 0.8,
-        centre_of_pressure_body_m: Vector3::new(0.02, 0.01, 0.05),
-        windmill_torque_N_m: 2e-7,
-        coil_schedule: Vec::new(),
-        torques,
-    }
-}
-
-/// An environment from closed-form functions of time sampled on a grid (rates from the
-/// functions' derivatives or a fine central difference).
-fn grid_from<F>(t_end_s: f64, step_s: f64, sample: F) -> EnvironmentGrid
-where
-    F: Fn(f64) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3], f64, f64),
-{
-    let len = (t_end_s / step_s).ceil() as usize + 1;
-    let grid = UniformGrid::new(0.0, step_s, len).unwrap();
-    let mut c = EnvironmentColumns::default();
-    let dt = 1e-3;
-    for k in 0..len {
-        let t = step_s * k as f64;
-        let (r, v, v_air, b, rho, lit) = sample(t);
-        let (_, v_p, v_air_p, b_p, rho_p, _) = sample(t + dt);
-        let (_, v_m, v_air_m, b_m, rho_m, _) = sample(t - dt);
-        let rate = |p: [f64; 3], m: [f64; 3]| std::array::from_fn(|i| (p[i] - m[i]) / (2.0 * dt));
-        c.r_gcrs_km.push(r);
-        c.v_gcrs_km_s.push(v);
-        c.a_gcrs_km_s2.push(rate(v_p, v_m));
-        c.v_air_gcrs_km_s.push(v_air);
-        c.v_air_rate_gcrs_km_s2.push(rate(v_air_p, v_air_m));
-        c.b_gcrs_nT.push(b);
-        c.b_rate_gcrs_nT_s.push(rate(b_p, b_m));
-        c.density_kg_m3.push(rho);
-        c.density_rate_kg_m3_s.push((rho_p - rho_m) / (2.0 * dt));
-        c.illuminated_fraction.push(lit);
-    }
-    EnvironmentGrid::new(grid, c).unwrap()
-}
 
 /// A fixed field and position: enough for the free body and the constant-field decay.
 fn constant_environment(t_end_s: f64, b_gcrs_nT: [f64; 3]) -> EnvironmentGrid {
@@ -85,58 +35,6 @@ fn constant_environment(t_end_s: f64, b_gcrs_nT: [f64; 3]) -> EnvironmentGrid {
             1.0,
         )
     })
-}
-
-/// A circular 745 km orbit at 69.8 deg with the Sun in its plane (an eclipse every orbit), a
-/// centred dipole field (30 000 nT at the equator's surface), a density varying by 30 % along
-/// the orbit and a cylindrical shadow with a 60 km linear penumbra.
-fn orbit_environment(t_end_s: f64) -> EnvironmentGrid {
-    let radius_km = EARTH_RADIUS_KM + 745.0;
-    let n_rad_s = (MU_KM3_S2 / radius_km.powi(3)).sqrt();
-    let inclination = 69.8_f64.to_radians();
-    grid_from(t_end_s, 10.0, move |t| {
-        let u = n_rad_s * t;
-        let r = Vector3::new(
-            u.cos(),
-            u.sin() * inclination.cos(),
-            u.sin() * inclination.sin(),
-        ) * radius_km;
-        let v = Vector3::new(
-            -u.sin(),
-            u.cos() * inclination.cos(),
-            u.cos() * inclination.sin(),
-        ) * (radius_km * n_rad_s);
-        let v_air = v - Vector3::new(0.0, 0.0, EARTH_RATE_RAD_S).cross(&r);
-        let r_hat = r / radius_km;
-        let m_hat = Vector3::new(0.0, 0.0, -1.0);
-        let b = (r_hat * (3.0 * m_hat.dot(&r_hat)) - m_hat)
-            * (30_000.0 * (EARTH_RADIUS_KM / radius_km).powi(3));
-        let rho = 1e-13 * (1.0 + 0.3 * u.sin());
-        let sun = Vector3::x();
-        let along = r.dot(&sun);
-        let off_axis_km = (r - sun * along).norm();
-        let lit = if along > 0.0 {
-            1.0
-        } else {
-            ((off_axis_km - EARTH_RADIUS_KM) / 60.0 + 0.5).clamp(0.0, 1.0)
-        };
-        (r.into(), v.into(), v_air.into(), b.into(), rho, lit)
-    })
-}
-
-fn times(t_end_s: f64, step_s: f64) -> Vec<f64> {
-    let n = (t_end_s / step_s + 1e-9).floor() as usize;
-    (0..=n).map(|k| step_s * k as f64).collect()
-}
-
-fn run(
-    env: &EnvironmentGrid,
-    p: &TruthParameters,
-    q0: &Quaternion,
-    omega0: Vector3<f64>,
-    out: &[f64],
-) -> TruthTrajectory {
-    propagate(env, p, 0.0, q0, &omega0, out, &Dop853Options::default()).unwrap()
 }
 
 #[test]
@@ -574,26 +472,4 @@ fn bad_states_and_times_are_refused() {
     assert_eq!(traj.stats.accepted_steps, 0);
     let traj = propagate(&env, &p, 0.0, &q, &omega, &[], &opts).unwrap();
     assert!(traj.q_body_gcrs.is_empty());
-}
-
-#[test]
-#[ignore = "timing; run with --release -- --ignored --nocapture"]
-fn one_day_at_1_hz_with_every_torque() {
-    let env = orbit_environment(DAY_S);
-    let p = params(nominal_inertia(), TorqueSelection::ALL);
-    let q0 = SplitMix64::new(15).unit_quaternion();
-    let omega0 = Vector3::new(0.0005, -0.0003, SPIN_RAD_S);
-    let out = times(DAY_S, 1.0);
-    let mut best = f64::INFINITY;
-    let mut traj = None;
-    for _ in 0..5 {
-        let start = std::time::Instant::now();
-        traj = Some(run(&env, &p, &q0, omega0, &out));
-        best = best.min(start.elapsed().as_secs_f64());
-    }
-    let traj = traj.unwrap();
-    println!(
-        "one day, 86 401 outputs, all torques: best of 5 {best:.3} s; {:?}",
-        traj.stats
-    );
 }
