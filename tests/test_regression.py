@@ -150,13 +150,16 @@ def flatten(figures, path=""):
 def deviations(stored: dict, got: dict) -> dict:
     """Each stored figure's deviation in got: relative for a float (a column sum's against
     sqrt(n Σx²), which bounds Σ|x|, so a sum that cancels is not held to its own small size),
-    0 or infinity for the rest, and infinity for a figure missing on either side."""
+    0 or infinity for the rest (NaN matches NaN only), and infinity for a figure missing on
+    either side."""
     stored, got = flatten(stored), flatten(got)
     out = {path: np.inf for path in set(stored) ^ set(got)}
     for path in set(stored) & set(got):
         a, b = stored[path], got[path]
-        if not isinstance(a, float):
-            out[path] = 0.0 if a == b else np.inf
+        floats = isinstance(a, float) and isinstance(b, float)
+        if not floats or np.isnan(a) or np.isnan(b):
+            both_nan = floats and np.isnan(a) and np.isnan(b)
+            out[path] = 0.0 if a == b or both_nan else np.inf
             continue
         scale = abs(a)
         if path.endswith("/sum"):
