@@ -139,3 +139,12 @@ def test_a_span_over_a_year_is_refused(tle_file, tmp_path, capsys):
         tle_file, "1993-07-15T00:00:00Z", "1995-07-15T00:00:00Z", out, capsys, step=3600
     )
     _assert_refused(code, err, out, "tabulate it a year at a time")
+
+
+def test_version_prints_the_installed_version(capsys):
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as stop:
+        main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out.strip() == f"attrecon {version('attrecon')}"

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from attrecon import __version__
 from attrecon.errors import AttreconError, AttreconWarning
 
 EXIT_USAGE = 2
@@ -31,6 +32,7 @@ def _build_parser() -> argparse.ArgumentParser:
         prog="attrecon",
         description="Attitude reconstitution of a small spinning satellite.",
     )
+    parser.add_argument("--version", action="version", version=f"attrecon {__version__}")
     parser.add_argument(
         "--eop",
         metavar="FINALS",
