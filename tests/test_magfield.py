@@ -432,3 +432,53 @@ def test_the_model_refuses_inconsistent_arrays():
             nmax=13,
             span_yr=model.span_yr,
         )
+
+
+def _ned_basis(lat_rad, lon_rad):
+    """Rows north, east, down of the local frame at latitude ``lat_rad`` (geodetic or
+    geocentric), in ITRS axes."""
+    sin_lat, cos_lat = np.sin(lat_rad), np.cos(lat_rad)
+    sin_lon, cos_lon = np.sin(lon_rad), np.cos(lon_rad)
+    return np.stack(
+        [
+            np.stack([-sin_lat * cos_lon, -sin_lat * sin_lon, cos_lat], -1),
+            np.stack([-sin_lon, cos_lon, np.zeros_like(lon_rad)], -1),
+            np.stack([-cos_lat * cos_lon, -cos_lat * sin_lon, -sin_lat], -1),
+        ],
+        -2,
+    )
+
+
+@pytest.mark.parametrize("as_calendar", [False, True])
+def test_ned_reaches_back_to_1900_by_decimal_year_and_by_calendar_date(as_calendar):
+    """The pyIGRF points before 1972 (where UTC with leap seconds begins) through the geodetic
+    interface: the NED field rotated onto the geocentric frame is the reference X, Y, Z."""
+    from attrecon.environment.earth import itrs_to_geodetic
+
+    rows = _pyigrf_values("pyigrf_test_values_igrf14.csv")
+    rows = rows[rows[:, 0] < 1972]
+    year, colatitude_deg, longitude_deg, radius_km = rows[:, :4].T
+    lon = np.radians(longitude_deg)
+    r_itrs_km = _spherical_to_itrs_km(radius_km, np.radians(colatitude_deg), lon)
+    lat_deg, lon_deg, height_km = itrs_to_geodetic(r_itrs_km)
+    # The reference years are whole: 1 January, 00:00.
+    dates = [f"{int(y)}-01-01T00:00:00Z" for y in year] if as_calendar else year
+    b_ned_nT = igrf_ned_nT(lat_deg, lon_deg, height_km, dates)
+    geodetic = _ned_basis(np.radians(lat_deg), lon)
+    geocentric = _ned_basis(np.radians(90.0 - colatitude_deg), lon)
+    b_itrs_nT = np.einsum("nij,ni->nj", geodetic, b_ned_nT)
+    b_xyz_nT = np.einsum("nij,nj->ni", geocentric, b_itrs_nT)
+    np.testing.assert_allclose(b_xyz_nT, rows[:, 4:], rtol=0.0, atol=BGS_TOLERANCE_NT)
+
+
+def test_ned_dates_mid_year_and_outside_the_model():
+    # 1965-07-02T12:00 is 182.5 days into a 365-day year: 1965.5 exactly.
+    by_date = igrf_ned_nT(10.0, 20.0, 500.0, "1965-07-02T12:00:00Z")
+    by_year = igrf_ned_nT(10.0, 20.0, 500.0, 1965.5)
+    np.testing.assert_allclose(by_date, by_year, rtol=0.0, atol=ROUNDING_TOLERANCE_NT)
+    with pytest.raises(FieldModelRangeError, match="1900.0 to 2030.0"):
+        igrf_ned_nT(10.0, 20.0, 500.0, "1899-12-31")
+    with pytest.raises(FieldModelRangeError):
+        igrf_ned_nT(10.0, 20.0, 500.0, 2030.5)
+    with pytest.raises(AttreconError, match="cannot read"):
+        igrf_ned_nT(10.0, 20.0, 500.0, "yesterday")

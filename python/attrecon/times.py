@@ -484,13 +484,7 @@ class Time:
 
     def decimal_year(self) -> np.ndarray:
         """UTC calendar year with fraction (what field models' secular variation uses)."""
-        dt = np.atleast_1d(self.utc_datetime64())
-        year_start = dt.astype("datetime64[Y]")
-        next_year = year_start + np.timedelta64(1, "Y")
-        fraction = (dt - year_start.astype("datetime64[ns]")) / (
-            next_year.astype("datetime64[ns]") - year_start.astype("datetime64[ns]")
-        )
-        years = year_start.astype(int) + 1970 + fraction
+        years = _decimal_year_of_labels(np.atleast_1d(self.utc_datetime64()))
         return years[0] if self.is_scalar else years
 
     # ---- Earth orientation -----------------------------------------------------------------
@@ -526,6 +520,37 @@ class Time:
         ut1_tai, _, _ = self.earth_orientation()
         offset = np.round(np.asarray(ut1_tai) * NS_PER_S).astype(np.int64)
         return self._split_jd(offset)
+
+
+def _decimal_year_of_labels(labels: np.ndarray) -> np.ndarray:
+    """Calendar year with the fraction of the year elapsed, of datetime64 clock labels."""
+    labels = labels.astype("datetime64[ns]")
+    year_start = labels.astype("datetime64[Y]")
+    next_year = year_start + np.timedelta64(1, "Y")
+    fraction = (labels - year_start.astype("datetime64[ns]")) / (
+        next_year.astype("datetime64[ns]") - year_start.astype("datetime64[ns]")
+    )
+    return year_start.astype(np.int64) + 1970 + fraction
+
+
+def decimal_year_of_calendar(values) -> np.ndarray:
+    """Decimal years of calendar dates and times: ISO 8601 strings (the forms
+    :meth:`Time.from_utc` reads), numpy datetime64 or ``datetime``/``date`` values, taken as
+    UTC clock readings. No leap-second table is involved, so any date from 1678 to 2261 is
+    read, 1972 or not: for models whose time argument is the calendar year (the field model
+    spans 1900-2030). Returns a 1-D array."""
+    array = np.asarray(values)
+    if array.dtype.kind == "M":
+        labels = array.astype("datetime64[ns]").reshape(-1)
+    else:
+        strings = _as_string_array(values).reshape(-1)
+        if array.dtype.kind == "O" and strings.size and _looks_like_datetime(array):
+            labels = np.asarray(values, dtype="datetime64[ns]").reshape(-1)
+        else:
+            labels, _ = _parse_iso_array(strings)
+    if np.isnat(labels).any():
+        raise TimeError("a date is NaT (not a time)")
+    return _decimal_year_of_labels(labels)
 
 
 def _iso_bytes(label_ns: np.ndarray, in_leap: np.ndarray, decimals: int) -> np.ndarray:

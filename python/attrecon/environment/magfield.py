@@ -27,7 +27,7 @@ import numpy as np
 
 from attrecon.environment.earth import geodetic_to_itrs_km
 from attrecon.errors import FieldModelError, FieldModelRangeError
-from attrecon.times import Time
+from attrecon.times import Time, decimal_year_of_calendar
 
 #: Reference radius of the IGRF potential [km] (the mean Earth radius the IGRF uses).
 IGRF_REFERENCE_RADIUS_KM = 6371.2
@@ -717,12 +717,32 @@ def field_itrs_nT(r_itrs_km, decimal_year, model: FieldModel | None = None) -> n
     )
 
 
+def _dates_as_years(dates) -> np.ndarray:
+    """Decimal years of numbers (taken as decimal years already), a :class:`Time`, or
+    calendar dates; the calendar is read without the leap-second table, which begins in 1972
+    while the model reaches back to 1900."""
+    if isinstance(dates, Time):
+        return np.atleast_1d(dates.decimal_year())
+    try:
+        array = np.asarray(dates)
+    except (TypeError, ValueError) as exc:
+        raise FieldModelError(f"cannot read the dates {dates!r}") from exc
+    if array.dtype.kind in "iuf":
+        return np.atleast_1d(array.astype(float))
+    try:
+        return decimal_year_of_calendar(dates)
+    except (TypeError, ValueError) as exc:
+        raise FieldModelError(f"cannot read the dates {dates!r}: {exc}") from exc
+
+
 def igrf_ned_nT(lat_deg, lon_deg, alt_km, utc, *, model: FieldModel | None = None) -> np.ndarray:
     """IGRF-14 main field [nT] in the local geodetic north-east-down frame, shape (N, 3).
 
     ``lat_deg``, ``lon_deg``: geodetic WGS-84 latitude and east longitude [deg]; ``alt_km``:
-    height above the ellipsoid [km]; ``utc``: anything :meth:`Time.from_utc` accepts, or a
-    :class:`Time`. All broadcast to length N. The field is computed in ITRS and projected on
+    height above the ellipsoid [km]; ``utc``: the dates, as decimal years (numbers), UTC
+    calendar dates (anything :meth:`Time.from_utc` reads, before 1972 too) or a
+    :class:`Time`, over the model's whole span (1900-2030 for IGRF-14). All broadcast to
+    length N. The field is computed in ITRS and projected on
     the geodetic north, east and down directions (down is along the ellipsoid normal).
     """
     model = igrf14() if model is None else model
@@ -733,7 +753,7 @@ def igrf_ned_nT(lat_deg, lon_deg, alt_km, utc, *, model: FieldModel | None = Non
         raise FieldModelError(
             f"the geodetic latitude must lie in [-90, 90] deg, got {lat[np.abs(lat) > 90.0][0]}"
         )
-    years = np.atleast_1d(Time.from_utc(utc).decimal_year())
+    years = _dates_as_years(utc)
     lat, lon, alt, years = _broadcast_1d(
         ["lat_deg", "lon_deg", "alt_km", "utc"], [lat, lon, alt, years]
     )
