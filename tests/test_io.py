@@ -141,3 +141,71 @@ def test_an_unwritable_place_is_named_as_the_user_gave_it(tmp_path, monkeypatch)
         with pytest.raises(AttreconError, match=message):
             attempt()
     assert not target.exists()
+
+
+def _hidden(folder):
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+def _run_and_kill_inside(out, ready=None):
+    """A separate process that enters ``staged_folder(out)``, writes a product and is
+    killed (SIGKILL: no clean-up of any kind runs), or with ``ready`` waits there until its
+    standard input closes. Returns the process."""
+    import subprocess
+    import sys
+
+    body = "import sys; sys.stdout.write('in\\n'); sys.stdout.flush(); sys.stdin.read()"
+    if ready is None:
+        body = "import os, signal; os.kill(os.getpid(), signal.SIGKILL)"
+    code = (
+        "import sys\n"
+        "from pathlib import Path\n"
+        "from attrecon.io import staged_folder\n"
+        f"with staged_folder(Path({str(out)!r})) as staging:\n"
+        "    (staging / 'a.csv').write_text('partial')\n"
+        f"    {body}\n"
+    )
+    return subprocess.Popen(
+        [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+
+
+def test_a_later_run_removes_the_staging_folder_a_killed_run_left(tmp_path):
+    import signal
+
+    out = tmp_path / "out"
+    killed = _run_and_kill_inside(out)
+    assert killed.wait(timeout=60) == -signal.SIGKILL
+    left = _hidden(tmp_path)
+    assert len(left) == 1 and left[0].startswith(".out.")
+    check_output_folder(out)
+    assert _hidden(tmp_path) == []
+    killed = _run_and_kill_inside(out)
+    killed.wait(timeout=60)
+    with staged_folder(out) as staging:
+        (staging / "a.csv").write_text("whole")
+    assert _hidden(tmp_path) == []
+    assert [p.name for p in out.iterdir()] == ["a.csv"]  # the lock file stays behind
+
+
+def test_staging_folders_in_use_or_not_provably_attrecons_are_left(tmp_path):
+    out = tmp_path / "out"
+    running = _run_and_kill_inside(out, ready=True)
+    try:
+        assert running.stdout.readline() == "in\n"
+        in_use = _hidden(tmp_path)
+        # Look-alikes: no lock file (another program's, or a folder the user made), another
+        # output's staging folder, a name that only starts like one.
+        for name in (".out.abcd1234", ".out.b.abcd1234", ".out.abcd12345"):
+            (tmp_path / name).mkdir()
+        (tmp_path / ".out.abcd12345" / ".attrecon-staging.lock").write_text("1 nowhere\n")
+        with staged_folder(out) as staging:
+            (staging / "b.csv").write_text("b")
+        assert _hidden(tmp_path) == sorted(
+            [*in_use, ".out.abcd1234", ".out.b.abcd1234", ".out.abcd12345"]
+        )
+    finally:
+        running.stdin.close()
+        running.wait(timeout=60)
+    assert running.returncode == 0
+    assert _hidden(tmp_path) == sorted([".out.abcd1234", ".out.b.abcd1234", ".out.abcd12345"])

@@ -3,13 +3,25 @@
 Every product is written to a temporary file in the destination folder and moved into place
 with an atomic rename, so an interrupted or failed run never leaves a half-written file under
 the final name.
+
+A folder of products is first written into a staging folder beside it (``.NAME.xxxxxxxx``,
+``xxxxxxxx`` random). The run holds an exclusive ``flock`` on the lock file inside
+(``.attrecon-staging.lock``, which also records its process id and host) until the staging
+folder is gone. A run killed before it could remove the folder leaves it behind; the next run
+into the same output removes it, but only when it is provably an abandoned one: its name is
+``.NAME.`` and eight characters of the temporary-name alphabet, it holds the lock file, the
+lock can be taken (the kernel releases it when its holder dies, however it died) and the
+recorded process, when on this host, is no longer running. Anything else beside the output
+is left alone.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
+import socket
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,6 +33,11 @@ import pyarrow.parquet as pa_parquet
 
 from attrecon import _core
 from attrecon.errors import AttreconError
+
+try:
+    import fcntl
+except ImportError:  # no flock (Windows): no staging folder is ever provably abandoned
+    fcntl = None
 
 # The process's umask, read once (setting it is the only way to read it): a temporary file is
 # made private (0600), and a product should get the mode any other file would.
@@ -47,21 +64,115 @@ def _cannot_write(target: Path, exc: OSError) -> AttreconError:
     return AttreconError(f"cannot write {target}: {exc.strerror} (in {target.parent})")
 
 
-def _staging_folder(out_dir: Path) -> Path:
-    """A new empty folder beside ``out_dir``, or an error naming ``out_dir``."""
+#: The lock file inside a staging folder: it marks the folder as a staging folder of
+#: attrecon's, and its holder's ``flock`` says that the run writing it is alive.
+STAGING_LOCK = ".attrecon-staging.lock"
+_STAGING_LOCK_PART = ".attrecon-staging.lock.part"
+#: The characters of the random part of a temporary name (Python's tempfile).
+_TEMPORARY_NAME = "[a-z0-9_]{8}"
+
+
+def _lock_staging(staging: Path) -> int:
+    """Take the staging folder's lock and mark the folder with it; the lock file appears
+    under its name only once locked, so no other run can find it unlocked while in use."""
+    part = staging / _STAGING_LOCK_PART
+    handle = os.open(part, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    try:
+        if fcntl is not None:
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        os.write(handle, f"{os.getpid()} {socket.gethostname()}\n".encode())
+        os.rename(part, staging / STAGING_LOCK)
+    except OSError:
+        os.close(handle)
+        raise
+    return handle
+
+
+def _process_running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # exists, and belongs to someone else
+        return True
+    return True
+
+
+def _take_if_abandoned(folder: Path) -> int | None:
+    """The lock of ``folder`` taken, if the folder is a staging folder whose run is gone;
+    otherwise None (not marked, a running run's, or no locking here)."""
+    if fcntl is None or folder.is_symlink() or not folder.is_dir():
+        return None
+    try:
+        handle = os.open(folder / STAGING_LOCK, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        pid, _, host = os.read(handle, 512).decode("ascii", "replace").strip().partition(" ")
+        if host == socket.gethostname() and pid.isdigit() and _process_running(int(pid)):
+            raise BlockingIOError  # alive after all (a lock the file system does not keep)
+    except OSError:
+        os.close(handle)
+        return None
+    return handle
+
+
+def remove_abandoned_staging(out_dir: str | Path) -> list[Path]:
+    """Remove the staging folders of ``out_dir`` that runs killed mid-write left beside it
+    (see the module documentation for what counts as abandoned); returns those removed."""
+    out_dir = Path(out_dir)
+    pattern = re.compile(re.escape(f".{out_dir.name}.") + _TEMPORARY_NAME)
+    removed = []
+    try:
+        entries = list(os.scandir(out_dir.parent))
+    except OSError:
+        return removed
+    for entry in entries:
+        if not pattern.fullmatch(entry.name):
+            continue
+        folder = Path(entry.path)
+        handle = _take_if_abandoned(folder)
+        if handle is None:
+            continue
+        try:
+            shutil.rmtree(folder, ignore_errors=True)
+        finally:
+            os.close(handle)
+        removed.append(folder)
+    return removed
+
+
+def _staging_folder(out_dir: Path) -> tuple[Path, int]:
+    """A new folder beside ``out_dir`` (empty but for its lock file) and the lock's handle,
+    or an error naming ``out_dir``. Abandoned staging folders of ``out_dir`` go first."""
     if out_dir.exists() and not out_dir.is_dir():
         raise AttreconError(f"the output {out_dir} exists and is not a folder")
     _make_folder(out_dir.parent)
+    remove_abandoned_staging(out_dir)
     try:
-        return Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+        staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     except OSError as exc:
         raise _cannot_write(out_dir, exc) from exc
+    try:
+        return staging, _lock_staging(staging)
+    except OSError as exc:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise _cannot_write(out_dir, exc) from exc
+
+
+def _release_staging(staging: Path, lock: int) -> None:
+    """Remove the staging folder, then let go of its lock."""
+    try:
+        shutil.rmtree(staging, ignore_errors=True)
+    finally:
+        os.close(lock)
 
 
 def check_output_folder(out_dir: str | Path) -> None:
     """Fails now, with the reason, if :func:`staged_folder` could not write ``out_dir``
     later: for commands that compute for a while before they write."""
-    os.rmdir(_staging_folder(Path(out_dir)))
+    _release_staging(*_staging_folder(Path(out_dir)))
 
 
 @contextlib.contextmanager
@@ -94,12 +205,14 @@ def staged_folder(out_dir: str | Path, products: tuple[str, ...] = ()) -> Iterat
     ``products`` patterns that this run did not write are then removed: they are an earlier
     run's, and a later command would read them as this one's. Other files are left alone."""
     out_dir = Path(out_dir)
-    staging = _staging_folder(out_dir)
+    staging, lock = _staging_folder(out_dir)
     try:
         yield staging
         out_dir.mkdir(exist_ok=True)
         written = set()
         for item in staging.iterdir():
+            if item.name == STAGING_LOCK:
+                continue
             written.add(item.name)
             with atomic_path(out_dir / item.name) as temporary:
                 shutil.move(str(item), temporary)
@@ -108,7 +221,7 @@ def staged_folder(out_dir: str | Path, products: tuple[str, ...] = ()) -> Iterat
                 if stale.name not in written and stale.is_file():
                     stale.unlink()
     finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        _release_staging(staging, lock)
 
 
 def csv_write_options() -> pa_csv.WriteOptions:
