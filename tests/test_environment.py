@@ -151,3 +151,63 @@ def test_time_objects_are_accepted(alexis):
     scenario, _, table, _ = alexis
     assert isinstance(scenario.epoch, Time)
     assert table.at([0.0, 10.0]).r_gcrs_km.shape == (2, 3)
+
+
+def _oem_orbit(tle_orbit, first: Time, last: Time, step_s: float = 60.0):
+    """An OEM (GCRF, UTC) of ``tle_orbit`` sampled from ``first`` to ``last`` inclusive."""
+    from attrecon.orbit import OemOrbit, parse_oem
+
+    times = Time(np.append(Time.grid(first, last, step_s).tai_ns, last.tai_ns))
+    times = Time(np.unique(times.tai_ns))
+    r, v = tle_orbit.state_gcrs(times)
+    stamps = [s.rstrip("Z") for s in times.utc_iso(6)]
+    lines = [
+        "CCSDS_OEM_VERS = 2.0",
+        "CREATION_DATE = 2024-01-01T00:00:00",
+        "ORIGINATOR = attrecon tests",
+        "META_START",
+        "OBJECT_NAME = ALEXIS",
+        "OBJECT_ID = 1993-026A",
+        "CENTER_NAME = EARTH",
+        "REF_FRAME = GCRF",
+        "TIME_SYSTEM = UTC",
+        f"START_TIME = {stamps[0]}",
+        f"STOP_TIME = {stamps[-1]}",
+        "META_STOP",
+        *(
+            f"{s} {' '.join(f'{x:.9f}' for x in rr)} {' '.join(f'{x:.12f}' for x in vv)}"
+            for s, rr, vv in zip(stamps, r, v, strict=True)
+        ),
+    ]
+    return OemOrbit(parse_oem("\n".join(lines) + "\n", "alexis.oem"))
+
+
+@pytest.mark.parametrize(("before_s", "after_s"), [(0.0, 0.0), (12.0, 5.0), (0.0, 45.0)])
+def test_an_orbit_that_just_covers_the_span_is_tabulated_within_it(alexis, before_s, after_s):
+    """The grid's margins beyond the span are cut to what the orbit covers; interpolation
+    near the ends stays as good as anywhere (one-sided differences there, see the module)."""
+    scenario, tle_orbit, _, _ = alexis
+    span_s = 600.0
+    start, stop = scenario.epoch, scenario.epoch + span_s
+    orbit = _oem_orbit(tle_orbit, start - before_s, stop + after_s)
+    table = EnvironmentTable.build(orbit, start, stop)
+    assert table.t_s[0] >= -before_s - 1e-9 and table.t_s[-1] <= span_s + after_s + 1e-9
+    t_s = np.concatenate([np.linspace(0.0, 40.0, 81), np.linspace(span_s - 40.0, span_s, 81)])
+    times = start + t_s
+    sample = table.at(t_s)
+    r, v = orbit.state_gcrs(times)
+    assert np.abs(sample.r_gcrs_km - r).max() < POSITION_INTERPOLATION_KM
+    assert np.abs(sample.v_gcrs_km_s - v).max() < VELOCITY_INTERPOLATION_KM_S
+    m = frames.gcrs_to_itrs_matrix(times)
+    assert np.abs(sample.gcrs_to_itrs - m).max() < ROTATION_INTERPOLATION
+    b_itrs = magfield.field_itrs_nT(np.einsum("nij,nj->ni", m, r), times.decimal_year())
+    b_gcrs = np.einsum("nji,nj->ni", m, b_itrs)
+    assert np.abs(sample.b_gcrs_nT - b_gcrs).max() < FIELD_INTERPOLATION_NT
+
+
+def test_an_orbit_short_of_the_span_is_refused_with_the_span_it_must_cover(alexis):
+    scenario, tle_orbit, _, _ = alexis
+    start, stop = scenario.epoch, scenario.epoch + 600.0
+    orbit = _oem_orbit(tle_orbit, start + 1.0, stop)
+    with pytest.raises(AttreconError, match=r"it must cover at least 1993-07-15T00:00:00\.000Z"):
+        EnvironmentTable.build(orbit, start, stop)

@@ -28,7 +28,7 @@ from attrecon.environment.atmosphere import exponential_density_kg_m3
 from attrecon.environment.earth import itrs_to_geodetic
 from attrecon.environment.eclipse import illuminated_fraction
 from attrecon.environment.sun import apparent_direction, sun_state_gcrs
-from attrecon.errors import AttreconError
+from attrecon.errors import AttreconError, OrbitError
 from attrecon.times import Time
 
 #: Default grid step [s] (the design asks for 10 s or finer).
@@ -131,6 +131,34 @@ def _hermite_basis_derivative(s: np.ndarray, step_s: float):
     )
 
 
+def _orbit_span(orbit, start: Time, stop: Time) -> tuple[float, float] | None:
+    """The orbit's span in seconds since ``start``, None when unbounded (SGP4); an error
+    saying what the orbit must cover when it does not hold ``start`` .. ``stop``."""
+    span = getattr(orbit, "span", None)
+    if span is None:
+        return None
+    first, last = span
+    if int(first.tai_ns) > int(start.tai_ns) or int(last.tai_ns) < int(stop.tai_ns):
+        message = getattr(orbit, "message", None)
+        source = f" {message.source}" if message is not None else ""
+        raise OrbitError(
+            f"the orbit{source} covers {first.utc_iso(3)} .. {last.utc_iso(3)}; it must cover "
+            f"at least {start.utc_iso(3)} .. {stop.utc_iso(3)} (the span to tabulate; "
+            f"{_MARGIN_STEPS * DEFAULT_STEP_S:g} s more at each end are used where the orbit "
+            "has them)"
+        )
+    return first - start, last - start
+
+
+def _clipped_grid(lo_s: float, hi_s: float, span_s: float, step_s: float):
+    """``(t0_s, step_s, count)`` of a grid with nodes at ``lo_s`` and ``hi_s`` (which hold
+    ``0 .. span_s``), its step at most ``step_s``: the margin cut to what the orbit covers."""
+    hi_s = min(hi_s, span_s + _MARGIN_STEPS * step_s)
+    # Four intervals at least: the difference stencils need five nodes.
+    cells = max(int(np.ceil((hi_s - lo_s) / step_s - 1e-9)), 4)
+    return lo_s, (hi_s - lo_s) / cells, cells + 1
+
+
 @dataclass(frozen=True)
 class EnvironmentTable:
     """Time-only quantities on a uniform grid ``t_s = t0_s + k * step_s`` (seconds since
@@ -200,8 +228,25 @@ class EnvironmentTable:
             )
         count = int(np.ceil(span_s / step_s)) + 1 + 2 * _MARGIN_STEPS
         t0_s = -_MARGIN_STEPS * step_s
+        covered = _orbit_span(orbit, start, stop)
+        if covered is not None and (
+            t0_s < covered[0] or t0_s + step_s * (count - 1) > covered[1]
+        ):
+            # The orbit ends within the margin: the grid spans the orbit's part of it, its
+            # step shortened so that nodes fall on both ends.
+            t0_s, step_s, count = _clipped_grid(max(t0_s, covered[0]), covered[1], span_s, step_s)
         grid = start + (t0_s + step_s * np.arange(count))
-        r, v = orbit.state_gcrs(grid)
+        if covered is not None:
+            # Rounding to whole nanoseconds must not put an end node outside the orbit.
+            lo_ns, hi_ns = (int(t.tai_ns) for t in orbit.span)
+            grid = Time(np.clip(grid.tai_ns, lo_ns, hi_ns))
+        try:
+            r, v = orbit.state_gcrs(grid)
+        except OrbitError as exc:  # a gap between segments
+            raise OrbitError(
+                f"the orbit must cover {start.utc_iso(3)} .. {stop.utc_iso(3)} without a gap: "
+                f"{exc}"
+            ) from exc
         sun_km, sun_velocity, earth_velocity, earth_acceleration = _sun_on_grid(
             start, t0_s, step_s, count
         )

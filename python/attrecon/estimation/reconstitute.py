@@ -35,7 +35,7 @@ from attrecon.estimation.layout import (
 from attrecon.estimation.start import Start, deterministic_start
 from attrecon.estimation.stream import KIND_NAMES, MeasurementStream, build_stream
 from attrecon.io import check_output_folder, staged_folder, write_csv, write_parquet
-from attrecon.orbit import load_orbit
+from attrecon.orbit import load_orbit, orbit_object
 from attrecon.products.aem import write_aem
 from attrecon.products.solution import (
     ORBIT_COPY,
@@ -427,8 +427,8 @@ def _write_aem(staging, run, times, x, sigma, stamps, smoothed: bool, aem_versio
         times,
         x[:, X_Q],
         x[:, X_OMEGA],
-        object_name=run.summary["spacecraft"].upper(),
-        object_id=run.summary.get("object_id", "UNKNOWN"),
+        object_name=run.summary.get("object_name") or run.summary["spacecraft"].upper(),
+        object_id=run.summary.get("object_id") or "UNKNOWN",
         version=aem_version,
         stamps_utc=stamps,
         comments=(
@@ -467,12 +467,7 @@ def reconstitute(
     )
     orbit = load_orbit(orbit_path)
     run = run_filter(telemetry, orbit, knowledge, progress, keep_record=smooth)
-    sets = getattr(orbit, "element_sets", None)
-    if sets:
-        designator = sets[0].international_designator.strip()
-        if len(designator) >= 5 and designator[:2].isdigit():
-            century = "19" if int(designator[:2]) >= 57 else "20"
-            run.summary["object_id"] = f"{century}{designator[:2]}-{designator[2:]}"
+    run.summary.update(orbit_object(orbit))
     # The products are staged beside the folder and moved in when all are complete. The
     # smoother runs on a second thread (the core releases the GIL) while the residuals and the
     # filter's attitude are written.

@@ -7,6 +7,7 @@ source covers, or None when it is unbounded (SGP4). :func:`load_orbit` opens eit
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
@@ -34,6 +35,7 @@ __all__ = [
     "Orbit",
     "TleOrbit",
     "load_orbit",
+    "orbit_object",
     "parse_oem",
     "parse_tles",
     "read_oem_file",
@@ -80,6 +82,44 @@ def load_orbit(path: str | Path, *, satnum: int | None = None) -> TleOrbit | Oem
         f"{path} is neither a TLE file (lines '1 ...' and '2 ...') nor a CCSDS OEM in KVN "
         f"layout (first line CCSDS_OEM_VERS = ...)"
     )
+
+
+#: A COSPAR international designator as CCSDS messages write it: launch year, launch number
+#: of the year, piece (CCSDS 502.0-B-3 and 504.0-B-2 recommend it for OBJECT_ID).
+_DESIGNATOR = re.compile(r"^(\d{4})-(\d{3})([A-Z]{1,3})$")
+#: The same in a TLE's columns 10-17: two-digit year (57-99 for 1957-1999, 00-56 for
+#: 2000-2056, the catalogue's convention), launch number, piece.
+_TLE_DESIGNATOR = re.compile(r"^(\d{2})(\d{3})([A-Z]{1,3})$")
+
+
+def orbit_object(orbit) -> dict[str, str | int | None]:
+    """What the orbit source says of the object it follows, for product headers:
+    ``object_name`` (the TLE's name line, the OEM's OBJECT_NAME), ``object_id`` (the
+    international designator ``YYYY-NNNP`` of the TLE, the OEM's OBJECT_ID; else the TLE's
+    catalogue number) and ``catalogue_number`` (TLE only); None where it says nothing."""
+    sets = getattr(orbit, "element_sets", None)
+    if sets:
+        first = sets[0]
+        found = _TLE_DESIGNATOR.match(first.international_designator.strip())
+        designator = None
+        if found:
+            year, launch, piece = found.groups()
+            century = "19" if int(year) >= 57 else "20"
+            designator = f"{century}{year}-{launch}{piece}"
+        return {
+            "object_name": first.name or None,
+            "object_id": designator or str(first.satnum),
+            "catalogue_number": first.satnum,
+        }
+    message = getattr(orbit, "message", None)
+    if message is not None and message.segments:
+        metadata = message.segments[0].metadata
+        return {
+            "object_name": metadata.get("OBJECT_NAME") or None,
+            "object_id": metadata.get("OBJECT_ID") or None,
+            "catalogue_number": None,
+        }
+    return {"object_name": None, "object_id": None, "catalogue_number": None}
 
 
 def _sniff(text: str) -> str | None:
