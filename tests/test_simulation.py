@@ -277,3 +277,78 @@ def test_dropouts_and_ground_orbit_error(tmp_path):
     r_ground, _ = ground.state_gcrs(scenario.epoch + np.array([0.0, 150.0]))
     # Mean anomaly shifted by 5 km / a: the osculating distance differs slightly (J2).
     assert np.linalg.norm(r_truth - r_ground, axis=1) == pytest.approx([5.0, 5.0], abs=0.3)
+
+
+# The truth record and the noise-free telemetry come from the same numbers; written with the
+# shortest round-trip digits, they agree to rounding (|B| ~ 5e4 nT, eps ~ 2e-16).
+RECORD_ROUNDING_NT = 1e-6
+RECORD_ROUNDING_DEG = 1e-9
+# Velocity against central differences of the 1 Hz positions: the difference's truncation,
+# |r'''| h^2 / 6 ~ 7000 km (1.1e-3 rad/s)^3 / 6 ~ 2e-6 km/s, with room.
+VELOCITY_DIFFERENCE_KM_S = 1e-5
+
+
+def _attitude_matrix(q):
+    """A(q) = (w^2 - v.v) I + 2 v v^T - 2 w [v x], per docs/conventions.md: x_b = A x_a."""
+    w, v = q[:, 0], q[:, 1:]
+    cross = np.zeros((len(q), 3, 3))
+    cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    cross -= cross.transpose(0, 2, 1)
+    return (
+        (w**2 - np.sum(v * v, axis=1))[:, None, None] * np.eye(3)
+        + 2 * v[:, :, None] * v[:, None, :]
+        - 2 * w[:, None, None] * cross
+    )
+
+
+def test_the_truth_record_rebuilds_the_noise_free_telemetry_without_attrecon(tmp_path):
+    """truth.csv holds the orbit, the Sun, the lit fraction and the field in body axes: with
+    the truth parameters, plain numpy turns them into the sensors' noise-free readings."""
+    import csv
+
+    quiet = tmp_path / "quiet.toml"
+    quiet.write_text(
+        '[scenario]\nextends = "alexis"\nname = "alexis-quiet"\n'
+        "[sun_sensor]\nnoise_deg = 0.0\n[magnetometer]\nnoise_nT = 0.0\n"
+    )
+    simulate(load_scenario(quiet), tmp_path / "sim", duration_s=300.0, seed=3)
+    with (tmp_path / "sim" / "truth.csv").open() as handle:
+        truth = {row["time_utc"]: row for row in csv.DictReader(handle)}
+    with (tmp_path / "sim" / "telemetry.csv").open() as handle:
+        rows = [row for row in csv.DictReader(handle) if row["time_utc"] in truth]
+    parameters = json.loads((tmp_path / "sim" / "truth_parameters.json").read_text())
+
+    def column(records, name, axes=("x", "y", "z")):
+        return np.array([[float(r[name.format(a)]) for a in axes] for r in records])
+
+    mag = [r for r in rows if r["kind"] == "mag"]
+    at_mag = [truth[r["time_utc"]] for r in mag]
+    b_body = column(at_mag, "b_{}_body_nT")
+    q_mag_body = np.array([parameters["misalignment"]["q_mag_body"]])
+    expected = np.einsum("ij,nj->ni", _attitude_matrix(q_mag_body)[0], b_body)
+    expected += np.array(parameters["mag_bias_nT"])
+    assert len(mag) > 250
+    np.testing.assert_allclose(
+        column(mag, "mag_{}_nT"), expected, rtol=0.0, atol=RECORD_ROUNDING_NT
+    )
+
+    sun = [r for r in rows if r["kind"] == "sun"]
+    at_sun = [truth[r["time_utc"]] for r in sun]
+    q = column(at_sun, "q_{}_body_gcrs", "wxyz")
+    q_sun_body = np.array([parameters["misalignment"]["q_sun_body"]])
+    sun_body = np.einsum("nij,nj->ni", _attitude_matrix(q), column(at_sun, "sun_{}_gcrs"))
+    s = np.einsum("ij,nj->ni", _attitude_matrix(q_sun_body)[0], sun_body)
+    alpha = np.degrees(np.arctan2(s[:, 0], s[:, 2]))
+    beta = np.degrees(np.arctan2(s[:, 1], s[:, 2]))
+    assert len(sun) > 250
+    measured = column(sun, "sun_{}_deg", ("alpha", "beta"))
+    np.testing.assert_allclose(measured[:, 0], alpha, rtol=0.0, atol=RECORD_ROUNDING_DEG)
+    np.testing.assert_allclose(measured[:, 1], beta, rtol=0.0, atol=RECORD_ROUNDING_DEG)
+    lit = np.array([float(r["illuminated_fraction"]) for r in at_sun])
+    assert np.all(lit >= load_scenario(quiet).sun_sensor.illumination_threshold)
+
+    records = list(truth.values())
+    r, v = column(records, "r_{}_gcrs_km"), column(records, "v_{}_gcrs_km_s")
+    np.testing.assert_allclose(
+        (r[2:] - r[:-2]) / 2.0, v[1:-1], rtol=0.0, atol=VELOCITY_DIFFERENCE_KM_S
+    )

@@ -8,7 +8,8 @@ telemetry. Outputs (all in one folder, each file written whole or not at all):
 - ``telemetry.csv`` (or ``.parquet``): the measurements, in the format of docs/telemetry.md;
 - ``orbit.tle``: the element set the ground gets (the truth's, unless the scenario adds an
   along-track error);
-- ``truth.csv``: time, ``q_body_gcrs``, ``omega_body_rad_s`` and every torque term at 1 Hz;
+- ``truth.csv``: time, ``q_body_gcrs``, ``omega_body_rad_s``, every torque term, the orbit,
+  the Sun direction, the lit fraction and the truth field in body axes, at 1 Hz;
 - ``truth_parameters.json``: inertia, misalignments, bias, eddy factor, CO2 height model;
 - ``spacecraft.toml``: the ground's knowledge only (no truth value);
 - ``scenario.toml``: the resolved scenario.
@@ -272,6 +273,7 @@ def simulate(
         omega,
         torques,
         epoch,
+        table,
     )
     progress.stage("outputs written")
     return result
@@ -442,11 +444,19 @@ def spacecraft_knowledge(scenario: Scenario) -> dict:
     }
 
 
-def _truth_columns(epoch: Time, out_t, q, omega, torques) -> dict:
+def _truth_columns(epoch: Time, out_t, q, omega, torques, table, truth: Truth) -> dict:
+    """The truth record at 1 Hz: attitude, rate and torques, and the environment the sensors
+    saw (the orbit, the Sun, the lit fraction and the field with its model error), so that a
+    check from outside needs no model of attrecon's to rebuild them."""
     whole = np.isclose(out_t % (1.0 / TRUTH_RATE_HZ), 0.0) | np.isclose(
         out_t % (1.0 / TRUTH_RATE_HZ), 1.0 / TRUTH_RATE_HZ
     )
-    columns = {"time_utc": (epoch + out_t[whole]).utc_iso(6), "t_s": out_t[whole]}
+    t_s = out_t[whole]
+    env = table.at(t_s)
+    b_body = _core.quat_rotate(
+        np.ascontiguousarray(q[whole]), env.b_gcrs_nT + truth.field_error.value_nT(t_s)
+    )
+    columns = {"time_utc": (epoch + t_s).utc_iso(6), "t_s": t_s}
     for i, axis in enumerate("wxyz"):
         columns[f"q_{axis}_body_gcrs"] = q[whole, i]
     for i, axis in enumerate("xyz"):
@@ -454,6 +464,15 @@ def _truth_columns(epoch: Time, out_t, q, omega, torques) -> dict:
     for name, values in torques.items():
         for i, axis in enumerate("xyz"):
             columns[f"torque_{name}_{axis}_body_N_m"] = values[whole, i]
+    for name, values in (
+        ("r_{}_gcrs_km", env.r_gcrs_km),
+        ("v_{}_gcrs_km_s", env.v_gcrs_km_s),
+        ("b_{}_body_nT", b_body),
+        ("sun_{}_gcrs", env.sun_gcrs),
+    ):
+        for i, axis in enumerate("xyz"):
+            columns[name.format(axis)] = values[:, i]
+    columns["illuminated_fraction"] = env.illuminated_fraction
     return columns
 
 
@@ -471,6 +490,7 @@ def _write_outputs(
     omega,
     torques,
     epoch,
+    table,
 ) -> None:
     """Write every product into a staging folder beside ``out_dir``, then move them in; a
     failure leaves ``out_dir`` as it was."""
@@ -478,7 +498,9 @@ def _write_outputs(
         write_telemetry(staging / f"telemetry.{telemetry_format}", telemetry)
         name = f"{scenario.name.upper()} (simulated)"
         (staging / "orbit.tle").write_text(f"{name}\n{ground_lines[0]}\n{ground_lines[1]}\n")
-        write_csv(staging / "truth.csv", _truth_columns(epoch, out_t, q, omega, torques))
+        write_csv(
+            staging / "truth.csv", _truth_columns(epoch, out_t, q, omega, torques, table, truth)
+        )
         parameters = truth.parameters_json(scenario)
         parameters["seed"] = seed
         (staging / "truth_parameters.json").write_text(json.dumps(parameters, indent=2) + "\n")
