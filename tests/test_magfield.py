@@ -476,7 +476,7 @@ def test_ned_dates_mid_year_and_outside_the_model():
     by_date = igrf_ned_nT(10.0, 20.0, 500.0, "1965-07-02T12:00:00Z")
     by_year = igrf_ned_nT(10.0, 20.0, 500.0, 1965.5)
     np.testing.assert_allclose(by_date, by_year, rtol=0.0, atol=ROUNDING_TOLERANCE_NT)
-    with pytest.raises(FieldModelRangeError, match="1900.0 to 2030.0"):
+    with pytest.raises(FieldModelRangeError, match=r"1900\.0 to 2030\.0"):
         igrf_ned_nT(10.0, 20.0, 500.0, "1899-12-31")
     with pytest.raises(FieldModelRangeError):
         igrf_ned_nT(10.0, 20.0, 500.0, 2030.5)

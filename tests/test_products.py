@@ -1,6 +1,7 @@
 """The after-the-fact products: CCSDS AEM (read back by an independent parser), attitude at any
 time (against the truth between epochs) and the HTML report (opened in a real browser)."""
 
+import json
 import re
 import shutil
 import subprocess
@@ -290,9 +291,18 @@ def test_residuals_carry_the_innovation_sigma_and_the_figure_counts_them(one_orb
     residuals["used"] = used
     residuals["sensor"] = np.asarray(residuals["sensor"]).astype(str)
     fig = figures.residuals_figure(residuals)
+    # Measurements, as the summary counts them (a sun measurement has two residual rows).
+    counts = json.loads((one_orbit / "rec" / "summary.json").read_text())["measurements"]
     for ax, sensor in zip(fig.axes, ("sun", "mag", "horizon"), strict=True):
-        count = int(np.sum(used & (residuals["sensor"] == sensor)))
-        assert ax.get_legend().get_texts()[0].get_text() == f"{sensor} ({count} used)"
+        used_text = f"{sensor} ({counts[sensor]['used']} used)"
+        assert ax.get_legend().get_texts()[0].get_text() == used_text
+        texts = [t.get_text() for t in ax.get_legend().get_texts()]
+        if counts[sensor]["rejected"]:
+            assert texts[1] == f"rejected ({counts[sensor]['rejected']})"
+
+
+# The report's figures: four significant digits at most (values), two for sigmas.
+REPORT_SIGNIFICANT_DIGITS = 4
 
 
 def test_report_opens_in_a_browser_with_every_figure_loaded(one_orbit, tmp_path):
@@ -304,6 +314,15 @@ def test_report_opens_in_a_browser_with_every_figure_loaded(one_orbit, tmp_path)
         == 0
     )
     html = out.read_text()
+    # Figures for people: no float's seventeen digits in the tables (time stamps aside), the
+    # unit beside the value, the counts of summary.json.
+    tables = "".join(re.findall("<table>.*?</table>", html))
+    tables = re.sub(r"\d{4}-\d\d-\d\dT[\d:.]+Z", "", tables)
+    for number in re.findall(r"\d+\.\d+", tables):  # counts are whole numbers, as they are
+        assert len(number.replace(".", "").lstrip("0")) <= REPORT_SIGNIFICANT_DIGITS, number
+    assert re.search(r"median largest 1σ attitude</th><td[^>]*>[\d.]+ deg<", html)
+    counts = json.loads((one_orbit / "rec" / "summary.json").read_text())["measurements"]
+    assert f"{counts['sun']['used']} used" in html
     images = re.findall(r'<img alt="([^"]+)" src="data:image/png;base64,', html)
     assert set(images) == {"attitude_error", "sigma_max", "availability", "residuals", "parameters"}
     assert (tmp_path / "report_figures" / "sigma_max.svg").is_file()

@@ -229,9 +229,7 @@ class EnvironmentTable:
         count = int(np.ceil(span_s / step_s)) + 1 + 2 * _MARGIN_STEPS
         t0_s = -_MARGIN_STEPS * step_s
         covered = _orbit_span(orbit, start, stop)
-        if covered is not None and (
-            t0_s < covered[0] or t0_s + step_s * (count - 1) > covered[1]
-        ):
+        if covered is not None and (t0_s < covered[0] or t0_s + step_s * (count - 1) > covered[1]):
             # The orbit ends within the margin: the grid spans the orbit's part of it, its
             # step shortened so that nodes fall on both ends.
             t0_s, step_s, count = _clipped_grid(max(t0_s, covered[0]), covered[1], span_s, step_s)
@@ -244,8 +242,7 @@ class EnvironmentTable:
             r, v = orbit.state_gcrs(grid)
         except OrbitError as exc:  # a gap between segments
             raise OrbitError(
-                f"the orbit must cover {start.utc_iso(3)} .. {stop.utc_iso(3)} without a gap: "
-                f"{exc}"
+                f"the orbit must cover {start.utc_iso(3)} .. {stop.utc_iso(3)} without a gap: {exc}"
             ) from exc
         sun_km, sun_velocity, earth_velocity, earth_acceleration = _sun_on_grid(
             start, t0_s, step_s, count

@@ -127,10 +127,17 @@ def availability_figure(t_start_s, t_stop_s, sensor_times: dict[str, np.ndarray]
     return fig
 
 
+def _measurements(residuals: dict[str, np.ndarray], rows: np.ndarray) -> int:
+    """How many measurements (telemetry rows, as the summary counts them) the residual
+    ``rows`` belong to: a measurement has a row per component (sun 2, magnetometer 3), all
+    at its time, and a sensor has one measurement a time."""
+    return int(np.unique(residuals["t_s"][rows]).size)
+
+
 def residuals_figure(residuals: dict[str, np.ndarray]):
     """Prefit residuals per sensor over their innovation's standard deviation (state
     uncertainty included: about N(0, 1) when the filter is consistent); rejected measurements
-    in grey."""
+    in grey. The legend counts measurements, as summary.json does."""
     sensors = [s for s in ("sun", "mag", "horizon") if np.any(residuals["sensor"] == s)]
     normalized = residuals["prefit"] / residuals["innovation_sigma"]
     fig, axes = _figure(max(len(sensors), 1), 2.2)
@@ -147,7 +154,7 @@ def residuals_figure(residuals: dict[str, np.ndarray]):
             ".",
             ms=1.0,
             color=_SENSOR_COLOURS[sensor],
-            label=f"{sensor} ({int(used_rows.sum())} used)",
+            label=f"{sensor} ({_measurements(residuals, used_rows)} used)",
         )
         if rejected.any():
             ax.plot(
@@ -156,7 +163,7 @@ def residuals_figure(residuals: dict[str, np.ndarray]):
                 "x",
                 ms=3,
                 color="0.4",
-                label=f"rejected ({int(rejected.sum())})",
+                label=f"rejected ({_measurements(residuals, rejected)})",
             )
         ax.axhline(3, color="0.6", lw=0.5)
         ax.axhline(-3, color="0.6", lw=0.5)

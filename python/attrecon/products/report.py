@@ -45,14 +45,37 @@ def _rows(pairs) -> str:
     return "<table>" + "".join(out) + "</table>"
 
 
-def _fmt(value, digits=4) -> str:
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _number(value: float, digits: int) -> str:
+    """``value`` to ``digits`` significant digits: plain from 0.001 to 10⁶, otherwise as
+    m × 10ⁿ (a figure a person reads, not a float's seventeen digits)."""
+    if not np.isfinite(value):
+        return str(value)
+    if value == 0.0:
+        return "0"
+    mantissa, exponent = f"{value:.{digits - 1}e}".split("e")
+    exponent = int(exponent)  # of the rounded value, so 0.09996 to 3 digits is 0.100
+    if -3 <= exponent < 6:
+        decimals = digits - 1 - exponent
+        if decimals < 0:  # 19235 to 4 digits is 19240
+            return f"{round(value, decimals):.0f}"
+        return f"{value:.{decimals}f}"
+    return f"{mantissa} × 10{str(exponent).translate(_SUPERSCRIPT)}"
+
+
+def _fmt(value, digits=4, unit: str = "") -> str:
+    """A figure (or a list of them) to ``digits`` significant digits, with its unit."""
     if value is None:
         return "—"
     if isinstance(value, list | tuple):
-        return ", ".join(_fmt(v, digits) for v in value)
-    if isinstance(value, float):
-        return f"{value:.{digits}g}"
-    return str(value)
+        text = ", ".join(_fmt(v, digits) for v in value)
+    elif isinstance(value, float | np.floating):
+        text = _number(float(value), digits)
+    else:
+        text = str(value)
+    return f"{text} {unit}" if unit else text
 
 
 #: What the figure folder beside a report holds.
@@ -100,7 +123,7 @@ def make_report(
     for reason, count in summary.get("telemetry_rows_rejected", {}).items():
         overview.append((f"telemetry rows dropped: {reason}", count))
     sigma_max = solution.sigma_att_body_deg.max(axis=1)
-    overview.append(("median max 1σ attitude [deg]", float(np.median(sigma_max))))
+    overview.append(("median largest 1σ attitude", _fmt(float(np.median(sigma_max)), 3, "deg")))
     sections.append(("Summary", _rows(overview)))
 
     final = summary["final"]
@@ -119,23 +142,27 @@ def make_report(
             metrics = evaluate(solution, truth)
             truth_parameters = truth.parameters
             rows = [
-                ("first fix error [deg]", _fmt(metrics["init_error_deg"])),
+                ("first fix error", _fmt(metrics["init_error_deg"], 3, "deg")),
                 (
-                    "attitude error rms / p99 / max [deg]",
+                    "attitude error rms / p99 / max",
                     " / ".join(
-                        _fmt(metrics["attitude_error_deg"][k]) for k in ("rms", "p99", "max")
-                    ),
+                        _fmt(metrics["attitude_error_deg"][k], 3) for k in ("rms", "p99", "max")
+                    )
+                    + " deg",
                 ),
-                ("spin-axis error rms [deg]", _fmt(metrics["spin_axis_error_deg"]["rms"])),
-                ("spin-phase error rms [deg]", _fmt(metrics["spin_phase_error_deg"]["rms"])),
+                ("spin-axis error rms", _fmt(metrics["spin_axis_error_deg"]["rms"], 3, "deg")),
+                ("spin-phase error rms", _fmt(metrics["spin_phase_error_deg"]["rms"], 3, "deg")),
                 (
                     "rate error, max relative after 560 s",
-                    _fmt(metrics["rate_error_rel_max_after_560s"]),
+                    _fmt(metrics["rate_error_rel_max_after_560s"], 2),
                 ),
-                ("magnetometer bias error [nT]", _fmt(metrics["mag_bias_error_nT"])),
-                ("eddy-current factor relative error", _fmt(metrics["eddy_factor_rel_error"])),
-                ("epochs outside 3σ (fraction)", _fmt(metrics["fraction_outside_3sigma"])),
-                ("mean NEES (3 dof, ideal 3)", _fmt(metrics["nees_mean"])),
+                ("magnetometer bias error", _fmt(metrics["mag_bias_error_nT"], 3, "nT")),
+                ("eddy-current factor relative error", _fmt(metrics["eddy_factor_rel_error"], 2)),
+                (
+                    "epochs outside 3σ",
+                    _fmt(100.0 * metrics["fraction_outside_3sigma"], 2, "%"),
+                ),
+                ("mean NEES (3 dof, ideal 3)", _fmt(metrics["nees_mean"], 3)),
             ]
             sections.append(
                 (
