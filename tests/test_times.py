@@ -205,3 +205,18 @@ def test_a_finals_file_reads_the_same_with_lines_of_one_width_or_ragged(tmp_path
     split_file.write_text("\n".join(split) + "\n")
     with pytest.raises(TimeError, match=r"split.txt:\d+: not an IERS finals2000A row"):
         use_earth_orientation_file(split_file)
+
+
+@pytest.mark.parametrize(
+    "text", ["2300-01-01T00:00:00Z", "9999-12-31T00:00:00Z", "1600-001T00:00:00Z"]
+)
+def test_years_a_label_cannot_hold_are_named_not_wrapped_around(text):
+    # numpy's datetime64[ns] wraps silently past 2262: 9999-12-31 would read as 1816.
+    from attrecon.times import decimal_year_of_calendar, parse_utc_labels
+
+    with pytest.raises(TimeError, match="outside the years"):
+        Time.from_utc(text)
+    with pytest.raises(TimeError, match="outside the years"):
+        parse_utc_labels([text])
+    with pytest.raises(TimeError, match="outside the years"):
+        decimal_year_of_calendar(text)

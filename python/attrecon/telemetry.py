@@ -200,9 +200,13 @@ def _read_table(path: Path, rejected: Counter) -> pa.Table:
         raise TelemetryError(f"the telemetry file {path} does not exist")
     if path.suffix == ".parquet":
         try:
-            return pa_parquet.read_table(path)
-        except (pa.ArrowInvalid, OSError) as exc:
+            table = pa_parquet.read_table(path)
+            # The reader trusts the file's bytes: a column name or a text cell that is not
+            # UTF-8 (a corrupt page) surfaces here, not later as a decoding failure.
+            table.validate(full=True)
+        except (pa.ArrowException, OSError, UnicodeDecodeError) as exc:
             raise TelemetryError(f"{path} is not a readable Parquet file: {exc}") from exc
+        return table
 
     data = _utf8_lines(path.read_bytes(), rejected)
 

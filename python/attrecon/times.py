@@ -252,7 +252,18 @@ def _parse_one_iso(text: str) -> tuple[np.datetime64, bool]:
         raise TimeError(f"{text!r} is not a valid calendar date and time") from exc
 
 
+#: The years a UTC label can hold: numpy's datetime64[ns] spans 1678-2262 and wraps around
+#: silently beyond (9999-01-01 would read as 1815).
+LABEL_YEARS = (1678, 2261)
+
+
 def _labels_from_groups(text: str, g: tuple) -> tuple[np.datetime64, bool]:
+    year = int(next(part for part in (g[0], g[6], g[11]) if part is not None))
+    if not LABEL_YEARS[0] <= year <= LABEL_YEARS[1]:
+        raise TimeError(
+            f"{text!r}: the year {year} is outside the years attrecon's times cover "
+            f"({LABEL_YEARS[0]}-{LABEL_YEARS[1]})"
+        )
     if g[0] is not None:
         day = np.datetime64(f"{g[0]}-{g[1]}-{g[2]}", "D")
         hour, minute, second = int(g[3]), int(g[4]), g[5]
@@ -591,6 +602,13 @@ def _iso_bytes(label_ns: np.ndarray, in_leap: np.ndarray, decimals: int) -> np.n
     return out.view(f"S{width}").reshape(-1)
 
 
+def _plain_years(stripped: np.ndarray) -> np.ndarray:
+    """Which stamps begin with a year numpy's parser reads without wrapping around (the
+    strings compare as text: a four-digit year first)."""
+    first, last = LABEL_YEARS
+    return (stripped >= str(first)) & (stripped < str(last + 1))
+
+
 def _looks_like_datetime(array: np.ndarray) -> bool:
     import datetime
 
@@ -604,6 +622,7 @@ def _parse_iso_array(strings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     stripped = np.char.strip(np.char.rstrip(np.char.strip(strings), "Z"))
     simple = np.char.str_len(stripped) >= 19
     simple &= np.char.find(stripped, ":60") < 0
+    simple &= _plain_years(stripped)
     labels = np.empty(strings.shape, dtype="datetime64[ns]")
     leap = np.zeros(strings.shape, dtype=bool)
     if simple.all():
@@ -619,6 +638,14 @@ def _parse_iso_array(strings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     for i, text in enumerate(strings):
         labels[i], leap[i] = _parse_one_iso(str(text))
     return labels, leap
+
+
+def parse_utc_labels(values) -> tuple[np.ndarray, np.ndarray]:
+    """UTC clock labels (``datetime64[ns]``, leap seconds not counted) of ISO 8601 strings in
+    the forms :meth:`Time.from_utc` reads, and the mask of those inside a leap second (second
+    60). No leap-second table is involved: for labels on other scales (TAI) and for calendar
+    dates before 1972."""
+    return _parse_iso_array(_as_string_array(values).reshape(-1))
 
 
 def parse_utc_lenient(values) -> tuple[np.ndarray, np.ndarray]:
@@ -649,6 +676,7 @@ def parse_utc_lenient(values) -> tuple[np.ndarray, np.ndarray]:
                 np.all(np.char.count(text, "-") == 2)
                 and np.all(np.char.str_len(text) >= 19)
                 and np.all(np.char.find(text, ":60") < 0)
+                and np.all(_plain_years(text))
             ):
                 raise ValueError("not the plain form")
             parsed = text.astype("datetime64[ns]")

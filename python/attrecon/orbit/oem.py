@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from attrecon.errors import OrbitError, TimeError
-from attrecon.times import NS_PER_S, TT_MINUS_TAI_NS, Time
+from attrecon.times import LABEL_YEARS, NS_PER_S, TT_MINUS_TAI_NS, Time
 
 SUPPORTED_VERSIONS = ("1.0", "2.0", "3.0")
 SUPPORTED_TIME_SYSTEMS = ("UTC", "TAI", "TT", "GPS")
@@ -162,6 +162,13 @@ def _check_epoch_text(text: str, source: str, line_number: int, what: str) -> st
             f"YYYY-DDDThh:mm:ss[.d]",
         )
     month, day, doy = found.group(2), found.group(3), found.group(4)
+    if not LABEL_YEARS[0] <= int(found.group(1)) <= LABEL_YEARS[1]:
+        raise _error(
+            source,
+            line_number,
+            f"the {what} {text!r} is outside the years attrecon's times cover "
+            f"({LABEL_YEARS[0]}-{LABEL_YEARS[1]})",
+        )
     if (doy is not None and not 1 <= int(doy) <= 366) or (
         doy is None and not (1 <= int(month) <= 12 and 1 <= int(day) <= 31)
     ):

@@ -17,6 +17,7 @@ and B = the body; that is the attitude matrix of the CCSDS attitude standards.
 from __future__ import annotations
 
 import datetime
+import re
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -32,9 +33,10 @@ from attrecon.frames import eme2000_to_gcrs_matrix
 from attrecon.io import atomic_path, table_from_columns
 from attrecon.rotations import compose
 from attrecon.textfiles import read_text
-from attrecon.times import Time
+from attrecon.times import Time, parse_utc_labels
 
 REF_FRAMES = ("EME2000", "ICRF")
+_CCSDS_EPOCH = re.compile(r"^\d{4}-(\d{2}-\d{2}|\d{3})T\d{2}:\d{2}:\d{2}(\.\d*)?Z?$")
 #: Digits printed: 1e-12 in a quaternion component is 2e-10 rad, far below any attitude
 #: knowledge; rates to 1e-10 deg/s.
 _QUATERNION_DIGITS = 12
@@ -181,69 +183,138 @@ class AemSegment:
     rate_body_deg_s: np.ndarray | None
 
 
+#: The attitude types read, and the numbers after the epoch on each of their data lines.
+_DATA_FIELDS = {
+    "QUATERNION": 4,
+    "QUATERNION/ANGVEL": 7,
+    "QUATERNION/RATE": 7,
+    "QUATERNION/DERIVATIVE": 8,
+}
+
+
 def read_aem(path: str | Path) -> list[AemSegment]:
-    """Read the quaternion segments of a KVN AEM (versions 1 and 2; UTC or TAI)."""
+    """Read the quaternion segments of a KVN AEM (versions 1 and 2; UTC or TAI): the header
+    (``CCSDS_AEM_VERS`` first), then segments of ``META_START`` ... ``META_STOP`` and
+    ``DATA_START`` ... ``DATA_STOP``. Anything out of that order, a data line that is not an
+    epoch and the attitude type's numbers, or a value that is not a finite number raises an
+    :class:`AttreconError` naming the line."""
     path = Path(path)
     if not path.is_file():
         raise AttreconError(f"the AEM file {path} does not exist")
-    lines = [line.strip() for line in read_text(path).splitlines()]
     version = None
-    segments, metadata, rows, state = [], {}, [], "header"
-    for number, line in enumerate(lines, start=1):
-        if not line or line.startswith("COMMENT"):
+    segments, metadata, rows, state, meta_line = [], {}, [], "header", 0
+    for number, raw in enumerate(read_text(path).lstrip("\ufeff").splitlines(), start=1):
+        line = raw.strip()
+        if not line or line == "COMMENT" or line.startswith("COMMENT "):
             continue
-        if line.startswith("CCSDS_AEM_VERS"):
-            version = float(line.split("=", 1)[1])
+        where = f"{path}, line {number}"
+        if version is None:
+            key, equals, value = line.partition("=")
+            if key.strip() != "CCSDS_AEM_VERS" or not equals:
+                raise AttreconError(
+                    f"{path} is not an AEM: its first line is {line[:60]!r}, not "
+                    "CCSDS_AEM_VERS = <version>"
+                )
+            if value.strip() not in ("1.0", "2.0"):
+                raise AttreconError(
+                    f"{where}: CCSDS_AEM_VERS is {value.strip()!r}; attrecon reads 1.0 and 2.0"
+                )
+            version = float(value)
         elif line == "META_START":
-            metadata, state = {}, "meta"
+            if state not in ("header", "between"):
+                raise AttreconError(f"{where}: META_START inside a {state} block")
+            metadata, state, meta_line = {}, "meta", number
         elif line == "META_STOP":
-            state = "between"
+            if state != "meta":
+                raise AttreconError(f"{where}: META_STOP without a META_START before it")
+            state = "after meta"
         elif line == "DATA_START":
+            if state != "after meta":
+                raise AttreconError(f"{where}: DATA_START must follow a META_STOP")
             rows, state = [], "data"
         elif line == "DATA_STOP":
-            segments.append(_segment(path, version, metadata, rows))
+            if state != "data":
+                raise AttreconError(f"{where}: DATA_STOP without a DATA_START before it")
+            segments.append(_segment(path, version, metadata, rows, meta_line))
             state = "between"
-        elif state == "meta":
-            key, _, value = line.partition("=")
-            metadata[key.strip()] = value.strip()
+        elif state in ("header", "meta"):
+            key, equals, value = line.partition("=")
+            if not equals or not key.strip():
+                raise AttreconError(f"{where}: expected KEYWORD = value, found {line[:60]!r}")
+            if state == "meta":
+                metadata[key.strip()] = value.strip()
         elif state == "data":
             rows.append((number, line.split()))
+        else:
+            raise AttreconError(
+                f"{where}: expected {'DATA_START' if state == 'after meta' else 'META_START'}, "
+                f"found {line[:60]!r}"
+            )
     if version is None:
         raise AttreconError(f"{path} is not an AEM (no CCSDS_AEM_VERS line)")
+    if state not in ("header", "between"):
+        raise AttreconError(f"{path} ends inside a {state} block")
+    if not segments:
+        raise AttreconError(f"{path} holds no segment (META_START ... DATA_STOP)")
     return segments
 
 
-def _iso_label(stamp: str) -> str:
-    """A CCSDS time label (calendar or day-of-year) as numpy reads it."""
-    date, _, clock = stamp.partition("T")
-    if len(date) == 8:  # YYYY-DDD
-        day = np.datetime64(date[:4] + "-01-01") + np.timedelta64(int(date[5:]) - 1, "D")
-        date = str(day)
-    return f"{date}T{clock}"
-
-
-def _segment(path, version, metadata, rows) -> AemSegment:
+def _segment(path, version, metadata, rows, meta_line) -> AemSegment:
+    where = f"{path}, segment at line {meta_line}"
     kind = metadata.get("ATTITUDE_TYPE", "")
-    if not kind.startswith("QUATERNION"):
-        raise AttreconError(f"{path}: attitude type {kind} is not a quaternion type")
-    if metadata.get("TIME_SYSTEM") not in ("UTC", "TAI"):
-        raise AttreconError(f"{path}: time system {metadata.get('TIME_SYSTEM')} is not UTC or TAI")
-    scalar_first = version < 2 and metadata.get("QUATERNION_TYPE", "LAST") == "FIRST"
-    stamps, q, rates = [], [], []
-    for number, fields in rows:
+    if kind not in _DATA_FIELDS:
+        raise AttreconError(
+            f"{where}: ATTITUDE_TYPE is {kind or 'missing'}; attrecon reads "
+            f"{', '.join(_DATA_FIELDS)}"
+        )
+    system = metadata.get("TIME_SYSTEM")
+    if system not in ("UTC", "TAI"):
+        raise AttreconError(f"{where}: TIME_SYSTEM {system} is not UTC or TAI")
+    if not rows:
+        raise AttreconError(f"{where}: the segment has no data lines")
+    order = metadata.get("QUATERNION_TYPE", "LAST")
+    if version < 2 and order not in ("FIRST", "LAST"):
+        raise AttreconError(f"{where}: QUATERNION_TYPE is {order}; expected FIRST or LAST")
+    scalar_first = version < 2 and order == "FIRST"
+    count = _DATA_FIELDS[kind]
+    stamps, values = [], np.empty((len(rows), count))
+    for k, (number, fields) in enumerate(rows):
+        if len(fields) != count + 1:
+            raise AttreconError(
+                f"{path}, line {number}: a {kind} data line has an epoch and {count} numbers, "
+                f"found {len(fields)} fields"
+            )
         try:
-            values = [float(v) for v in fields[1:]]
+            values[k] = [float(v) for v in fields[1:]]
         except ValueError as exc:
-            raise AttreconError(f"{path}:{number}: not a number in {' '.join(fields)}") from exc
+            raise AttreconError(
+                f"{path}, line {number}: not a number in {' '.join(fields)}"
+            ) from exc
+        if not np.all(np.isfinite(values[k])):
+            raise AttreconError(f"{path}, line {number}: a value is not finite")
         stamps.append(fields[0])
-        four = values[:4]
-        q.append(four if scalar_first else [four[3], *four[:3]])
-        if len(values) >= 7:
-            rates.append(values[4:7])
-    if metadata.get("TIME_SYSTEM") == "TAI":
-        # TAI labels count uniformly from the TAI epoch of Time.
-        labels = np.array([_iso_label(s) for s in stamps], dtype="datetime64[ns]")
-        times = Time((labels - np.datetime64("2000-01-01T00:00:00", "ns")).astype(np.int64))
-    else:
-        times = Time.from_utc(stamps)
-    return AemSegment(metadata, times, np.array(q), np.array(rates) if rates else None)
+    try:
+        times = _to_time(stamps, system, where)
+    except AttreconError as exc:
+        raise AttreconError(f"{path}: {exc}") from exc
+    four = values[:, :4]
+    q = four if scalar_first else np.column_stack([four[:, 3], four[:, :3]])
+    rates = values[:, 4:7] if count >= 7 and kind != "QUATERNION/DERIVATIVE" else None
+    return AemSegment(metadata, times, q, rates)
+
+
+def _to_time(stamps: list[str], system: str, where: str) -> Time:
+    """CCSDS epochs (calendar or day-of-year) on UTC or TAI."""
+    for stamp in stamps:
+        if not _CCSDS_EPOCH.match(stamp):
+            raise AttreconError(
+                f"{where}: the epoch {stamp!r} is not a CCSDS epoch (YYYY-MM-DDThh:mm:ss[.d] or "
+                "YYYY-DDDThh:mm:ss[.d])"
+            )
+    if system == "UTC":
+        return Time.from_utc(stamps)
+    labels, leap = parse_utc_labels(stamps)
+    if leap.any():
+        raise AttreconError(f"{where}: a TAI epoch reads second 60; TAI has no leap seconds")
+    # TAI labels count uniformly from the TAI epoch of Time.
+    return Time((labels - np.datetime64("2000-01-01T00:00:00", "ns")).astype(np.int64))
