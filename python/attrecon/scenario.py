@@ -15,6 +15,7 @@ Every key is checked: an unknown key, a missing value or a value out of range is
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -118,10 +119,18 @@ class Section:
         if isinstance(value, bool) or not isinstance(value, ok_type):
             kind = "an integer" if integer else "a number"
             raise ConfigError(f"{self.source}: {self._key(key)} = {value!r} should be {kind}")
-        if not np.isfinite(value):
-            raise ConfigError(f"{self.source}: {self._key(key)} = {value!r} is not finite")
+        self._check_finite(key, value, value)
         self._check_range(key, value, low, high)
         return value if integer else float(value)
+
+    def _check_finite(self, key, value, shown):
+        """TOML reads nan, inf and integers of any size: none is a usable value here."""
+        try:
+            finite = math.isfinite(value)
+        except OverflowError:  # an integer beyond a float's range
+            finite = False
+        if not finite:
+            raise ConfigError(f"{self.source}: {self._key(key)} = {shown!r} is not a finite number")
 
     def _check_range(self, key, value, low, high):
         if (low is not None and value < low) or (high is not None and value > high):
@@ -141,6 +150,8 @@ class Section:
             raise ConfigError(
                 f"{self.source}: {self._key(key)} = {value!r} should be a list of {length} numbers"
             )
+        for v in array:
+            self._check_finite(key, v, value)
         array = array.astype(float)
         for v in array:
             self._check_range(key, v, low, high)
@@ -151,13 +162,15 @@ class Section:
         if not given:
             return np.array(value, dtype=float)
         try:
+            if any(isinstance(v, bool) for v in np.array(value, dtype=object).reshape(-1)):
+                raise TypeError("true and false are not numbers here")
             array = np.array(value, dtype=float)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             array = None
-        if array is None or array.shape != shape:
+        if array is None or array.shape != shape or not np.all(np.isfinite(array)):
             raise ConfigError(
                 f"{self.source}: {self._key(key)} should be a {shape[0]} x {shape[1]} array of "
-                f"numbers"
+                f"finite numbers"
             )
         return array
 

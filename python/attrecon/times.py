@@ -623,6 +623,8 @@ def _parse_iso_array(strings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     simple = np.char.str_len(stripped) >= 19
     simple &= np.char.find(stripped, ":60") < 0
     simple &= _plain_years(stripped)
+    # numpy would shift a "+hh:mm" offset to UTC (with a warning); the format has none.
+    simple &= np.char.find(stripped, "+") < 0
     labels = np.empty(strings.shape, dtype="datetime64[ns]")
     leap = np.zeros(strings.shape, dtype=bool)
     if simple.all():
@@ -677,6 +679,7 @@ def parse_utc_lenient(values) -> tuple[np.ndarray, np.ndarray]:
                 and np.all(np.char.str_len(text) >= 19)
                 and np.all(np.char.find(text, ":60") < 0)
                 and np.all(_plain_years(text))
+                and np.all(np.char.find(text, "+") < 0)
             ):
                 raise ValueError("not the plain form")
             parsed = text.astype("datetime64[ns]")

@@ -13,6 +13,7 @@ Profiles and budgets: conftest.py beside this file.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import io
 import signal
@@ -24,15 +25,16 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pa_parquet
-from hypothesis import example, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
+from attrecon import toml_writer
 from attrecon.cli import main
 from attrecon.errors import AttreconError, AttreconWarning
 from attrecon.orbit import load_orbit
 from attrecon.products.aem import read_aem, write_aem
 from attrecon.scenario import load_knowledge, load_scenario
-from attrecon.simulation.run import simulate
+from attrecon.simulation.run import simulate, spacecraft_knowledge
 from attrecon.telemetry import COLUMNS, read_telemetry
 from attrecon.times import Time, _iers_data_dir, earth_orientation, use_earth_orientation_file
 
@@ -164,11 +166,11 @@ def within(seconds: int):
 @contextlib.contextmanager
 def only_documented_errors(seconds: int = READER_SECONDS):
     """The block may raise an AttreconError (and warn of a stated fallback); anything else
-    fails the test, and so does numpy computing with what is not a number (RuntimeWarning):
-    that is how a silent wrong number starts."""
+    fails the test, and so does any other warning (numpy computing with what is not a
+    number, a library's guess about a format): that is how a silent wrong number starts."""
     with within(seconds), warnings.catch_warnings():
+        warnings.simplefilter("error")
         warnings.simplefilter("ignore", AttreconWarning)
-        warnings.simplefilter("error", RuntimeWarning)
         with contextlib.suppress(AttreconError):
             yield
 
@@ -205,6 +207,21 @@ AEM_REGRESSIONS = (
     + "DATA_START\n"
     + _AEM_LINE.format(epoch="9999-01-01T00:00:00")
     + "DATA_STOP\n",
+)
+
+
+#: A valid spacecraft file and scenario, to change one value at a time: an integer too large
+#: for a float (the finiteness check itself failed on it), nan and inf in arrays (a centre of
+#: pressure of nan reached the simulator).
+SPACECRAFT_TEXT = toml_writer.dumps(spacecraft_knowledge(load_scenario("alexis")))
+SCENARIO_TEXT = resources.files("attrecon").joinpath("scenarios", "alexis.toml").read_text()
+
+
+#: Forty magnetometer rows stamped with a UTC offset, which the format does not have: numpy's
+#: parser shifted them to UTC with a warning, and the rows were used five hours off.
+TELEMETRY_OFFSET_STAMPS = "\n".join(
+    [",".join(COLUMNS)]
+    + [f"1993-07-15T00:00:{k:02d}.000000+05:00,mag,,,100.0,200.0,300.0,,,," for k in range(40)]
 )
 
 
@@ -281,8 +298,7 @@ def seeds() -> dict[str, Path]:
     finals = (_iers_data_dir() / "finals2000A.all").read_text().splitlines()
     first = next(i for i, line in enumerate(finals) if line[7:12] == "49180")
     write(folder / "finals.all", "\n".join(finals[first : first + 8]) + "\n")
-    scenario = resources.files("attrecon").joinpath("scenarios", "alexis.toml").read_text()
-    write(folder / "scenario.toml", scenario)
+    write(folder / "scenario.toml", SCENARIO_TEXT)
     return {
         "tle": sim / "orbit.tle",
         "oem": folder / "orbit.oem",
@@ -360,6 +376,7 @@ def _check_telemetry(path: Path) -> None:
 
 @settings(max_examples=READER_EXAMPLES)
 @given(content=files_like("telemetry_csv"))
+@example(content=TELEMETRY_OFFSET_STAMPS)
 def test_telemetry_csv_files(tmp_path, content):
     path = write(tmp_path / "telemetry.csv", content)
     with only_documented_errors():
@@ -421,7 +438,10 @@ def parquet_tables(draw) -> pa.Table:
 @example(table=PARQUET_TABLE_REGRESSION)
 def test_telemetry_parquet_tables(tmp_path, table):
     path = tmp_path / "telemetry.parquet"
-    pa_parquet.write_table(table, path)
+    try:
+        pa_parquet.write_table(table, path)
+    except pa.ArrowInvalid:  # a timestamp Parquet cannot store: no file to read
+        assume(False)
     with only_documented_errors():
         _check_telemetry(path)
 
@@ -446,20 +466,44 @@ def test_telemetry_parquet_bytes(tmp_path, content):
         _check_telemetry(path)
 
 
+def assert_finite_everywhere(value, where="") -> None:
+    """Every number a configuration reader returned is finite (TOML reads nan and inf)."""
+    if dataclasses.is_dataclass(value):
+        for item in dataclasses.fields(value):
+            assert_finite_everywhere(getattr(value, item.name), f"{where}.{item.name}")
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            assert_finite_everywhere(item, f"{where}.{key}")
+    elif isinstance(value, list | tuple):
+        for k, item in enumerate(value):
+            assert_finite_everywhere(item, f"{where}[{k}]")
+    elif isinstance(value, float | np.ndarray) and np.asarray(value).dtype.kind == "f":
+        assert np.all(np.isfinite(value)), f"{where} = {value!r}"
+
+
 @settings(max_examples=READER_EXAMPLES)
 @given(content=files_like("spacecraft"))
+@example(content=SPACECRAFT_TEXT.replace("rate_hz = 1.0", "rate_hz = 99999999999999999999", 1))
+@example(content=SPACECRAFT_TEXT.replace("[[9.0,", "[[nan,", 1))
+@example(content=SPACECRAFT_TEXT.replace("[1.0, 0.0, 0.0, 0.0]", "[inf, 0.0, 0.0, 0.0]", 1))
 def test_spacecraft_files(tmp_path, content):
     path = write(tmp_path / "spacecraft.toml", content)
     with only_documented_errors():
-        load_knowledge(path)
+        assert_finite_everywhere(load_knowledge(path))
 
 
 @settings(max_examples=READER_EXAMPLES)
 @given(content=files_like("scenario"))
+@example(
+    content=SCENARIO_TEXT.replace(
+        "centre_of_pressure_body_m = [0.02,", "centre_of_pressure_body_m = [nan,"
+    )
+)
 def test_scenario_files(tmp_path, content):
     path = write(tmp_path / "scenario.toml", content)
     with only_documented_errors():
         scenario = load_scenario(path)
+        assert_finite_everywhere(scenario)
         scenario.orbit.tle_lines(scenario.epoch)
 
 
@@ -574,7 +618,10 @@ def test_command_on_telemetry_files(tmp_path, content):
 @given(table=parquet_tables())
 def test_command_on_parquet_telemetry(tmp_path, table):
     path = tmp_path / "telemetry.parquet"
-    pa_parquet.write_table(table, path)
+    try:
+        pa_parquet.write_table(table, path)
+    except pa.ArrowInvalid:
+        assume(False)
     assert_clean_exit(*run_command(reconstitute_args(tmp_path, telemetry=path)))
 
 
