@@ -602,6 +602,18 @@ def _iso_bytes(label_ns: np.ndarray, in_leap: np.ndarray, decimals: int) -> np.n
     return out.view(f"S{width}").reshape(-1)
 
 
+def _numpy_labels(text: np.ndarray) -> np.ndarray:
+    """numpy's C parser on stamps taken for plain ones; a ValueError for any it would read
+    with a time zone (it shifts those to UTC with a warning, and the format has none), so
+    that the careful parser refuses them."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        try:
+            return text.astype("datetime64[ns]")
+        except UserWarning as exc:
+            raise ValueError(f"a time zone in a stamp: {exc}") from exc
+
+
 def _plain_years(stripped: np.ndarray) -> np.ndarray:
     """Which stamps begin with a year numpy's parser reads without wrapping around (the
     strings compare as text: a four-digit year first)."""
@@ -629,7 +641,7 @@ def _parse_iso_array(strings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     leap = np.zeros(strings.shape, dtype=bool)
     if simple.all():
         try:
-            labels[:] = stripped.astype("datetime64[ns]")
+            labels[:] = _numpy_labels(stripped)
             # numpy accepts some forms the standard does not (e.g. a bare year): check the
             # shape of the strings it took.
             dashes = np.char.count(stripped, "-") == 2
@@ -682,7 +694,7 @@ def parse_utc_lenient(values) -> tuple[np.ndarray, np.ndarray]:
                 and np.all(np.char.find(text, "+") < 0)
             ):
                 raise ValueError("not the plain form")
-            parsed = text.astype("datetime64[ns]")
+            parsed = _numpy_labels(text)
             if (parsed < _FIRST_UTC_DT64).any():
                 raise ValueError("before 1972")
             labels[first:stop] = parsed

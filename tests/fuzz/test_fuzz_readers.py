@@ -217,12 +217,18 @@ SPACECRAFT_TEXT = toml_writer.dumps(spacecraft_knowledge(load_scenario("alexis")
 SCENARIO_TEXT = resources.files("attrecon").joinpath("scenarios", "alexis.toml").read_text()
 
 
-#: Forty magnetometer rows stamped with a UTC offset, which the format does not have: numpy's
-#: parser shifted them to UTC with a warning, and the rows were used five hours off.
-TELEMETRY_OFFSET_STAMPS = "\n".join(
-    [",".join(COLUMNS)]
-    + [f"1993-07-15T00:00:{k:02d}.000000+05:00,mag,,,100.0,200.0,300.0,,,," for k in range(40)]
-)
+def _mag_rows(stamp: str) -> str:
+    """Forty magnetometer rows, one a second, stamped ``stamp.format(second)``: enough for
+    the reader's block parser (blocks of more than 32 stamps go to numpy whole)."""
+    rows = [f"{stamp.format(k)},mag,,,100.0,200.0,300.0,,,," for k in range(40)]
+    return "\n".join([",".join(COLUMNS), *rows]) + "\n"
+
+
+#: Stamps with a UTC offset, which the format does not have: numpy's parser shifted them to
+#: UTC with a warning and the rows were used five hours off. Stamps with trailing garbage:
+#: numpy took it for a time zone and warned (a UserWarning on the terminal) before refusing.
+TELEMETRY_OFFSET_STAMPS = _mag_rows("1993-07-15T00:00:{:02d}.000000+05:00")
+TELEMETRY_GARBAGE_STAMPS = _mag_rows("1993-07-15T00:00:{:02d}.000000Zx")
 
 
 def _parquet_bytes(table: pa.Table) -> bytes:
@@ -377,6 +383,7 @@ def _check_telemetry(path: Path) -> None:
 @settings(max_examples=READER_EXAMPLES)
 @given(content=files_like("telemetry_csv"))
 @example(content=TELEMETRY_OFFSET_STAMPS)
+@example(content=TELEMETRY_GARBAGE_STAMPS)
 def test_telemetry_csv_files(tmp_path, content):
     path = write(tmp_path / "telemetry.csv", content)
     with only_documented_errors():
@@ -548,12 +555,11 @@ def assert_clean_exit(code: int, err: str) -> None:
     assert "Traceback" not in err
     if code == 2:
         lines = [
-            line
-            for line in err.splitlines()
-            if not line.startswith(("[", "attrecon: warning:"))
-            and not (line.startswith("  ") and "A TLE line" in err)
+            line for line in err.splitlines() if not line.startswith(("[", "attrecon: warning:"))
         ]
-        assert len(lines) == 1 and lines[0].startswith("attrecon: error: "), err
+        assert lines[0].startswith("attrecon: error: "), err
+        assert len(lines) == 1 or "A TLE line" in lines[1], err
+        assert sum(line.startswith("attrecon: error:") for line in lines) == 1, err
 
 
 def environment_args(out: Path) -> list[str]:
