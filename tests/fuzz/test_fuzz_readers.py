@@ -548,12 +548,14 @@ def run_command(args: list[str]) -> tuple[int, str]:
 
 
 def assert_clean_exit(code: int, err: str) -> None:
-    """0, or 2 with one error line (progress and warning lines aside) and no traceback. The
+    """0, or 2 with one error line (progress and warning lines aside), and no traceback. The
     one documented exception: a bad TLE line is shown under the TLE layout, on indented
     lines that follow the error's (docs/conventions.md)."""
     assert code in (0, 2), err
     assert "Traceback" not in err
-    if code == 2:
+    if code == 0:  # progress and stated fallbacks only: no library's warning
+        assert all(line.startswith(("[", "attrecon: warning:")) for line in err.splitlines()), err
+    else:
         lines = [
             line for line in err.splitlines() if not line.startswith(("[", "attrecon: warning:"))
         ]
