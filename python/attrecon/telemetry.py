@@ -354,6 +354,13 @@ def read_telemetry(path: str | Path) -> Telemetry:
     path = Path(path)
     rejected: Counter = Counter()
     table = _read_table(path, rejected)
+    named = Counter(table.column_names)
+    twice = [name for name in COLUMNS if named[name] > 1]
+    if twice:
+        raise TelemetryError(
+            f"{path} has {named[twice[0]]} columns named {twice[0]}; each telemetry column "
+            f"appears once ({', '.join(COLUMNS)})"
+        )
     missing = [name for name in ("time_utc", "kind") if name not in table.column_names]
     if missing:
         raise TelemetryError(

@@ -229,6 +229,11 @@ def _mag_rows(stamp: str) -> str:
 #: numpy took it for a time zone and warned (a UserWarning on the terminal) before refusing.
 TELEMETRY_OFFSET_STAMPS = _mag_rows("1993-07-15T00:00:{:02d}.000000+05:00")
 TELEMETRY_GARBAGE_STAMPS = _mag_rows("1993-07-15T00:00:{:02d}.000000Zx")
+#: A header naming a column twice (found by the coverage-guided fuzzer, benchmarks/fuzz/):
+#: Arrow refuses to pick one of the two, with a KeyError.
+TELEMETRY_TWICE_NAMED = _mag_rows("1993-07-15T00:00:{:02d}Z").replace(
+    "horizon_edge", "kind", 1
+)
 
 
 def _parquet_bytes(table: pa.Table) -> bytes:
@@ -384,6 +389,7 @@ def _check_telemetry(path: Path) -> None:
 @given(content=files_like("telemetry_csv"))
 @example(content=TELEMETRY_OFFSET_STAMPS)
 @example(content=TELEMETRY_GARBAGE_STAMPS)
+@example(content=TELEMETRY_TWICE_NAMED)
 def test_telemetry_csv_files(tmp_path, content):
     path = write(tmp_path / "telemetry.csv", content)
     with only_documented_errors():
