@@ -2,9 +2,10 @@
 
 Each input is one telemetry file: Parquet when it starts with Parquet's magic ``PAR1``, CSV
 otherwise, as the reader itself decides by the file's suffix. The reader must return clean
-measurements or raise a TelemetryError (an AttreconError): any other exception, and numpy
-computing with what is not a number (a RuntimeWarning, made an error here), is a finding,
-which libFuzzer saves as ``crash-*`` under ``-artifact_prefix``.
+measurements or raise a TelemetryError (an AttreconError): any other exception, and any
+warning but an AttreconWarning (numpy computing with what is not a number, a library's guess
+about a format; made errors here), is a finding, which libFuzzer saves as ``crash-*`` under
+``-artifact_prefix``.
 
     .venv/bin/pip install -r benchmarks/fuzz/requirements.txt
     .venv/bin/python benchmarks/fuzz/fuzz_telemetry.py -max_total_time=600 -timeout=30 \\
@@ -41,8 +42,8 @@ def check(data: bytes) -> None:
     path = _FOLDER / ("telemetry.parquet" if data.startswith(PARQUET_MAGIC) else "telemetry.csv")
     path.write_bytes(data)
     with warnings.catch_warnings():
+        warnings.simplefilter("error")
         warnings.simplefilter("ignore", AttreconWarning)
-        warnings.simplefilter("error", RuntimeWarning)
         try:
             telemetry = read_telemetry(path)
         except AttreconError:

@@ -94,6 +94,13 @@ NASTY_TOKENS = (
     "2 ",
     "true",
     "[1.0, 2.0]",
+    "time_utc",
+    "kind",
+    "sun",
+    "mag",
+    "horizon",
+    "in",
+    "out",
 )
 
 
