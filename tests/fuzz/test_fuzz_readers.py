@@ -238,9 +238,7 @@ TELEMETRY_OFFSET_STAMPS = _mag_rows("1993-07-15T00:00:{:02d}.000000+05:00")
 TELEMETRY_GARBAGE_STAMPS = _mag_rows("1993-07-15T00:00:{:02d}.000000Zx")
 #: A header naming a column twice (found by the coverage-guided fuzzer, benchmarks/fuzz/):
 #: Arrow refuses to pick one of the two, with a KeyError.
-TELEMETRY_TWICE_NAMED = _mag_rows("1993-07-15T00:00:{:02d}Z").replace(
-    "horizon_edge", "kind", 1
-)
+TELEMETRY_TWICE_NAMED = _mag_rows("1993-07-15T00:00:{:02d}Z").replace("horizon_edge", "kind", 1)
 
 
 def _parquet_bytes(table: pa.Table) -> bytes:
