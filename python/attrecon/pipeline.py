@@ -22,7 +22,7 @@ from attrecon.estimation.calibration import (
 )
 from attrecon.estimation.run import Reconstitution, run_filter, smooth_run
 from attrecon.io import check_output_folder, staged_folder
-from attrecon.orbit import load_orbit
+from attrecon.orbit import load_orbit, orbit_object
 from attrecon.products.writers import (
     SOLUTION_PRODUCTS,
     write_filter_attitude,
@@ -74,12 +74,7 @@ def reconstitute(
     )
     orbit = load_orbit(orbit_path)
     run = run_filter(telemetry, orbit, knowledge, progress, smooth, calibration)
-    sets = getattr(orbit, "element_sets", None)
-    if sets:
-        designator = sets[0].international_designator.strip()
-        if len(designator) >= 5 and designator[:2].isdigit():
-            century = "19" if int(designator[:2]) >= 57 else "20"
-            run.summary["object_id"] = f"{century}{designator[:2]}-{designator[2:]}"
+    run.summary.update(orbit_object(orbit))
     # The products are staged beside the folder and moved in when all are complete. The
     # smoother runs on a second thread (the core releases the GIL) while the residuals and the
     # filter's attitude are written.

@@ -203,9 +203,13 @@ def _read_table(path: Path, rejected: Counter) -> pa.Table:
         raise TelemetryError(f"the telemetry file {path} does not exist")
     if path.suffix == ".parquet":
         try:
-            return pa_parquet.read_table(path)
-        except (pa.ArrowInvalid, OSError) as exc:
+            table = pa_parquet.read_table(path)
+            # The reader trusts the file's bytes: a column name or a text cell that is not
+            # UTF-8 (a corrupt page) surfaces here, not later as a decoding failure.
+            table.validate(full=True)
+        except (pa.ArrowException, OSError, UnicodeDecodeError) as exc:
             raise TelemetryError(f"{path} is not a readable Parquet file: {exc}") from exc
+        return table
 
     data = _utf8_lines(path.read_bytes(), rejected)
 
@@ -359,6 +363,13 @@ def read_telemetry(
     path = Path(path)
     rejected: Counter = Counter()
     table = _read_table(path, rejected)
+    named = Counter(table.column_names)
+    twice = [name for name in COLUMNS if named[name] > 1]
+    if twice:
+        raise TelemetryError(
+            f"{path} has {named[twice[0]]} columns named {twice[0]}; each telemetry column "
+            f"appears once ({', '.join(COLUMNS)})"
+        )
     missing = [name for name in ("time_utc", "kind") if name not in table.column_names]
     if missing:
         raise TelemetryError(

@@ -252,7 +252,18 @@ def _parse_one_iso(text: str) -> tuple[np.datetime64, bool]:
         raise TimeError(f"{text!r} is not a valid calendar date and time") from exc
 
 
+#: The years a UTC label can hold: numpy's datetime64[ns] spans 1678-2262 and wraps around
+#: silently beyond (9999-01-01 would read as 1815).
+LABEL_YEARS = (1678, 2261)
+
+
 def _labels_from_groups(text: str, g: tuple) -> tuple[np.datetime64, bool]:
+    year = int(next(part for part in (g[0], g[6], g[11]) if part is not None))
+    if not LABEL_YEARS[0] <= year <= LABEL_YEARS[1]:
+        raise TimeError(
+            f"{text!r}: the year {year} is outside the years attrecon's times cover "
+            f"({LABEL_YEARS[0]}-{LABEL_YEARS[1]})"
+        )
     if g[0] is not None:
         day = np.datetime64(f"{g[0]}-{g[1]}-{g[2]}", "D")
         hour, minute, second = int(g[3]), int(g[4]), g[5]
@@ -484,13 +495,7 @@ class Time:
 
     def decimal_year(self) -> np.ndarray:
         """UTC calendar year with fraction (what field models' secular variation uses)."""
-        dt = np.atleast_1d(self.utc_datetime64())
-        year_start = dt.astype("datetime64[Y]")
-        next_year = year_start + np.timedelta64(1, "Y")
-        fraction = (dt - year_start.astype("datetime64[ns]")) / (
-            next_year.astype("datetime64[ns]") - year_start.astype("datetime64[ns]")
-        )
-        years = year_start.astype(int) + 1970 + fraction
+        years = _decimal_year_of_labels(np.atleast_1d(self.utc_datetime64()))
         return years[0] if self.is_scalar else years
 
     # ---- Earth orientation -----------------------------------------------------------------
@@ -526,6 +531,37 @@ class Time:
         ut1_tai, _, _ = self.earth_orientation()
         offset = np.round(np.asarray(ut1_tai) * NS_PER_S).astype(np.int64)
         return self._split_jd(offset)
+
+
+def _decimal_year_of_labels(labels: np.ndarray) -> np.ndarray:
+    """Calendar year with the fraction of the year elapsed, of datetime64 clock labels."""
+    labels = labels.astype("datetime64[ns]")
+    year_start = labels.astype("datetime64[Y]")
+    next_year = year_start + np.timedelta64(1, "Y")
+    fraction = (labels - year_start.astype("datetime64[ns]")) / (
+        next_year.astype("datetime64[ns]") - year_start.astype("datetime64[ns]")
+    )
+    return year_start.astype(np.int64) + 1970 + fraction
+
+
+def decimal_year_of_calendar(values) -> np.ndarray:
+    """Decimal years of calendar dates and times: ISO 8601 strings (the forms
+    :meth:`Time.from_utc` reads), numpy datetime64 or ``datetime``/``date`` values, taken as
+    UTC clock readings. No leap-second table is involved, so any date from 1678 to 2261 is
+    read, 1972 or not: for models whose time argument is the calendar year (the field model
+    spans 1900-2030). Returns a 1-D array."""
+    array = np.asarray(values)
+    if array.dtype.kind == "M":
+        labels = array.astype("datetime64[ns]").reshape(-1)
+    else:
+        strings = _as_string_array(values).reshape(-1)
+        if array.dtype.kind == "O" and strings.size and _looks_like_datetime(array):
+            labels = np.asarray(values, dtype="datetime64[ns]").reshape(-1)
+        else:
+            labels, _ = _parse_iso_array(strings)
+    if np.isnat(labels).any():
+        raise TimeError("a date is NaT (not a time)")
+    return _decimal_year_of_labels(labels)
 
 
 def _iso_bytes(label_ns: np.ndarray, in_leap: np.ndarray, decimals: int) -> np.ndarray:
@@ -566,6 +602,25 @@ def _iso_bytes(label_ns: np.ndarray, in_leap: np.ndarray, decimals: int) -> np.n
     return out.view(f"S{width}").reshape(-1)
 
 
+def _numpy_labels(text: np.ndarray) -> np.ndarray:
+    """numpy's C parser on stamps taken for plain ones; a ValueError for any it would read
+    with a time zone (it shifts those to UTC with a warning, and the format has none), so
+    that the careful parser refuses them."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        try:
+            return text.astype("datetime64[ns]")
+        except UserWarning as exc:
+            raise ValueError(f"a time zone in a stamp: {exc}") from exc
+
+
+def _plain_years(stripped: np.ndarray) -> np.ndarray:
+    """Which stamps begin with a year numpy's parser reads without wrapping around (the
+    strings compare as text: a four-digit year first)."""
+    first, last = LABEL_YEARS
+    return (stripped >= str(first)) & (stripped < str(last + 1))
+
+
 def _looks_like_datetime(array: np.ndarray) -> bool:
     import datetime
 
@@ -579,11 +634,14 @@ def _parse_iso_array(strings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     stripped = np.char.strip(np.char.rstrip(np.char.strip(strings), "Z"))
     simple = np.char.str_len(stripped) >= 19
     simple &= np.char.find(stripped, ":60") < 0
+    simple &= _plain_years(stripped)
+    # numpy would shift a "+hh:mm" offset to UTC (with a warning); the format has none.
+    simple &= np.char.find(stripped, "+") < 0
     labels = np.empty(strings.shape, dtype="datetime64[ns]")
     leap = np.zeros(strings.shape, dtype=bool)
     if simple.all():
         try:
-            labels[:] = stripped.astype("datetime64[ns]")
+            labels[:] = _numpy_labels(stripped)
             # numpy accepts some forms the standard does not (e.g. a bare year): check the
             # shape of the strings it took.
             dashes = np.char.count(stripped, "-") == 2
@@ -594,6 +652,14 @@ def _parse_iso_array(strings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     for i, text in enumerate(strings):
         labels[i], leap[i] = _parse_one_iso(str(text))
     return labels, leap
+
+
+def parse_utc_labels(values) -> tuple[np.ndarray, np.ndarray]:
+    """UTC clock labels (``datetime64[ns]``, leap seconds not counted) of ISO 8601 strings in
+    the forms :meth:`Time.from_utc` reads, and the mask of those inside a leap second (second
+    60). No leap-second table is involved: for labels on other scales (TAI) and for calendar
+    dates before 1972."""
+    return _parse_iso_array(_as_string_array(values).reshape(-1))
 
 
 def parse_utc_lenient(values) -> tuple[np.ndarray, np.ndarray]:
@@ -624,9 +690,11 @@ def parse_utc_lenient(values) -> tuple[np.ndarray, np.ndarray]:
                 np.all(np.char.count(text, "-") == 2)
                 and np.all(np.char.str_len(text) >= 19)
                 and np.all(np.char.find(text, ":60") < 0)
+                and np.all(_plain_years(text))
+                and np.all(np.char.find(text, "+") < 0)
             ):
                 raise ValueError("not the plain form")
-            parsed = text.astype("datetime64[ns]")
+            parsed = _numpy_labels(text)
             if (parsed < _FIRST_UTC_DT64).any():
                 raise ValueError("before 1972")
             labels[first:stop] = parsed

@@ -151,8 +151,8 @@ def _write_aem(staging, run, times, x, sigma, stamps, smoothed: bool, aem_versio
         times,
         x[:, X_Q],
         x[:, X_OMEGA],
-        object_name=run.summary["spacecraft"].upper(),
-        object_id=run.summary.get("object_id", "UNKNOWN"),
+        object_name=run.summary.get("object_name") or run.summary["spacecraft"].upper(),
+        object_id=run.summary.get("object_id") or "UNKNOWN",
         version=aem_version,
         stamps_utc=stamps,
         comments=(
