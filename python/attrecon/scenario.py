@@ -198,11 +198,14 @@ class Section:
 
 
 def check_tables(data: dict, known: set[str], source: str, prefix: str = "") -> None:
-    """Every nested table name must be one of ``known`` (dotted names); at the top level,
-    arrays of tables must be known too."""
+    """Every nested table name must be one of ``known`` (dotted names), and so must every
+    array of tables and, at the top level, every key."""
     for key, value in data.items():
         if not prefix and not isinstance(value, dict) and key not in known:
             raise ConfigError(f"{source}: unknown top-level key {key}")
+        is_array = isinstance(value, list) and any(isinstance(v, dict) for v in value)
+        if prefix and is_array and f"{prefix}{key}" not in known:
+            raise ConfigError(f"{source}: unknown array of tables [[{prefix}{key}]]")
         if isinstance(value, dict):
             name = f"{prefix}{key}"
             if name not in known and not any(k.startswith(name + ".") for k in known):
@@ -372,6 +375,50 @@ class Dropout:
     stop_s: float
 
 
+#: The fault kinds of ``[[truth.faults]]`` (docs/scenarios.md): the sensor whose rows each
+#: acts on (None: rows of every kind), the key of its rate when it strikes rows at random (such
+#: a fault may instead be given one ``time_s``), and its size keys as (reader, arguments).
+FAULT_KINDS: dict[str, tuple[str | None, str | None, dict]] = {
+    "moon_in_horizon": ("horizon", None, {}),
+    "spurious_horizon": ("horizon", "rate_per_hour", {"width_s": ("number", 1e-4, 10.0)}),
+    "missed_crossing": ("horizon", "fraction", {}),
+    "mag_spike": ("mag", "fraction", {"size_nT": ("number", 1e-3, 1e5)}),
+    "mag_stuck_axis": ("mag", None, {"axis": ("text", ("x", "y", "z"))}),
+    "mag_saturation": ("mag", None, {"limit_nT": ("number", 1.0, 1e5)}),
+    "mag_coil_offset": ("mag", None, {"offset_nT": ("vector", -1e5, 1e5)}),
+    "sun_glint": ("sun", "fraction", {"offset_deg": ("number", 1e-4, 45.0)}),
+    "sun_dropout": ("sun", None, {}),
+    "time_jump": (None, None, {"offset_s": ("number", -86400.0, 86400.0)}),
+    "repeated_frames": (None, "fraction", {}),
+    "lost_frames": (None, "fraction", {}),
+    "gap": (None, None, {}),
+}
+#: The rate keys' ranges: a fraction of the rows, or events per hour.
+_FAULT_RATES = {"fraction": (0.0, 1.0), "rate_per_hour": (0.0, 3.6e5)}
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One ``[[truth.faults]]`` table: what the simulator does to the telemetry, over
+    ``[start_s, stop_s]`` from the epoch (equal for one given by ``time_s``)."""
+
+    index: int
+    kind: str
+    start_s: float
+    stop_s: float
+    #: Given by ``time_s``: one event, at the first row at or after it.
+    instantaneous: bool
+    #: The rate key's value (``fraction`` or ``rate_per_hour``); None for the other kinds.
+    rate: float | None
+    #: The kind's size keys, by name.
+    size: dict
+
+    @property
+    def name(self) -> str:
+        """How errors and the truth list name it: ``truth.faults[2] (mag_spike)``."""
+        return f"truth.faults[{self.index}] ({self.kind})"
+
+
 @dataclass(frozen=True)
 class TruthSpec:
     """What only the simulator reads."""
@@ -395,6 +442,8 @@ class TruthSpec:
     hor_misalignment_deg: float
     co2_height_latitude_variation_km: float
     hor_trigger_delay_s: float
+    #: The faults injected into the telemetry (``[[truth.faults]]``), in the file's order.
+    faults: tuple[Fault, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -439,6 +488,7 @@ _KNOWN_TABLES = {
     "truth.sun_sensor",
     "truth.magnetometer",
     "truth.horizon_sensor",
+    "truth.faults",
 }
 
 
@@ -700,6 +750,10 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         hor_trigger_delay_s=t.number("trigger_delay_s", -1.0, 1.0, default=0.0),
     )
     t.finish()
+    knowledge_sensors = {"sun": sun_sensor, "mag": magnetometer, "horizon": horizon}
+    faults = tuple(
+        _faults(data.get("truth", {}).get("faults", []), source, knowledge_sensors, coils)
+    )
     truth = TruthSpec(
         inertia_error_fraction=inertia_error,
         spin_period_s=spin_period,
@@ -709,8 +763,9 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         **torques,
         **mag_truth,
         **hor_truth,
+        faults=faults,
     )
-    return Scenario(
+    scenario = Scenario(
         name=name,
         description=description,
         epoch=epoch,
@@ -729,6 +784,8 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         source=source,
         text=text,
     )
+    check_fault_spans(faults, duration_s or orbits * scenario.period_s, source)
+    return scenario
 
 
 def _array_of_tables(value, name: str, source: str) -> list[Section]:
@@ -757,3 +814,72 @@ def _dropouts(value, source: str):
         if stop <= start:
             raise ConfigError(f"{source}: dropouts stop_s = {stop} is not after {start}")
         yield Dropout(sensor, start, stop)
+
+
+_SENSOR_NAMES = {"sun": "sun sensor", "mag": "magnetometer", "horizon": "horizon sensor"}
+
+
+def _faults(value, source: str, sensors: dict, coils: tuple[CoilSegment, ...]):
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+        raise ConfigError(f"{source}: truth.faults should be an array of tables ([[truth.faults]])")
+    for index, table in enumerate(value):
+        label = f"truth.faults[{index}]"
+        s = Section({"truth": {f"faults[{index}]": table}}, label, source)
+        kind = s.text("kind", choices=tuple(FAULT_KINDS))
+        sensor, rate_key, size_keys = FAULT_KINDS[kind]
+        if "time_s" in s.values:
+            if rate_key is None:
+                raise ConfigError(
+                    f"{source}: {label}.time_s: a {kind} fault lasts over a span; give "
+                    f"start_s and stop_s"
+                )
+            if "start_s" in s.values or "stop_s" in s.values:
+                raise ConfigError(
+                    f"{source}: {label} gives both time_s and a span; give one of them"
+                )
+            start = stop = s.number("time_s", 0.0)
+            rate = None
+        else:
+            start = s.number("start_s", 0.0)
+            stop = s.number("stop_s", 0.0)
+            if stop <= start:
+                raise ConfigError(
+                    f"{source}: {label}.stop_s = {stop!r} is not after its start_s = {start!r}"
+                )
+            rate = None if rate_key is None else s.number(rate_key, *_FAULT_RATES[rate_key])
+        size = {}
+        for key, (reader, *arguments) in size_keys.items():
+            if reader == "number":
+                size[key] = s.number(key, *arguments)
+            elif reader == "vector":
+                size[key] = s.vector(key, low=arguments[0], high=arguments[1])
+            else:
+                size[key] = s.text(key, choices=arguments[0])
+        s.finish()
+        if kind == "time_jump" and size["offset_s"] == 0.0:
+            raise ConfigError(f"{source}: {label}.offset_s = 0.0 would move no time tag")
+        if sensor is not None and not sensors[sensor].available:
+            raise ConfigError(
+                f"{source}: {label}.kind = {kind!r} acts on the {_SENSOR_NAMES[sensor]}, "
+                f"which the scenario does not fly"
+            )
+        if kind == "mag_coil_offset" and not any(
+            c.start_s < stop and c.stop_s > start and np.any(c.dipole_body_A_m2 != 0)
+            for c in coils
+        ):
+            raise ConfigError(
+                f"{source}: {label} (mag_coil_offset): no [[coils]] segment drives a dipole "
+                f"within its span {start:g} .. {stop:g} s"
+            )
+        yield Fault(index, kind, start, stop, "time_s" in table, rate, size)
+
+
+def check_fault_spans(faults: tuple[Fault, ...], duration_s: float, source: str) -> None:
+    """Every fault must lie within the arc ``[0, duration_s]``."""
+    for fault in faults:
+        key = "time_s" if fault.instantaneous else "stop_s"
+        if fault.stop_s > duration_s:
+            raise ConfigError(
+                f"{source}: truth.faults[{fault.index}].{key} = {fault.stop_s!r} is beyond "
+                f"the arc's end at {duration_s:g} s"
+            )

@@ -112,8 +112,9 @@ class Telemetry:
 # Writing
 
 
-def telemetry_columns(telemetry: Telemetry) -> dict[str, np.ndarray]:
-    """The rows of all sensors merged in time order (stable: at equal times, KINDS order)."""
+def telemetry_rows(telemetry: Telemetry) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The rows of all sensors merged in time order (stable: at equal times, KINDS order):
+    their TAI nanoseconds, and every column but ``time_utc``."""
     blocks = []
     for kind, time, values in (
         (
@@ -141,10 +142,13 @@ def telemetry_columns(telemetry: Telemetry) -> dict[str, np.ndarray]:
     merged = {name: np.concatenate([b[name] for b in blocks]) for name in blocks[0]}
     order = np.argsort(merged.pop("tai_ns"), kind="stable")
     tai = np.concatenate([b["tai_ns"] for b in blocks])[order]
-    columns = {"time_utc": Time(tai).utc_iso(6) if len(tai) else np.zeros(0, dtype=str)}
-    for name in COLUMNS[1:]:
-        columns[name] = merged[name][order]
-    return columns
+    return tai, {name: merged[name][order] for name in COLUMNS[1:]}
+
+
+def telemetry_columns(telemetry: Telemetry) -> dict[str, np.ndarray]:
+    """The rows of all sensors merged in time order, as they are written."""
+    tai, columns = telemetry_rows(telemetry)
+    return {"time_utc": Time(tai).utc_iso(6) if len(tai) else np.zeros(0, dtype=str), **columns}
 
 
 def _arrow_table(columns: dict[str, np.ndarray]) -> pa.Table:
@@ -160,8 +164,13 @@ def _arrow_table(columns: dict[str, np.ndarray]) -> pa.Table:
 
 def write_telemetry(path: str | Path, telemetry: Telemetry) -> None:
     """Write as CSV (``.csv``) or Parquet (``.parquet``), chosen by the file's suffix."""
+    write_telemetry_columns(path, telemetry_columns(telemetry))
+
+
+def write_telemetry_columns(path: str | Path, columns: dict[str, np.ndarray]) -> None:
+    """Write the rows of :func:`telemetry_columns` (or rows made from them), in their order."""
     path = Path(path)
-    table = _arrow_table(telemetry_columns(telemetry))
+    table = _arrow_table(columns)
     with atomic_path(path) as temporary:
         if path.suffix == ".parquet":
             pa_parquet.write_table(table, temporary)

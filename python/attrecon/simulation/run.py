@@ -10,6 +10,7 @@ telemetry. Outputs (all in one folder, each file written whole or not at all):
   along-track error);
 - ``truth.csv``: time, ``q_body_gcrs``, ``omega_body_rad_s`` and every torque term at 1 Hz;
 - ``truth_parameters.json``: inertia, misalignments, bias, eddy factor, CO2 height model;
+- ``truth_faults.csv``: every row the scenario's faults touched (:mod:`attrecon.simulation.faults`);
 - ``spacecraft.toml``: the ground's knowledge only (no truth value);
 - ``scenario.toml``: the resolved scenario;
 - with ``packets=True``, the telemetry also as CCSDS space packets of the shipped XTCE example,
@@ -34,10 +35,11 @@ from attrecon.orbit.tle import TleOrbit
 from attrecon.progress import Progress
 from attrecon.rotations import conjugate
 from attrecon.scenario import Scenario, read_scenario_toml
+from attrecon.simulation.faults import Trajectory, check_faults, inject_faults
 from attrecon.simulation.packets import PACKET_PRODUCTS, write_packets
 from attrecon.simulation.sensors import find_crossings
 from attrecon.simulation.truth import Truth, draw_truth, random_streams
-from attrecon.telemetry import Telemetry, write_telemetry
+from attrecon.telemetry import Telemetry
 from attrecon.times import Time
 
 #: Output rate of the truth record [Hz].
@@ -56,6 +58,7 @@ SIMULATION_PRODUCTS = (
     "orbit.tle",
     "truth.csv",
     "truth_parameters.json",
+    "truth_faults.csv",
     "spacecraft.toml",
     "scenario.toml",
     *PACKET_PRODUCTS,
@@ -188,6 +191,7 @@ def simulate(
     if not np.isfinite(duration_s) or duration_s <= 0 or duration_s > 40 * 86400:
         raise ConfigError(f"the duration must be in (0, 40 days], got {duration_s} s")
     duration_s = float(np.floor(duration_s))
+    check_faults(scenario, duration_s, packets)
     check_output_folder(out_dir)
     epoch = scenario.epoch
     rng = random_streams(seed)
@@ -244,6 +248,12 @@ def simulate(
     if len(coil_t_s):
         telemetry.coil_time = epoch + coil_t_s
         telemetry.coil_dipole_body_A_m2 = coil_dipole
+    q_rate = quaternion_rate(q, omega)
+    trajectory = Trajectory(
+        epoch, duration_s, omega, lambda t: _hermite_quaternion(out_t, q, q_rate, t), table
+    )
+    faulty = inject_faults(scenario, truth, telemetry, trajectory, rng["faults"])
+    telemetry = faulty.telemetry
     progress.stage("sensor outputs made")
 
     coverage = _coverage(scenario, truth, table, out_t, q)
@@ -261,7 +271,7 @@ def simulate(
         scenario,
         seed,
         duration_s,
-        telemetry,
+        faulty,
         telemetry_format,
         ground_lines,
         truth,
@@ -485,7 +495,7 @@ def _write_outputs(
     scenario,
     seed,
     duration_s,
-    telemetry,
+    faulty,
     telemetry_format,
     ground_lines,
     truth,
@@ -499,9 +509,9 @@ def _write_outputs(
     """Write every product into a staging folder beside ``out_dir``, then move them in; a
     failure leaves ``out_dir`` as it was."""
     with staged_folder(out_dir, SIMULATION_PRODUCTS) as staging:
-        write_telemetry(staging / f"telemetry.{telemetry_format}", telemetry)
+        faulty.write(staging, telemetry_format)
         if packets:
-            write_packets(staging, telemetry, epoch, duration_s)
+            write_packets(staging, faulty.telemetry, epoch, duration_s)
         name = f"{scenario.name.upper()} (simulated)"
         (staging / "orbit.tle").write_text(f"{name}\n{ground_lines[0]}\n{ground_lines[1]}\n")
         write_csv(staging / "truth.csv", _truth_columns(epoch, out_t, q, omega, torques))

@@ -136,9 +136,12 @@ class HorizonSensorTruth:
         latitude = np.arctan2(closest[..., 2], np.hypot(closest[..., 0], closest[..., 1]))
         return self.co2_height_km + self.co2_height_latitude_variation_km * np.cos(2 * latitude)
 
-    def line_of_sight(self, q_body_gcrs, gcrs_to_itrs) -> np.ndarray:
+    def line_of_sight_gcrs(self, q_body_gcrs) -> np.ndarray:
         q_sensor_gcrs = compose(self.q_sensor_body, q_body_gcrs)
-        u_gcrs = _core.quat_rotate(conjugate(q_sensor_gcrs), _Z)
+        return _core.quat_rotate(conjugate(q_sensor_gcrs), _Z)
+
+    def line_of_sight(self, q_body_gcrs, gcrs_to_itrs) -> np.ndarray:
+        u_gcrs = self.line_of_sight_gcrs(q_body_gcrs)
         return np.einsum("nij,nj->ni", gcrs_to_itrs, u_gcrs)
 
     def g(self, q_body_gcrs, r_gcrs_km, gcrs_to_itrs) -> np.ndarray:

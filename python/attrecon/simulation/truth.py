@@ -34,6 +34,8 @@ STREAMS = (
     "sun_noise",
     "mag_noise",
     "horizon_noise",
+    # Each fault's own stream is a child of this one (simulation/faults.py).
+    "faults",
 )
 
 
