@@ -31,7 +31,7 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 
 from attrecon import _core
-from attrecon.environment.moon import MOON_RADIUS_KM, moon_gcrs_km
+from attrecon.environment.moon import MOON_RADIUS_KM, moon_track
 from attrecon.environment.table import EnvironmentTable
 from attrecon.errors import ConfigError
 from attrecon.io import atomic_path, csv_write_options
@@ -104,7 +104,7 @@ class Trajectory:
 @dataclass
 class _Rows:
     """Telemetry rows in file order. ``origin`` is the fault-free row a row is (or copies),
-    -1 for a row a fault made up."""
+    -1 for a row a fault made up; ``true_tai_ns`` its time before any time jump."""
 
     tai_ns: np.ndarray
     kind: np.ndarray
@@ -112,6 +112,7 @@ class _Rows:
     earth_in: np.ndarray
     row_id: np.ndarray
     origin: np.ndarray
+    true_tai_ns: np.ndarray
 
     @classmethod
     def of(cls, telemetry: Telemetry) -> _Rows:
@@ -121,7 +122,7 @@ class _Rows:
             kind[columns["kind"] == name] = code
         values = np.column_stack([columns[name] for name in VALUE_NAMES]).reshape(-1, 8)
         ids = np.arange(len(tai))
-        return cls(tai, kind, values, columns["horizon_edge"] == "in", ids, ids.copy())
+        return cls(tai, kind, values, columns["horizon_edge"] == "in", ids, ids.copy(), tai)
 
     def __len__(self) -> int:
         return len(self.tai_ns)
@@ -160,7 +161,7 @@ class _Rows:
         return out
 
 
-_ROW_FIELDS = ("tai_ns", "kind", "values", "earth_in", "row_id", "origin")
+_ROW_FIELDS = ("tai_ns", "kind", "values", "earth_in", "row_id", "origin", "true_tai_ns")
 
 
 def _utc(tai_ns: np.ndarray) -> np.ndarray:
@@ -374,13 +375,15 @@ def _insert_pairs(context, fault, rows, log, t_in, t_out) -> _Rows:
     n = len(t_in)
     t = np.concatenate([t_in, t_out])
     ids = context.new_ids(2 * n)
+    tai = (context.trajectory.epoch + t).tai_ns
     new = _Rows(
-        tai_ns=(context.trajectory.epoch + t).tai_ns,
+        tai_ns=tai,
         kind=np.full(2 * n, _KIND["horizon"], dtype=np.int8),
         values=np.full((2 * n, 8), np.nan),
         earth_in=np.arange(2 * n) < n,
         row_id=ids,
         origin=np.full(2 * n, -1),
+        true_tai_ns=tai,
     )
     log.touch(fault, "inserted", ids)
     joined = rows.join(new)
@@ -399,9 +402,11 @@ def moon_crossings(
     los_body = _core.quat_rotate(conjugate(sensor.q_sensor_body), np.array([0.0, 0.0, 1.0]))
     cone = np.arccos(np.clip(los_body[2], -1.0, 1.0))
 
+    moon_at = moon_track(trajectory.epoch, start_s, stop_s)
+
     def moon_from_spacecraft(t):
         r, _ = table.position_velocity(t)
-        m = moon_gcrs_km(trajectory.epoch + t) - r
+        m = moon_at(t) - r
         distance = np.linalg.norm(m, axis=1)
         return m / distance[:, None], np.arcsin(MOON_RADIUS_KM / distance)
 
@@ -584,8 +589,6 @@ def _lines(fault: Fault | None, action: str, rows: _Rows, base: _Rows) -> dict:
     columns = rows.columns()
     true = rows.origin >= 0
     true_rows = base.take(rows.origin[true])
-    true_time = np.full(n, None, dtype=object)
-    true_time[true] = _utc(true_rows.tai_ns)
     lines = {
         "fault_index": np.full(n, -1 if fault is None else fault.index),
         "fault": np.full(n, "" if fault is None else fault.kind, dtype=object),
@@ -595,7 +598,7 @@ def _lines(fault: Fault | None, action: str, rows: _Rows, base: _Rows) -> dict:
         "stop_utc": np.full(n, None, dtype=object),
         "rows": np.ones(n, dtype=np.int64),
         **{name: columns[name] for name in COLUMNS[2:]},
-        "true_time_utc": true_time,
+        "true_time_utc": _utc(rows.true_tai_ns).astype(object),
         "_tai": rows.tai_ns,
     }
     for name in TRUE_COLUMNS[1:]:
