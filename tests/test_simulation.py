@@ -124,6 +124,7 @@ def test_products_are_complete_and_hold_no_truth_in_the_spacecraft_file(two_orbi
         "orbit.tle",
         "truth.csv",
         "truth_parameters.json",
+        "truth_faults.csv",
         "spacecraft.toml",
         "scenario.toml",
     }
@@ -173,7 +174,10 @@ def test_initial_truth_follows_the_scenario(two_orbits):
 
 @pytest.mark.parametrize("name", embedded_scenarios())
 def test_every_embedded_scenario_simulates(name, tmp_path):
-    result = simulate(load_scenario(name), tmp_path / name, duration_s=200.0, seed=2)
+    # alexis-faults places its faults across its two orbits, which it must fly whole
+    # (tests/test_simulation_faults.py flies it).
+    duration_s = None if name == "alexis-faults" else 200.0
+    result = simulate(load_scenario(name), tmp_path / name, duration_s=duration_s, seed=2)
     assert result.counts["horizon"] > 0
     telemetry = read_telemetry(tmp_path / name / "telemetry.csv")
     if name == "alexis-no-mag":

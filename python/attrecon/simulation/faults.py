@@ -184,8 +184,10 @@ class _Log:
         self.removed.append((fault, rows))
 
     def remove_span(self, fault: Fault, rows: _Rows) -> None:
+        """Counts the fault-free rows: one a fault made up and another took never reached the
+        telemetry."""
         for name, code in _KIND.items():
-            count = int(np.sum(rows.kind == code))
+            count = int(np.sum((rows.kind == code) & (rows.origin >= 0)))
             if count:
                 self.spans.append((fault, name, count))
 
