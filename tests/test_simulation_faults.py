@@ -556,14 +556,6 @@ def _variant(tmp_path, text: str, base: str = "alexis"):
             'kind = "gap"\nstart_s = 200.0\nstop_s = 100.0\n',
             r"truth\.faults\[0\]\.stop_s = 100\.0 is not after its start_s = 200\.0",
         ),
-        (
-            'kind = "gap"\nstart_s = 100.0\nstop_s = 1e6\n',
-            r"truth\.faults\[0\]\.stop_s = 1000000\.0 is beyond the arc's end",
-        ),
-        (
-            'kind = "lost_frames"\ntime_s = 1e6\n',
-            r"truth\.faults\[0\]\.time_s = 1000000\.0 is beyond the arc's end",
-        ),
         ('kind = "gap"\nstart_s = -5.0\nstop_s = 100.0\n', r"truth\.faults\[0\]\.start_s = -5\.0"),
         (
             'kind = "lost_frames"\nstart_s = 1.0\nstop_s = 2.0\nfraction = -0.1\n',
@@ -607,6 +599,25 @@ def _variant(tmp_path, text: str, base: str = "alexis"):
 def test_bad_fault_tables_name_the_table_and_key(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message):
         load_scenario(_variant(tmp_path, "[[truth.faults]]\n" + text))
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (
+            'kind = "gap"\nstart_s = 100.0\nstop_s = 1e6\n',
+            r"truth\.faults\[0\]\.stop_s = 1000000\.0 is beyond the arc's end at 11963 s",
+        ),
+        (
+            'kind = "lost_frames"\ntime_s = 1e6\n',
+            r"truth\.faults\[0\]\.time_s = 1000000\.0 is beyond the arc's end at 11963 s",
+        ),
+    ],
+)
+def test_a_fault_beyond_the_arc_is_refused_before_any_work(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message):
+        simulate(load_scenario(_variant(tmp_path, "[[truth.faults]]\n" + text)), tmp_path / "x")
+    assert not (tmp_path / "x").exists()
 
 
 def test_faults_on_a_sensor_the_scenario_lacks_and_misspelt_tables_are_refused(tmp_path):

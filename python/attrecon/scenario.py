@@ -765,7 +765,7 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         **hor_truth,
         faults=faults,
     )
-    scenario = Scenario(
+    return Scenario(
         name=name,
         description=description,
         epoch=epoch,
@@ -784,8 +784,6 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         source=source,
         text=text,
     )
-    check_fault_spans(faults, duration_s or orbits * scenario.period_s, source)
-    return scenario
 
 
 def _array_of_tables(value, name: str, source: str) -> list[Section]:
@@ -864,22 +862,10 @@ def _faults(value, source: str, sensors: dict, coils: tuple[CoilSegment, ...]):
                 f"which the scenario does not fly"
             )
         if kind == "mag_coil_offset" and not any(
-            c.start_s < stop and c.stop_s > start and np.any(c.dipole_body_A_m2 != 0)
-            for c in coils
+            c.start_s < stop and c.stop_s > start and np.any(c.dipole_body_A_m2 != 0) for c in coils
         ):
             raise ConfigError(
                 f"{source}: {label} (mag_coil_offset): no [[coils]] segment drives a dipole "
                 f"within its span {start:g} .. {stop:g} s"
             )
         yield Fault(index, kind, start, stop, "time_s" in table, rate, size)
-
-
-def check_fault_spans(faults: tuple[Fault, ...], duration_s: float, source: str) -> None:
-    """Every fault must lie within the arc ``[0, duration_s]``."""
-    for fault in faults:
-        key = "time_s" if fault.instantaneous else "stop_s"
-        if fault.stop_s > duration_s:
-            raise ConfigError(
-                f"{source}: truth.faults[{fault.index}].{key} = {fault.stop_s!r} is beyond "
-                f"the arc's end at {duration_s:g} s"
-            )

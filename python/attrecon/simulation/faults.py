@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +37,7 @@ from attrecon.environment.table import EnvironmentTable
 from attrecon.errors import ConfigError
 from attrecon.io import atomic_path, csv_write_options
 from attrecon.rotations import conjugate
-from attrecon.scenario import Fault, Scenario, check_fault_spans
+from attrecon.scenario import Fault, Scenario
 from attrecon.simulation.sensors import find_crossings, horizon_crossing_function
 from attrecon.simulation.truth import Truth
 from attrecon.telemetry import (
@@ -66,7 +67,7 @@ TABLE_ONLY_FAULTS = ("time_jump", "repeated_frames")
 #: The Moon search: the spin axis is screened every second, and where the Moon may lie on the
 #: line of sight's cone the line of sight is sampled so finely that it moves a quarter of the
 #: Moon's angular radius between samples; a chord across the disc shorter than that (a pass
-#: within about 3 % of the radius from the limb) can be missed.
+#: within 1 % of the radius from the limb) can be missed.
 MOON_SCREEN_STEP_S = 1.0
 MOON_SAMPLES_PER_RADIUS = 4.0
 TRUTH_FAULTS_FILE = "truth_faults.csv"
@@ -199,8 +200,9 @@ class FaultedTelemetry:
     rows: _Rows
     truth_list: dict[str, np.ndarray]
 
-    @property
+    @cached_property
     def telemetry(self) -> Telemetry:
+        """The rows by sensor, in time order."""
         return self.rows.telemetry()
 
     def write(self, folder: Path, telemetry_format: str) -> None:
@@ -210,14 +212,18 @@ class FaultedTelemetry:
 
 def check_faults(scenario: Scenario, duration_s: float, packets: bool) -> None:
     """Refuse, before any work, faults outside the arc flown and faults packets cannot carry."""
-    check_fault_spans(scenario.truth.faults, duration_s, scenario.source)
-    if packets:
-        for fault in scenario.truth.faults:
-            if fault.kind in TABLE_ONLY_FAULTS:
-                raise ConfigError(
-                    f"{scenario.source}: {fault.name} changes the telemetry table's rows, "
-                    f"which the packets cannot carry; simulate this scenario without --packets"
-                )
+    for fault in scenario.truth.faults:
+        if fault.stop_s > duration_s:
+            key = "time_s" if fault.instantaneous else "stop_s"
+            raise ConfigError(
+                f"{scenario.source}: truth.faults[{fault.index}].{key} = {fault.stop_s!r} is "
+                f"beyond the arc's end at {duration_s:g} s"
+            )
+        if packets and fault.kind in TABLE_ONLY_FAULTS:
+            raise ConfigError(
+                f"{scenario.source}: {fault.name} changes the telemetry table's rows, which "
+                f"the packets cannot carry; simulate this scenario without --packets"
+            )
 
 
 def inject_faults(
