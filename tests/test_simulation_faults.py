@@ -3,9 +3,9 @@ what docs/scenarios.md says, ``truth_faults.csv`` lists exactly what the telemet
 the fault-free draws are untouched, and bad fault tables are refused naming table and key."""
 
 import csv
-import hashlib
 import json
 from collections import Counter
+from pathlib import Path
 
 import erfa
 import numpy as np
@@ -22,7 +22,7 @@ from attrecon.rotations import compose, conjugate, from_rotation_vector
 from attrecon.scenario import load_scenario
 from attrecon.simulation.faults import Trajectory, inject_faults
 from attrecon.simulation.run import simulate
-from attrecon.telemetry import COLUMNS, Telemetry
+from attrecon.telemetry import COLUMNS, Telemetry, read_telemetry
 from attrecon.times import Time
 
 SEED = 3
@@ -41,9 +41,16 @@ STAMP_S = 1e-6
 #: nutation's rate changes; a constant rate would leave 5e-5 rad) and the stamp's microsecond
 #: (1e-7 rad at the spin).
 MOON_EDGE_RAD = 1e-6
-#: sha256 of the default scenario's telemetry.csv (300 s, seed 5) as the simulator wrote it
-#: before it had faults: the fault machinery must leave a fault-free arc as it was.
-FAULT_FREE_TELEMETRY_SHA256 = "6d8d36ef2136ee7e4c0c6f37f43cf9814ae7ce6dc3e4dd42f5c3633274a2dd8a"
+#: The kept regression arc (tests/regression/: alexis, 600 s, seed 1), simulated before the
+#: simulator had faults: the fault machinery must leave a fault-free arc as it was.
+KEPT_ARC = Path(__file__).parent / "regression" / "alexis-600s"
+#: Readings agree to this relative part with the kept arc's. A simulation is the same to the
+#: last bit on one CPU, but the truth's initial rate comes from a 3 x 3 solve whose last bit
+#: depends on the BLAS kernel, and the spin carries that bit to about 1e-10 of a reading;
+#: a changed draw moves readings by whole noise sigmas (1e-4 and more).
+KEPT_ARC_RTOL = 1e-8
+#: Horizon crossing times agree to this (s): the same bit reaches them as about 1 us.
+KEPT_ARC_TIME_S = 1e-5
 
 
 @pytest.fixture(scope="module")
@@ -429,9 +436,21 @@ def test_the_moon_track_follows_moon98():
 
 
 def test_a_fault_free_arc_is_written_as_before_the_faults_existed(tmp_path):
-    simulate(load_scenario("alexis"), tmp_path / "run", duration_s=300.0, seed=5)
-    digest = hashlib.sha256((tmp_path / "run" / "telemetry.csv").read_bytes()).hexdigest()
-    assert digest == FAULT_FREE_TELEMETRY_SHA256
+    simulate(load_scenario("alexis"), tmp_path / "run", duration_s=600.0, seed=1)
+    ours = read_telemetry(tmp_path / "run" / "telemetry.csv")
+    kept = read_telemetry(KEPT_ARC / "telemetry.csv")
+    assert ours.counts() == kept.counts()
+    np.testing.assert_array_equal(ours.sun_time.tai_ns, kept.sun_time.tai_ns)
+    np.testing.assert_array_equal(ours.mag_time.tai_ns, kept.mag_time.tai_ns)
+    np.testing.assert_allclose(ours.sun_alpha_deg, kept.sun_alpha_deg, rtol=KEPT_ARC_RTOL)
+    np.testing.assert_allclose(ours.mag_sensor_nT, kept.mag_sensor_nT, rtol=KEPT_ARC_RTOL)
+    np.testing.assert_allclose(
+        ours.horizon_time.seconds_since(kept.horizon_time[0]),
+        kept.horizon_time.seconds_since(kept.horizon_time[0]),
+        rtol=0,
+        atol=KEPT_ARC_TIME_S,
+    )
+    np.testing.assert_array_equal(ours.horizon_earth_in, kept.horizon_earth_in)
     lines = (tmp_path / "run" / "truth_faults.csv").read_text().splitlines()
     assert len(lines) == 1 and lines[0].startswith("fault_index,")
 
