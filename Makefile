@@ -33,7 +33,7 @@ demo: build
 lint: $(VENV)/.deps
 	$(BIN)/ruff check python tests benchmarks examples
 	$(BIN)/ruff format --check python tests benchmarks examples
-	$(BIN)/lint-imports --no-cache pyproject.toml
+	PYTHONPATH=python $(BIN)/lint-imports --no-cache pyproject.toml
 	cargo fmt --all --check
 	cargo clippy --workspace --all-targets --all-features --quiet -- -D warnings
 
