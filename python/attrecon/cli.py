@@ -208,6 +208,10 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     cmp.add_argument("--out", metavar="FILE.json", help="also write the figures as JSON")
 
+    from attrecon.archive.commands import add_archive_parser
+
+    add_archive_parser(commands)
+
     demo = commands.add_parser(
         "demo",
         help="run the main job on the embedded default scenario",
@@ -513,6 +517,12 @@ def _command_demo(args) -> None:
     )
 
 
+def _command_archive(args) -> None:
+    from attrecon.archive.commands import archive_command
+
+    archive_command(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
@@ -539,6 +549,7 @@ def main(argv: list[str] | None = None) -> int:
             "attitude-at": _command_attitude_at,
             "report": _command_report,
             "demo": _command_demo,
+            "archive": _command_archive,
         }
         commands[args.command](args)
     except AttreconError as exc:

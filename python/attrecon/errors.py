@@ -48,3 +48,9 @@ class CalibrationError(AttreconError):
 
 class AttreconWarning(UserWarning):
     """A stated fallback was taken (for example Earth orientation held past the table's end)."""
+
+
+class ArchiveError(AttreconError):
+    """An archive that cannot be opened or changed as asked (a damaged catalog, a file of
+    another satellite, a span without an orbit, a write that failed); the archive is left as
+    it was."""

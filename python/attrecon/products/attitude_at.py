@@ -140,6 +140,60 @@ def attitude_at(solution: Solution, times: Time):
     return AttitudePropagator(solution).at(times)
 
 
+class ArcsPropagator:
+    """The attitude at any times across several solutions of one spacecraft (arcs in time
+    order, not overlapping: an archive satellite's history). Each time is answered by the
+    arc whose span holds it; a time between two arcs is an error naming them. One arc's
+    propagator is kept at a time, so the memory does not grow with the number of arcs."""
+
+    def __init__(self, folders):
+        self.folders = [Path(f) for f in folders]
+        if not self.folders:
+            raise AttreconError("no solution to take the attitude from")
+        self.spans = []
+        for folder in self.folders:
+            solution = Solution.load(folder)
+            self.spans.append(
+                (
+                    int((solution.epoch + float(solution.t_s[0])).tai_ns),
+                    int((solution.epoch + float(solution.t_s[-1])).tai_ns),
+                )
+            )
+        self._current = (None, None)
+
+    def _arc_of(self, times: Time) -> np.ndarray:
+        t = np.atleast_1d(times.tai_ns)
+        starts = np.array([a for a, _ in self.spans])
+        arc = np.searchsorted(starts, t, side="right") - 1
+        inside = (arc >= 0) & (t <= np.array([b for _, b in self.spans])[np.maximum(arc, 0)])
+        if not inside.all():
+            bad = int(np.flatnonzero(~inside)[0])
+            k = int(arc[bad])
+            before = (
+                f"after {self.folders[k]} ends {Time(self.spans[k][1]).utc_iso(6)}"
+                if k >= 0
+                else "before the first arc"
+            )
+            raise AttreconError(f"{Time(int(t[bad])).utc_iso(6)} is in no arc's span ({before})")
+        return arc
+
+    def check_span(self, times: Time) -> None:
+        self._arc_of(times)
+
+    def at(self, times: Time):
+        """As :meth:`AttitudePropagator.at`, over all the arcs."""
+        arc = self._arc_of(times)
+        q, omega, sigma = np.empty((len(arc), 4)), np.empty((len(arc), 3)), np.empty((len(arc), 3))
+        for k in np.unique(arc):
+            if self._current[0] != k:
+                self._current = (k, AttitudePropagator(Solution.load(self.folders[k])))
+            rows = arc == k
+            q[rows], omega[rows], sigma[rows] = self._current[1].at(
+                Time(np.atleast_1d(times.tai_ns)[rows])
+            )
+        return q, omega, sigma
+
+
 def attitude_at_columns(times: Time, q, omega, sigma) -> dict[str, np.ndarray]:
     columns = {"time_utc": times.utc_iso(6)}
     for i, a in enumerate("wxyz"):
