@@ -100,7 +100,13 @@ class Archive:
 
     def collect_garbage(self) -> int:
         """Remove the files no catalog entry names and the work folder's content."""
-        removed = collect_garbage(self.root, MANAGED, self.catalog.referenced_paths())
+        referenced = self.catalog.referenced_paths()
+        # The merged products' link is pointed before the catalog names its version: what it
+        # points to stays until the catalog has moved on.
+        for link in self.root.glob("products/*/current"):
+            if link.is_symlink():
+                referenced.add(f"products/{link.parent.name}/{os.readlink(link)}")
+        removed = collect_garbage(self.root, MANAGED, referenced)
         tmp = self.root / "tmp"
         if tmp.is_dir():
             for entry in tmp.iterdir():

@@ -71,6 +71,7 @@ def update(archive: Archive, plan: SatellitePlan) -> list[str]:
         mission_report(archive, plan, calibrated, work)
         place_folder(work, archive.path(relative))
         link = f"products/{name}/{CURRENT}"
+        _point_link(archive, name, relative)
         with archive.catalog.transaction() as db:
             db.execute(
                 "INSERT INTO merged VALUES (?, ?, ?, ?) ON CONFLICT (satellite) DO UPDATE SET "
@@ -79,13 +80,13 @@ def update(archive: Archive, plan: SatellitePlan) -> list[str]:
                 (name, key, json.dumps([relative, link]), utc_now()),
             )
         written.append(str(archive.path(link)))
-        stored = {"paths_json": json.dumps([relative, link])}
-    _point_link(archive, name, json.loads(stored["paths_json"])[0])
+    else:
+        _point_link(archive, name, json.loads(stored["paths_json"])[0])
     return written
 
 
 def _point_link(archive: Archive, name: str, relative: str) -> None:
-    """``products/NAME/current`` -> the catalog's version, replaced by an atomic rename."""
+    """``products/NAME/current`` -> a version, replaced by an atomic rename."""
     link = archive.path(f"products/{name}/{CURRENT}")
     target = Path(relative).name
     if link.is_symlink() and os.readlink(link) == target:

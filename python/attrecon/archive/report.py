@@ -64,7 +64,7 @@ def sigma_figure(dates, sigma_deg):
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     fig.autofmt_xdate()
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.22)
     return fig
 
 
@@ -79,7 +79,7 @@ def residual_figure(dates, rms: dict[str, np.ndarray]):
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.autofmt_xdate()
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.22)
     return fig
 
 
@@ -90,15 +90,16 @@ def calibration_figure(dates, values, sigmas):
     for ax, (title, unit, names, scale) in zip(axes.flat, _PANELS, strict=True):
         for k, name in enumerate(names):
             i = index[name]
-            ax.errorbar(
+            colour = ("#1f77b4", "#d62728", "#2ca02c")[k]
+            value, sigma = values[:, i] * scale, sigmas[:, i] * scale
+            ax.fill_between(dates, value - sigma, value + sigma, color=colour, alpha=0.2, lw=0)
+            ax.plot(
                 dates,
-                values[:, i] * scale,
-                yerr=sigmas[:, i] * scale,
-                fmt="o-",
+                value,
+                "o-",
                 ms=3,
                 lw=0.8,
-                capsize=2,
-                color=("#1f77b4", "#d62728", "#2ca02c")[k],
+                color=colour,
                 label=name.removesuffix("_rad").removesuffix(f"_{unit}").removesuffix("_N_m_s_T2"),
             )
         ax.set_title(title, fontsize=10)
@@ -107,7 +108,7 @@ def calibration_figure(dates, values, sigmas):
         ax.legend(fontsize=7)
     fig.suptitle("Calibration carried forward: each arc's estimate at its end (±1σ)")
     fig.autofmt_xdate()
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.92, bottom=0.1, hspace=0.3, wspace=0.22)
     return fig
 
 
@@ -115,7 +116,7 @@ def _save(fig, folder: Path, name: str) -> Path:
     """The figure as PNG (the page embeds it; no SVG: drawing one costs as much again)."""
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{name}.png"
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
 

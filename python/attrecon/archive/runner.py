@@ -598,6 +598,9 @@ def run(
             raise ArchiveError(f"the archive {archive.root} has no satellite yet")
         plans = [satellite_plan(archive.catalog, s) for s in satellites]
         compute = Compute(archive, workers, scheduler)
+        if scheduler is not None:
+            # A scheduler that cannot be reached or used is refused before anything changes.
+            compute.start()
         runner = Runner(archive, compute, loo_tolerance, progress)
         with archive.catalog.transaction() as db:
             run_id = db.execute(
