@@ -3,7 +3,7 @@ generator, in subprocesses), the archive consistent after each kill, and the sam
 again to completion giving the archive an uninterrupted sequence gives.
 
 The products are compared bit for bit, except the CREATION_DATE line of the AEM files (the
-wall-clock time they were written)."""
+wall-clock time they were written) and the report page's mention of the archive's folder."""
 
 from __future__ import annotations
 
@@ -133,7 +133,7 @@ def _products(root: Path) -> dict[str, bytes]:
                 out[f"{arc['arc_id']}/{path.name}"] = _content(path)
     for path in sorted((root / "products" / "alexis" / "current").iterdir()):
         if path.is_file():
-            out[f"merged/{path.name}"] = _content(path)
+            out[f"merged/{path.name}"] = _content(path).replace(str(root).encode(), b"ROOT")
     catalog = Catalog.open(root)
     try:
         for row in catalog.query("SELECT day, path, rows FROM partitions ORDER BY day"):

@@ -22,7 +22,7 @@ from attrecon.errors import ArchiveError
 from attrecon.telemetry import KINDS, Telemetry
 from attrecon.times import Time
 
-from .storage import durable_write, sha256_bytes
+from .storage import sha256_bytes
 
 VALUE_NAMES = (
     "sun_alpha_deg",
@@ -223,7 +223,8 @@ def _table(rows: Rows) -> pa.Table:
 
 
 def write_rows(target: Path, rows: Rows) -> None:
-    durable_write(target, lambda temporary: pa_parquet.write_table(_table(rows), temporary))
+    """The rows as Parquet into ``target`` (a temporary file of :func:`durable_write`)."""
+    pa_parquet.write_table(_table(rows), target)
 
 
 def read_rows(path: Path) -> Rows:

@@ -73,6 +73,10 @@ class RunReport:
     peak_rss_mb: float = 0.0
     products: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
+    #: Wall time from the run's start to its last forward result, and from its first smoothing
+    #: task to its last result (the two passes overlap when there are several satellites).
+    forward_s: float = 0.0
+    smooth_s: float = 0.0
 
     def lines(self) -> list[str]:
         out = [
@@ -238,6 +242,8 @@ class Runner:
         self.tmp = archive.tmp(f"run-{self.token}")
         self.futures = None  # distributed.as_completed, once there is a task
         self.pending_smooth: dict = {}
+        self.began = wallclock.perf_counter()
+        self.smooth_began: float | None = None
 
     # ---- submission --------------------------------------------------------------------------
 
@@ -372,12 +378,14 @@ class Runner:
                 self.report.warnings.append(text)
         if result["kind"] == "forward":
             self._commit_forward(result)
+            self.report.forward_s = wallclock.perf_counter() - self.began
             name = result["satellite"]
             self.waiting[name] -= 1
             if self.waiting[name] == 0:
                 self._smooth(self._refreshed(name))
         else:
             self._commit_smooth(result)
+            self.report.smooth_s = wallclock.perf_counter() - self.smooth_began
 
     def _refreshed(self, name: str) -> SatellitePlan:
         plan = satellite_plan(self.catalog, self.plans[name].satellite)
@@ -478,6 +486,8 @@ class Runner:
             spec = self._spec(plan, arc)
             spec.update(prior_path=prior_path, smooth_key=smooth_key, basis=plan.prefix_basis)
             spec["inputs_key"] = arc.inputs_key
+            if self.smooth_began is None:
+                self.smooth_began = wallclock.perf_counter()
             self._submit(smooth_task, spec, key=f"smooth-{name}-{arc.arc_id}")
             self.pending_smooth[(name, arc.arc_id)] = spec
 
