@@ -86,6 +86,8 @@ def _archive_run(sim: Path, workers: int, pin: bool) -> dict:
         "forward_s": report.forward_s,
         "smooth_s": report.smooth_s,
         "satellite_days_per_min": days / (seconds / 60.0),
+        "forward_cpu_s_per_day": report.forward_cpu_s / days,
+        "smooth_cpu_s_per_day": report.smooth_cpu_s / days,
         "peak_worker_mb": max(a["peak_rss_mb"] for a in done),
     }
 
@@ -124,7 +126,9 @@ def main() -> None:
     if args.child:
         kind, *rest = args.child.split(":")
         if kind == "day":
-            print(json.dumps({"seconds": _reconstitute_day(_days_of_telemetry(args.days))}))
+            cpu = time.process_time()
+            seconds = _reconstitute_day(_days_of_telemetry(args.days))
+            print(json.dumps({"seconds": seconds, "cpu_s": time.process_time() - cpu}))
         else:
             workers, pin = int(rest[0]), rest[1] == "1"
             print(json.dumps(_archive_run(_days_of_telemetry(args.days), workers, pin)))
@@ -132,7 +136,8 @@ def main() -> None:
     _days_of_telemetry(args.days)
     print(
         f"machine: {platform.machine()}, {os.cpu_count()} cores, python "
-        f"{platform.python_version()}; {args.days} simulated days of alexis, UTC-day arcs"
+        f"{platform.python_version()}; {args.days} simulated days of alexis, UTC-day arcs; "
+        f"load average {os.getloadavg()[0]:.1f} at the start"
     )
 
     def child(what: str) -> dict:
@@ -146,21 +151,26 @@ def main() -> None:
             sys.exit(f"{what} failed: {(out.stderr.strip().splitlines() or ['?'])[-1]}")
         return json.loads(out.stdout.strip().splitlines()[-1])
 
-    day = child("day")["seconds"]
-    print(f"reconstitute_smooth_day (one process, whole command): {day:.2f} s")
+    day = child("day")
+    print(
+        f"reconstitute_smooth_day (one process, whole command): {day['seconds']:.2f} s, "
+        f"{day['cpu_s']:.2f} s CPU"
+    )
     rows = []
     for pin in (False, True) if args.pin else (False,):
         for workers in args.workers:
             rows.append(child(f"run:{workers}:{int(pin)}"))
     print(
         f"{'workers':>7} {'pinned':>6} {'run s':>7} {'forward s':>9} {'smooth s':>8} "
-        f"{'sat-days/min':>12} {'s per day':>9} {'peak MB':>7}"
+        f"{'sat-days/min':>12} {'s per day':>9} {'CPU s/day fwd':>13} {'smooth':>6} "
+        f"{'peak MB':>7}"
     )
     for r in rows:
         print(
             f"{r['workers']:>7} {'yes' if r['pinned'] else 'no':>6} {r['seconds']:7.1f} "
             f"{r['forward_s']:9.1f} {r['smooth_s']:8.1f} {r['satellite_days_per_min']:12.2f} "
-            f"{r['seconds'] / r['satellite_days']:9.2f} {r['peak_worker_mb']:7.0f}"
+            f"{r['seconds'] / r['satellite_days']:9.2f} {r['forward_cpu_s_per_day']:13.2f} "
+            f"{r['smooth_cpu_s_per_day']:6.2f} {r['peak_worker_mb']:7.0f}"
         )
     for pin in (False, True):
         chosen = {r["workers"]: r for r in rows if r["pinned"] == pin}

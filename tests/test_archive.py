@@ -396,3 +396,38 @@ def test_a_write_error_during_a_run_leaves_the_catalog_consistent(
     report = run(root, scheduler=scheduler)
     assert (report.forward_computed, report.smoothed) == (0, 2)
     assert all(a["state"] == "done" for a in _arcs(root).values())
+
+
+def test_a_new_element_set_changes_only_the_arcs_it_serves(data, tmp_path, capsys):
+    from attrecon.archive.layout import Archive
+    from attrecon.archive.plan import satellite_plan
+
+    root = tmp_path / "archive"
+    init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], arc_hours=1)
+    ingest(root, [data["p1"], data["p2"]])
+
+    def keys():
+        with Archive(root) as archive:
+            plan = satellite_plan(archive.catalog, archive.catalog.satellite("alexis"))
+            return [a.inputs_key for a in plan.arcs]
+
+    before = keys()
+    scenario = load_scenario("alexis")
+    # Ten days away: the arcs keep the set nearest them, and their keys.
+    far = tmp_path / "far.tle"
+    far.write_text("\n".join(scenario.orbit.tle_lines(scenario.epoch + 10 * 86400.0)) + "\n")
+    code, out, _ = _cli(capsys, "add-orbit", root, far)
+    assert code == 0 and "1 element sets of satellite" in out
+    assert keys() == before
+    # The same sets and one at 01:30, which serves the second arc from then on, and the third:
+    # their keys change, the first arc's does not.
+    near = tmp_path / "near.tle"
+    near.write_text(
+        (data["a"] / "orbit.tle").read_text()
+        + "\n".join(scenario.orbit.tle_lines(scenario.epoch + 5400.0))
+        + "\n"
+    )
+    code, out, _ = _cli(capsys, "add-orbit", root, near, near)
+    assert code == 0 and out.count("element sets") == 1 and "already in the archive" in out
+    after = keys()
+    assert after[0] == before[0] and after[1] != before[1] and after[2] != before[2]

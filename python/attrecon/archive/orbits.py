@@ -7,9 +7,10 @@ An arc's orbit is one stored source file, passed to ``reconstitute`` as it is:
 - otherwise the element-set file with a set nearest the arc (ties: the one added last).
 
 What the arc's products depend on is then the OEM's content, or only the element sets that
-serve the arc (the latest at or before its first row, those inside it and within an hour after
-it: SGP4 takes the latest set at or before each time). The arc's orbit key is a hash of those,
-so a new element-set file that does not change an arc's sets does not make it recompute.
+serve the arc (the latest at or before its first row and those inside it, five minutes either
+side: SGP4 takes the latest set at or before each time, and the environment table reaches 30 s
+beyond the rows). The arc's orbit key is a hash of those, so a new element-set file that does
+not change an arc's sets does not make it recompute.
 """
 
 from __future__ import annotations
@@ -28,9 +29,9 @@ from attrecon.times import Time
 from .storage import key_of, sha256_bytes
 
 NS_PER_DAY = 86_400 * 10**9
-#: Element sets this long after an arc's last row may still serve it (the environment table
-#: reaches a little past the last row); counting them in the key only makes it safer.
-SET_MARGIN_NS = 3600 * 10**9
+#: The environment table reaches 30 s beyond the arc's first and last rows: the sets serving
+#: this much either side count in the arc's key (more only makes the key safer).
+SET_MARGIN_NS = 300 * 10**9
 #: The farthest an element set's epoch may lie from a telemetry file's span for the span to
 #: count as having an orbit (the estimator warns beyond it: SGP4 is then tens of km off).
 MAX_ELEMENT_SET_DISTANCE_NS = int(ELEMENT_SET_WARN_DAYS * NS_PER_DAY)
@@ -153,8 +154,9 @@ def choose(
         return None
     chosen = [s for s, d in zip(elements, distances, strict=True) if d == best][-1]
     epochs = chosen.index.epochs_ns
-    serving = max(int(np.searchsorted(epochs, first_ns, side="right")) - 1, 0)
-    inside = np.flatnonzero((epochs > first_ns) & (epochs <= last_ns + SET_MARGIN_NS))
+    early, late = first_ns - SET_MARGIN_NS, last_ns + SET_MARGIN_NS
+    serving = max(int(np.searchsorted(epochs, early, side="right")) - 1, 0)
+    inside = np.flatnonzero((epochs > early) & (epochs <= late))
     used = sorted({serving, *inside.tolist()})
     return chosen, key_of("elements", *(chosen.index.digests[i] for i in used))
 

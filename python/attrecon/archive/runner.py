@@ -77,6 +77,9 @@ class RunReport:
     #: task to its last result (the two passes overlap when there are several satellites).
     forward_s: float = 0.0
     smooth_s: float = 0.0
+    #: The CPU time the tasks took (what the machine's load does not change much).
+    forward_cpu_s: float = 0.0
+    smooth_cpu_s: float = 0.0
 
     def lines(self) -> list[str]:
         out = [
@@ -370,6 +373,11 @@ class Runner:
         else:
             result = future.result()
         future.release()
+        if result.get("cpu_s"):
+            if result["kind"] == "forward":
+                self.report.forward_cpu_s += result["cpu_s"]
+            else:
+                self.report.smooth_cpu_s += result["cpu_s"]
         if result.get("peak_rss_mb"):
             self.report.peak_rss_mb = max(self.report.peak_rss_mb, result["peak_rss_mb"])
         for warning in result.get("warnings", []):
@@ -536,6 +544,7 @@ class Runner:
                                 **r["results"],
                                 "peak_rss_mb": r["peak_rss_mb"],
                                 "elapsed_s": r["elapsed_s"],
+                                "cpu_s": r["cpu_s"],
                                 "warnings": r["warnings"],
                             }
                         ),

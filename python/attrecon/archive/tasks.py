@@ -76,6 +76,9 @@ def _work_folder(root: Path, spec: dict, what: str) -> Path:
 
 def _run(function, spec: dict) -> dict:
     began = time.perf_counter()
+    # The worker runs one task at a time: its process's CPU time over the task is the task's
+    # (the core's second threads included).
+    cpu_began = time.process_time()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -88,6 +91,7 @@ def _run(function, spec: dict) -> dict:
     result.setdefault("transient", False)
     result["warnings"] = sorted({str(w.message) for w in caught})
     result["elapsed_s"] = time.perf_counter() - began
+    result["cpu_s"] = time.process_time() - cpu_began
     result["peak_rss_mb"] = _peak_rss_mb()
     result["worker_pid"] = os.getpid()
     return result
