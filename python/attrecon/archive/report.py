@@ -63,8 +63,9 @@ def sigma_figure(dates, sigma_deg):
     ax.set_title("Smoothed attitude's sigma, arc by arc (median over each arc)")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
+    ax.margins(y=0.15)
     fig.autofmt_xdate()
-    fig.subplots_adjust(left=0.08, right=0.98, top=0.9, bottom=0.22)
+    fig.subplots_adjust(left=0.11, right=0.98, top=0.9, bottom=0.22)
     return fig
 
 
@@ -157,7 +158,7 @@ def mission_report(archive: Archive, plan: SatellitePlan, calibrated, folder: Pa
     rows = []
     for a in plan.arcs:
         r = a.results
-        sigma = (r.get("sigma_att_body_median_deg") or [np.nan] * 3)[2]
+        sigma = (r.get("sigma_att_body_median_deg") or [""] * 3)[2]
         rms = r.get("whitened_rms") or {}
         rows.append(
             (
@@ -167,7 +168,7 @@ def mission_report(archive: Archive, plan: SatellitePlan, calibrated, folder: Pa
                 a.row["rows"],
                 r.get("measurements_used", ""),
                 r.get("measurements_rejected", ""),
-                float(sigma),
+                sigma,
                 *(float(rms[s]) if rms.get(s) is not None else "" for s, _ in _SENSORS),
                 a.state + (f": {a.reason}" if a.reason else ""),
             )

@@ -162,6 +162,9 @@ class Compute:
                 processes=True,
                 host="127.0.0.1",
                 dashboard_address=None,
+                # Without a dashboard the scheduler still serves its health and metrics pages:
+                # on the loopback address too, on a free port.
+                scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
                 memory_limit=WORKER_MEMORY_LIMIT,
                 local_directory=str(self.archive.tmp("dask")),
                 silence_logs=logging.ERROR,
