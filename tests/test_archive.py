@@ -82,6 +82,7 @@ def scheduler(tmp_path_factory):
         processes=True,
         host="127.0.0.1",
         dashboard_address=None,
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
         memory_limit="1GiB",
         local_directory=str(tmp_path_factory.mktemp("dask")),
         silence_logs=logging.ERROR,
@@ -431,3 +432,27 @@ def test_a_new_element_set_changes_only_the_arcs_it_serves(data, tmp_path, capsy
     assert code == 0 and out.count("element sets") == 1 and "already in the archive" in out
     after = keys()
     assert after[0] == before[0] and after[1] != before[1] and after[2] != before[2]
+
+
+def test_a_run_limited_in_time_processes_only_its_arcs(data, tmp_path, scheduler):
+    root = tmp_path / "archive"
+    init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], arc_hours=1)
+    ingest(root, [data["p1"], data["p2"]])
+    first, second, third = _arcs(root)
+    report = run(root, scheduler=scheduler, last="1993-07-15T01:00:00Z")
+    assert (report.forward_computed, report.smoothed) == (1, 1)
+    arcs = _arcs(root)
+    assert arcs[first]["products"] is not None and arcs[second]["products"] is None
+    assert arcs[first]["reason"] == "other arcs' forward pass is not run yet"
+    # From 01:00: the forward pass goes on from the first arc's calibration; only the arcs
+    # from then on are smoothed, and the first one waits for a run that includes it.
+    report = run(root, scheduler=scheduler, first="1993-07-15T01:00:00Z")
+    assert (report.forward_computed, report.forward_reused, report.smoothed) == (1, 1, 1)
+    arcs = _arcs(root)
+    assert [arcs[a]["state"] for a in (first, second, third)] == ["pending", "done", "failed"]
+    assert arcs[first]["reason"] == "another arc changed the calibration"
+    # The second arc's prior was made from the whole forward pass already: only the first's
+    # changed.
+    report = run(root, scheduler=scheduler, loo_tolerance=0.0)
+    assert (report.forward_computed, report.smoothed, report.smooth_kept) == (0, 1, 1)
+    assert [a["state"] for a in _arcs(root).values()] == ["done", "done", "failed"]

@@ -118,5 +118,7 @@ def arc_states(plan: SatellitePlan) -> None:
             arc.state, arc.reason = "pending", "not run yet"
         elif row["smooth_inputs_key"] != arc.inputs_key:
             arc.state, arc.reason = "pending", "its inputs changed"
+        elif plan.basis is None:
+            arc.state, arc.reason = "pending", "other arcs' forward pass is not run yet"
         else:
             arc.state, arc.reason = "pending", "another arc changed the calibration"
