@@ -17,7 +17,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
 from pathlib import Path
 
@@ -260,9 +259,3 @@ def _describe(index: orbits.OrbitIndex) -> str:
         f"{len(e)} element sets of satellite {index.satnum}, epochs "
         f"{Time(int(e.min())).utc_iso(0)} .. {Time(int(e.max())).utc_iso(0)}"
     )
-
-
-@contextlib.contextmanager
-def opened(root, changing: bool = False):
-    with Archive(root, changing) as archive:
-        yield archive

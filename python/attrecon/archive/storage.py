@@ -106,10 +106,6 @@ def durable_write(target: Path, write: Callable[[Path], None]) -> None:
             os.unlink(temporary)
 
 
-def write_bytes(target: Path, data: bytes) -> None:
-    durable_write(target, lambda temporary: temporary.write_bytes(data))
-
-
 def fsync_tree(folder: Path) -> None:
     """Flush every file and folder under ``folder`` (a folder another writer filled)."""
     for root, _dirs, files in os.walk(folder):
