@@ -456,3 +456,37 @@ def test_a_run_limited_in_time_processes_only_its_arcs(data, tmp_path, scheduler
     report = run(root, scheduler=scheduler, loo_tolerance=0.0)
     assert (report.forward_computed, report.smoothed, report.smooth_kept) == (0, 1, 1)
     assert [a["state"] for a in _arcs(root).values()] == ["done", "done", "failed"]
+
+
+def test_files_get_the_users_umask(data, tmp_path):
+    import os
+    import stat
+    import subprocess
+    import sys
+
+    root = tmp_path / "archive"
+
+    def command(*args):
+        subprocess.run(
+            [sys.executable, "-m", "attrecon.cli", "archive", *map(str, args)],
+            check=True,
+            capture_output=True,
+            preexec_fn=lambda: os.umask(0o027),
+        )
+
+    command(
+        "init",
+        root,
+        "--spacecraft",
+        data["a"] / "spacecraft.toml",
+        "--orbit",
+        data["a"] / "orbit.tle",
+    )
+    command("ingest", root, data["p1"])
+    paths = [root, *root.rglob("*")]
+    assert len(paths) > 8
+    for path in paths:
+        mode = stat.S_IMODE(path.lstat().st_mode)
+        if path.is_symlink():
+            continue
+        assert mode == (0o750 if path.is_dir() else 0o640), (path, oct(mode))
