@@ -120,8 +120,9 @@ def bench_estimate_smooth_day(folder: Path) -> dict:
     """What ``reconstitute`` computes for one day of 1 Hz telemetry: the environment table,
     the measurement stream, the start, the filter and the smoother. The telemetry is read
     before the clock starts and no product is written (``reconstitute_smooth_day`` times the
-    whole command). ``python_s`` is the time outside the core's filter and smoother calls:
-    the environment table, the measurement stream, the start and the glue around them."""
+    whole command). ``python_s`` is the time outside the core's calls (the measurement
+    stream's assembly, the filter, the smoother): the environment table, the start and the
+    glue around them."""
     from attrecon import _core
     from attrecon.estimation.run import run_filter
     from attrecon.orbit import load_orbit
@@ -129,18 +130,23 @@ def bench_estimate_smooth_day(folder: Path) -> dict:
     from attrecon.scenario import load_knowledge
     from attrecon.telemetry import read_telemetry
 
+    # The time inside the core's calls (the smoother's is timed below).
     core_s = 0.0
-    estimator_run = _core.estimator_run
+    originals = {name: getattr(_core, name) for name in ("measurement_stream", "estimator_run")}
 
-    def timed_estimator_run(*args, **kwargs):
-        nonlocal core_s
-        began = time.perf_counter()
-        try:
-            return estimator_run(*args, **kwargs)
-        finally:
-            core_s += time.perf_counter() - began
+    def timed(function):
+        def call(*args, **kwargs):
+            nonlocal core_s
+            began = time.perf_counter()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                core_s += time.perf_counter() - began
 
-    _core.estimator_run = timed_estimator_run
+        return call
+
+    for name, function in originals.items():
+        setattr(_core, name, timed(function))
 
     sim = _day_of_telemetry()
     knowledge = load_knowledge(sim / "spacecraft.toml")
@@ -152,7 +158,8 @@ def bench_estimate_smooth_day(folder: Path) -> dict:
     run.filter_result.smooth(consistency=False)
     seconds = time.perf_counter() - began
     core_s += seconds - (filtered - began)
-    _core.estimator_run = estimator_run
+    for name, function in originals.items():
+        setattr(_core, name, function)
     epochs = run.filter_result.counts["epochs"]
     return {
         "seconds": seconds,

@@ -211,3 +211,93 @@ def test_an_orbit_short_of_the_span_is_refused_with_the_span_it_must_cover(alexi
     orbit = _oem_orbit(tle_orbit, start + 1.0, stop)
     with pytest.raises(AttreconError, match=r"it must cover at least 1993-07-15T00:00:00\.000Z"):
         EnvironmentTable.build(orbit, start, stop)
+
+
+# The core's stream assembly does the table's operations in the table's order; only the order
+# of a three-term sum inside numpy's vector kernels could differ on another CPU (last bits).
+STREAM_VERSUS_TABLE_REL = 1e-14
+
+
+def _telemetry_rows(t_sun, t_mag, t_horizon):
+    """The readings of a Telemetry-shaped object for rows at these times (set by the caller)."""
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(3)
+    return SimpleNamespace(
+        sun_alpha_deg=rng.uniform(-30, 30, len(t_sun)),
+        sun_beta_deg=rng.uniform(-30, 30, len(t_sun)),
+        mag_sensor_nT=rng.normal(0, 2e4, (len(t_mag), 3)),
+        horizon_earth_in=rng.random(len(t_horizon)) < 0.5,
+    )
+
+
+def test_the_core_stream_carries_the_tables_environment_in_time_and_kind_order(alexis):
+    from attrecon.estimation.stream import HORIZON, MAG, SUN, build_stream
+
+    scenario, _, table, period_s = alexis
+    rng = np.random.default_rng(11)
+    t_sun = np.sort(rng.uniform(0, period_s, 300))
+    t_mag = np.sort(np.concatenate([rng.uniform(0, period_s, 300), t_sun[:50]]))
+    t_horizon = np.sort(np.concatenate([rng.uniform(0, period_s, 40), t_sun[:5]]))
+    rows = _telemetry_rows(t_sun, t_mag, t_horizon)
+    rows.sun_time = scenario.epoch + t_sun
+    rows.mag_time = scenario.epoch + t_mag
+    rows.horizon_time = scenario.epoch + t_horizon
+    stream = build_stream(rows, table)
+    # The times as the telemetry holds them (whole nanoseconds).
+    t_sun, t_mag, t_horizon = (
+        time.seconds_since(scenario.epoch)
+        for time in (rows.sun_time, rows.mag_time, rows.horizon_time)
+    )
+
+    assert len(stream) == len(t_sun) + len(t_mag) + len(t_horizon)
+    key = stream.t_s + 1e-3 * stream.kind  # kinds differ by less than any two times here
+    assert np.all(np.diff(stream.t_s) >= 0) and np.all(np.diff(key)[np.diff(stream.t_s) == 0] > 0)
+    for kind, times in ((SUN, t_sun), (MAG, t_mag), (HORIZON, t_horizon)):
+        assert np.array_equal(stream.t_s[stream.of_kind(kind)], times)
+
+    def close(a, b):
+        return np.abs(a - b).max() <= STREAM_VERSUS_TABLE_REL * np.abs(b).max()
+
+    sun = stream.of_kind(SUN)
+    assert close(stream.env[sun, :3], table.sun_direction_at(t_sun))
+    expected_angles = np.radians(np.column_stack([rows.sun_alpha_deg, rows.sun_beta_deg]))
+    assert np.array_equal(stream.value[sun, :2], expected_angles)
+    mag = stream.of_kind(MAG)
+    assert close(stream.env[mag, :3], table.field_at(t_mag))
+    assert np.array_equal(stream.value[mag], rows.mag_sensor_nT)
+    horizon = stream.of_kind(HORIZON)
+    m = table.gcrs_to_itrs_at(t_horizon)
+    r, _ = table.position_velocity(t_horizon)
+    assert close(stream.env[horizon, 3:], m.reshape(-1, 9))
+    assert close(stream.env[horizon, :3], np.einsum("nij,nj->ni", m, r))
+    assert np.array_equal(stream.value[horizon, 0], np.where(rows.horizon_earth_in, 1.0, -1.0))
+
+
+def test_the_core_stream_refuses_rows_it_cannot_place(alexis):
+    from attrecon import _core
+
+    _, _, table, period_s = alexis
+    empty = dict(
+        sun_t_s=np.zeros(0),
+        sun_angles_rad=np.zeros((0, 2)),
+        mag_t_s=np.zeros(0),
+        mag_sensor_nT=np.zeros((0, 3)),
+        horizon_t_s=np.zeros(0),
+        horizon_earth_in=np.zeros(0),
+    )
+    grid = table.stream_grid()
+    with pytest.raises(_core.EstimatorError, match="outside"):
+        _core.measurement_stream(
+            *grid, **{**empty, "mag_t_s": [3 * period_s], "mag_sensor_nT": [[1.0, 2.0, 3.0]]}
+        )
+    with pytest.raises(_core.InputError, match="sun_angles_rad has 1 rows for 2 times"):
+        _core.measurement_stream(
+            *grid, **{**empty, "sun_t_s": [0.0, 1.0], "sun_angles_rad": [[0.1, 0.2]]}
+        )
+    with pytest.raises(_core.InputError, match=r"horizon_earth_in\[0\] is 2"):
+        _core.measurement_stream(
+            *grid, **{**empty, "horizon_t_s": [0.0], "horizon_earth_in": [2.0]}
+        )
+    with pytest.raises(_core.InputError, match=r"gcrs_to_itrs has shape \(\d+, 3, 3\)"):
+        _core.measurement_stream(*grid[:11], table.gcrs_to_itrs, grid[12], **empty)

@@ -295,7 +295,7 @@ def test_ten_thousand_points_in_one_call_match_point_by_point():
     b_nT = field_geocentric_nT(radius_km, colatitude_rad, longitude_rad, year)
     assert b_nT.shape == (10_000, 3)
     assert np.all(np.isfinite(b_nT))
-    # Points on both sides of internal block edges must not see each other's data.
+    # No point may see another's data.
     for i in [0, 2047, 2048, 4095, 9999]:
         alone = field_geocentric_nT(radius_km[i], colatitude_rad[i], longitude_rad[i], year[i])
         np.testing.assert_allclose(b_nT[i], alone[0], rtol=0.0, atol=ROUNDING_TOLERANCE_NT)
@@ -482,3 +482,28 @@ def test_ned_dates_mid_year_and_outside_the_model():
         igrf_ned_nT(10.0, 20.0, 500.0, 2030.5)
     with pytest.raises(AttreconError, match="cannot read"):
         igrf_ned_nT(10.0, 20.0, 500.0, "yesterday")
+
+
+def test_dates_across_the_models_intervals_are_each_synthesized_with_their_own():
+    """One call over dates in several five-year intervals gives each point the field of its
+    own date (the synthesis runs once per interval)."""
+    rng = np.random.default_rng(8)
+    r = rng.normal(size=(40, 3))
+    r *= 7000.0 / np.linalg.norm(r, axis=1, keepdims=True)
+    years = rng.uniform(1900.0, 2030.0, 40)
+    together = magfield.field_itrs_nT(r, years)
+    alone = np.array([magfield.field_itrs_nT(r[i], years[i])[0] for i in range(40)])
+    assert np.array_equal(together, alone)
+
+
+def test_the_core_synthesis_refuses_inconsistent_arrays():
+    from attrecon import _core
+
+    packed = np.zeros(6)
+    one = np.ones(1)
+    with pytest.raises(_core.InputError, match="h_slope_nT_yr has 5 entries; expected 6"):
+        _core.field_synthesis(2, 6371.2, packed, packed, packed, packed[:5], *[one] * 6)
+    with pytest.raises(_core.InputError, match="the degree 0 is outside"):
+        _core.field_synthesis(0, 6371.2, *[np.zeros(1)] * 4, *[one] * 6)
+    with pytest.raises(_core.InputError, match="dt_yr has 2 entries"):
+        _core.field_synthesis(2, 6371.2, *[packed] * 4, *[one] * 5, np.zeros(2))

@@ -7,6 +7,8 @@
 //!   structured measurement update, back substitution and covariance.
 //! * [`interp`]: uniform-grid cubic Hermite (and linear) interpolation, the same scheme as the
 //!   Python environment table, and the [`interp::EnvironmentGrid`] the dynamics read.
+//! * [`geomagnetic`]: the spherical-harmonic synthesis of an IGRF-type field model, the same
+//!   recursions as the Python model's, point by point.
 //! * [`torques`]: gravity-gradient, eddy-current, magnetic-dipole, aerodynamic and
 //!   solar-pressure torques as pure functions in SI units.
 //! * [`integrator`]: the adaptive Dormand-Prince 8(5,3) Runge-Kutta integrator with dense
@@ -19,6 +21,7 @@
 
 pub mod csv;
 pub mod estimator;
+pub mod geomagnetic;
 pub mod householder;
 pub mod integrator;
 pub mod interp;

@@ -182,17 +182,33 @@ pub(crate) fn rows_to_array<const W: usize>(rows: &[[f64; W]]) -> PyResult<Array
 
 /// An `(M, 3)` grid column as rows.
 pub(crate) fn grid_vectors(name: &str, data: &ArrayIn<'_>) -> PyResult<Vec<[f64; 3]>> {
+    fixed_rows::<3>(name, data, "one row per grid point")
+}
+
+/// An `(N, W)` array as rows; `what` completes "expected (N, W), ...".
+pub(crate) fn fixed_rows<const W: usize>(
+    name: &str,
+    data: &ArrayIn<'_>,
+    what: &str,
+) -> PyResult<Vec<[f64; W]>> {
     let view = data.as_array();
     let shape = view.shape().to_vec();
-    if shape.len() != 2 || shape[1] != 3 {
+    if shape.len() != 2 || shape[1] != W {
         return Err(value_error(format!(
-            "{name} has shape {}; expected (M, 3), one row per grid point",
+            "{name} has shape {}; expected (M, {W}), {what}",
             fmt_shape(&shape)
         )));
     }
+    if let Some(numbers) = view.as_slice() {
+        // C-contiguous (numpy's usual layout): the rows are consecutive runs of W numbers.
+        return Ok(numbers
+            .chunks_exact(W)
+            .map(|row| std::array::from_fn(|i| row[i]))
+            .collect());
+    }
     Ok(view
         .outer_iter()
-        .map(|row| [row[0], row[1], row[2]])
+        .map(|row| std::array::from_fn(|i| row[i]))
         .collect())
 }
 

@@ -8,6 +8,7 @@
 //! what was expected.
 //!
 //! * [`algebra`]: quaternion stacks; [`truth`]: the truth simulator's propagation;
+//! * [`geomagnetic`]: the field model's synthesis;
 //! * [`estimator`]: the filter run object, its smoother, priors, start and propagation;
 //! * [`schema`]: the core's names (state layout, tuning knobs, kinds, reasons, torques);
 //! * [`csv`]: the table writer; [`testing`] (feature `testing`): the primitives the tests check.
@@ -17,6 +18,7 @@ mod convert;
 mod csv;
 mod errors;
 mod estimator;
+mod geomagnetic;
 mod schema;
 #[cfg(feature = "testing")]
 mod testing;
@@ -45,6 +47,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(algebra::quat_rotate, m)?)?;
     m.add_function(wrap_pyfunction!(algebra::quat_angle_deg, m)?)?;
     m.add_function(wrap_pyfunction!(truth::truth_propagate, m)?)?;
+    m.add_function(wrap_pyfunction!(geomagnetic::field_synthesis, m)?)?;
+    m.add_function(wrap_pyfunction!(estimator::stream::measurement_stream, m)?)?;
     m.add_function(wrap_pyfunction!(estimator::run::estimator_run, m)?)?;
     m.add_function(wrap_pyfunction!(
         estimator::propagate::estimator_propagate_from_epochs,

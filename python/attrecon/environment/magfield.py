@@ -25,17 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
+from attrecon import _core
 from attrecon.environment.earth import geodetic_to_itrs_km
 from attrecon.errors import FieldModelError, FieldModelRangeError
 from attrecon.times import Time, decimal_year_of_calendar
 
 #: Reference radius of the IGRF potential [km] (the mean Earth radius the IGRF uses).
 IGRF_REFERENCE_RADIUS_KM = 6371.2
-
-# Points per block in the synthesis: keeps the per-block arrays in cache and bounds memory
-# for very long inputs (the time-interpolated coefficients take ~1.6 kB per point).
-_BLOCK_POINTS = 2048
-
 
 # --------------------------------------------------------------------------------------------
 # The model
@@ -414,160 +410,41 @@ def igrf14() -> FieldModel:
 # Synthesis
 
 
-@lru_cache(maxsize=8)
-def _recursion_factors(nmax: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Factors of the Schmidt semi-normalised recursions.
-
-    Along a column (m < n): ``P(n,m) = a(n,m) cos(t) P(n-1,m) - b(n,m) P(n-2,m)`` with
-    ``a = (2n-1)/sqrt(n^2-m^2)`` and ``b = sqrt(((n-1)^2-m^2)/(n^2-m^2))``; a and b are zero for
-    m >= n so the padded rows stay zero. On the diagonal: ``P(n,n) = k(n) sin(t) P(n-1,n-1)``
-    with ``k(1) = 1`` and ``k(n) = sqrt((2n-1)/(2n))``.
-    """
-    size = nmax + 1
-    a = np.zeros((size, size))
-    b = np.zeros((size, size))
-    for n in range(1, size):
-        m = np.arange(n, dtype=float)
-        a[n, :n] = (2 * n - 1) / np.sqrt(n * n - m * m)
-        b[n, :n] = np.sqrt(((n - 1) ** 2 - m * m) / (n * n - m * m))
-    k = np.ones(size)
-    n = np.arange(2, size, dtype=float)
-    k[2:] = np.sqrt((2 * n - 1) / (2 * n))
-    return a, b, k
-
-
-def _legendre_rows(cos_t: np.ndarray, sin_t: np.ndarray, nmax: int):
-    """Yield ``(n, P, dP, Q)`` for n = 1..nmax, each of shape (n+1, N) over orders m = 0..n.
-
-    P are the Schmidt functions of cos(colatitude), dP their derivatives with respect to the
-    colatitude, and Q = P / sin(colatitude) for m >= 1 (zero for m = 0). Q is run through the
-    same recursions from Q(1,1) = 1 rather than divided, so it is exact at the poles, where
-    the east component needs it. The rows are views of reused buffers: use each before the
-    generator has advanced three more degrees.
-    """
-    a, b, k = _recursion_factors(nmax)
-    size = nmax + 1
-    # Three rotating slots (degrees n, n-1, n-2) per function; in-place products avoid most
-    # temporaries, which dominate the cost at this size. Orders above n stay zero.
-    p_slots = np.zeros((3, size, cos_t.size))
-    dp_slots = np.zeros_like(p_slots)
-    q_slots = np.zeros_like(p_slots)
-    p_slots[0, 0] = 1.0
-    scaled_cos = np.empty((size, cos_t.size))
-    for n in range(1, size):
-        now, one, two = n % 3, (n - 1) % 3, (n - 2) % 3
-        p, p1, p2 = p_slots[now, :n], p_slots[one, :n], p_slots[two, :n]
-        dp, dp1, dp2 = dp_slots[now, :n], dp_slots[one, :n], dp_slots[two, :n]
-        q, q1, q2 = q_slots[now, :n], q_slots[one, :n], q_slots[two, :n]
-        an, bn = a[n, :n, None], b[n, :n, None]
-        a_cos = np.multiply(an, cos_t, out=scaled_cos[:n])
-        # Column recursion for m < n; dP differentiates it (d cos/dt = -sin).
-        minus_p = bn * p2
-        minus_dp = bn * dp2 + (an * sin_t) * p1
-        minus_q = bn * q2
-        np.multiply(a_cos, p1, out=p)
-        p -= minus_p
-        np.multiply(a_cos, dp1, out=dp)
-        dp -= minus_dp
-        np.multiply(a_cos, q1, out=q)
-        q -= minus_q
-        # Diagonal m = n from m = n - 1 of the previous degree.
-        p_prev_diag = p_slots[one, n - 1]
-        p_slots[now, n] = k[n] * sin_t * p_prev_diag
-        dp_slots[now, n] = k[n] * (cos_t * p_prev_diag + sin_t * dp_slots[one, n - 1])
-        q_slots[now, n] = 1.0 if n == 1 else k[n] * sin_t * q_slots[one, n - 1]
-        yield n, p_slots[now, : n + 1], dp_slots[now, : n + 1], q_slots[now, : n + 1]
-
-
-def _cos_sin_multiples(cos_p: np.ndarray, sin_p: np.ndarray, nmax: int):
-    """cos(m lon) and sin(m lon) for m = 0..nmax, shape (nmax+1, N), by the angle-sum rule."""
-    cos_m = np.empty((nmax + 1, cos_p.size))
-    sin_m = np.empty_like(cos_m)
-    cos_m[0], sin_m[0] = 1.0, 0.0
-    cos_m[1], sin_m[1] = cos_p, sin_p
-    for m in range(2, nmax + 1):
-        cos_m[m] = cos_m[m - 1] * cos_p - sin_m[m - 1] * sin_p
-        sin_m[m] = sin_m[m - 1] * cos_p + cos_m[m - 1] * sin_p
-    return cos_m, sin_m
-
-
-def _packed_offset(n: int) -> int:
-    """Where degree n starts in the packed (n, m <= n) layout."""
-    return n * (n + 1) // 2
-
-
-def _coefficients_packed(model: FieldModel, years: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """g and h at each date in the packed layout, shape (L, N) (or (L, 1) for one date)."""
+def _synthesize(model, radius_km, cos_t, sin_t, cos_p, sin_p, years, potential=False):
+    """B_r, B_theta, B_phi [nT] (or the potential V [nT km] if ``potential``) over 1-D inputs of
+    equal length N (years may have length 1): the core's synthesis
+    (``attrecon_core::geomagnetic``), once for each interval of the model's time axis that
+    the dates fall in."""
     start_g, slope_g, start_h, slope_h = model._packed_tables
     epochs = model.epochs_yr
     index = np.clip(np.searchsorted(epochs, years, side="right") - 1, 0, len(epochs) - 2)
     dt_yr = years - epochs[index]
-    first = index[0]
-    if np.all(index == first):
-        # The usual case (an arc inside one 5-year interval): an outer product, no gather.
-        g = start_g[:, first, None] + slope_g[:, first, None] * dt_yr
-        h = start_h[:, first, None] + slope_h[:, first, None] * dt_yr
-    else:
-        g = start_g[:, index] + slope_g[:, index] * dt_yr
-        h = start_h[:, index] + slope_h[:, index] * dt_yr
-    return g, h
 
-
-def _synthesize_block(model, radius_km, cos_t, sin_t, cos_p, sin_p, years, potential):
-    """B_r, B_theta, B_phi [nT] for one block, or the potential V [nT km] if ``potential``."""
-    g, h = _coefficients_packed(model, years)
-    cos_m, sin_m = _cos_sin_multiples(cos_p, sin_p, model.nmax)
-    orders = np.arange(model.nmax + 1, dtype=float)[:, None]
-    ratio = model.reference_radius_km / radius_km
-    ratio_power = ratio.copy()  # (a/r)^(n+1), raised once per degree below
-    v_sum = np.zeros(radius_km.size)
-    b_r = np.zeros(radius_km.size)
-    b_theta = np.zeros(radius_km.size)
-    b_phi = np.zeros(radius_km.size)
-    for n, p, dp, q in _legendre_rows(cos_t, sin_t, model.nmax):
-        ratio_power *= ratio
-        row = slice(_packed_offset(n), _packed_offset(n + 1))
-        gn, hn = g[row], h[row]
-        cm, sm = cos_m[: n + 1], sin_m[: n + 1]
-        in_phase = gn * cm + hn * sm
-        if potential:
-            v_sum += ratio_power * np.einsum("mk,mk->k", in_phase, p)
-            continue
-        # B = -grad V; every component carries (a/r)^(n+2) = (a/r)^(n+1) * (a/r).
-        scale = ratio_power * ratio
-        quadrature = orders[: n + 1] * (gn * sm - hn * cm)
-        b_r += (n + 1) * scale * np.einsum("mk,mk->k", in_phase, p)
-        b_theta -= scale * np.einsum("mk,mk->k", in_phase, dp)
-        b_phi += scale * np.einsum("mk,mk->k", quadrature, q)
-    if potential:
-        return model.reference_radius_km * v_sum
-    return b_r, b_theta, b_phi
-
-
-def _synthesize(model, radius_km, cos_t, sin_t, cos_p, sin_p, years, potential=False):
-    """Blockwise synthesis over 1-D inputs of equal length N (years may have length 1)."""
-    count = radius_km.size
-    blocks = []
-    for start in range(0, count, _BLOCK_POINTS):
-        part = slice(start, start + _BLOCK_POINTS)
-        block_years = years if years.size == 1 else years[part]
-        blocks.append(
-            _synthesize_block(
-                model,
-                radius_km[part],
-                cos_t[part],
-                sin_t[part],
-                cos_p[part],
-                sin_p[part],
-                block_years,
-                potential,
-            )
+    def synthesis(interval: int, points) -> tuple | np.ndarray:
+        return _core.field_synthesis(
+            model.nmax,
+            model.reference_radius_km,
+            start_g[:, interval],
+            slope_g[:, interval],
+            start_h[:, interval],
+            slope_h[:, interval],
+            radius_km[points],
+            cos_t[points],
+            sin_t[points],
+            cos_p[points],
+            sin_p[points],
+            dt_yr if years.size == 1 else dt_yr[points],
+            potential=potential,
         )
-    if potential:
-        return np.concatenate(blocks) if blocks else np.zeros(0)
-    if not blocks:
-        return np.zeros(0), np.zeros(0), np.zeros(0)
-    return tuple(np.concatenate([block[i] for block in blocks]) for i in range(3))
+
+    intervals = np.unique(index)
+    if len(intervals) == 1:
+        return synthesis(int(intervals[0]), slice(None))
+    out = np.zeros((1 if potential else 3, radius_km.size))
+    for interval in intervals:
+        points = index == interval
+        out[:, points] = synthesis(int(interval), points)
+    return out[0] if potential else tuple(out)
 
 
 def _as_float_array(name: str, values) -> np.ndarray:

@@ -194,6 +194,26 @@ class EnvironmentTable:
             self.b_rate_gcrs_nT_s,
         )
 
+    def stream_grid(self) -> tuple:
+        """The grid as the core's measurement stream takes it (``_core.measurement_stream``):
+        ``(t0_s, step_s)`` and the columns the measurement models read, matrices as (M, 9)."""
+        count = len(self.r_gcrs_km)
+        return (
+            self.t0_s,
+            self.step_s,
+            self.r_gcrs_km,
+            self.v_gcrs_km_s,
+            self.a_gcrs_km_s2,
+            self.sun_gcrs_km,
+            self.sun_velocity_gcrs_km_s,
+            self.earth_velocity_bcrs_km_s,
+            self.earth_acceleration_bcrs_km_s2,
+            self.b_gcrs_nT,
+            self.b_rate_gcrs_nT_s,
+            self.gcrs_to_itrs.reshape(count, 9),
+            self.gcrs_to_itrs_rate.reshape(count, 9),
+        )
+
     @property
     def t_s(self) -> np.ndarray:
         return self.t0_s + self.step_s * np.arange(len(self.r_gcrs_km))

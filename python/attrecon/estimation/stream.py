@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from attrecon import _core
 from attrecon.environment.table import EnvironmentTable
 from attrecon.estimation.layout import KIND_NAMES
 from attrecon.telemetry import Telemetry
@@ -48,37 +49,31 @@ def build_stream(
     use_mag: bool = True,
     use_horizon: bool = True,
 ) -> MeasurementStream:
+    """The stream of the telemetry's usable rows, assembled in the core (each row's
+    environment interpolated on the table's grid, the sensors merged in time order)."""
     epoch = table.epoch
-    # Per kind: times, values (n, <= 3) and environment (n, <= 12), placed into the sorted
-    # stream once at the end (no per-kind (n, 12) arrays to concatenate and reorder).
-    parts = []
-    if use_sun and len(telemetry.sun_time):
-        t = telemetry.sun_time.seconds_since(epoch)
-        angles = np.radians(np.column_stack([telemetry.sun_alpha_deg, telemetry.sun_beta_deg]))
-        parts.append((t, SUN, angles, table.sun_direction_at(t)))
-    if use_mag and len(telemetry.mag_time):
-        t = telemetry.mag_time.seconds_since(epoch)
-        parts.append((t, MAG, telemetry.mag_sensor_nT.astype(float), table.field_at(t)))
-    if use_horizon and len(telemetry.horizon_time):
-        t = telemetry.horizon_time.seconds_since(epoch)
-        r, _ = table.position_velocity(t)
-        m = table.gcrs_to_itrs_at(t)
-        env = np.concatenate([np.einsum("nij,nj->ni", m, r), m.reshape(len(t), 9)], axis=1)
-        edge = np.where(telemetry.horizon_earth_in, 1.0, -1.0)[:, None]
-        parts.append((t, HORIZON, edge, env))
-    t_all = np.concatenate([np.zeros(0)] + [p[0] for p in parts])
-    kind_all = np.concatenate(
-        [np.zeros(0, np.int64)] + [np.full(len(p[0]), p[1], dtype=np.int64) for p in parts]
+
+    def rows(use: bool, time: Time, *values):
+        if use and len(time):
+            return (time.seconds_since(epoch), *values)
+        return (np.zeros(0), *(np.zeros((0, *np.shape(v)[1:])) for v in values))
+
+    sun_t_s, sun_angles_rad = rows(
+        use_sun,
+        telemetry.sun_time,
+        np.radians(np.column_stack([telemetry.sun_alpha_deg, telemetry.sun_beta_deg])),
     )
-    order = np.lexsort((kind_all, t_all))
-    position = np.empty_like(order)
-    position[order] = np.arange(len(order))
-    value = np.zeros((len(order), 3))
-    env = np.zeros((len(order), 12))
-    start = 0
-    for t, _, part_value, part_env in parts:
-        rows = position[start : start + len(t)]
-        value[rows, : part_value.shape[1]] = part_value
-        env[rows, : part_env.shape[1]] = part_env
-        start += len(t)
-    return MeasurementStream(epoch, t_all[order], kind_all[order], value, env)
+    mag_t_s, mag_sensor_nT = rows(use_mag, telemetry.mag_time, telemetry.mag_sensor_nT)
+    horizon_t_s, horizon_earth_in = rows(
+        use_horizon, telemetry.horizon_time, telemetry.horizon_earth_in
+    )
+    t_s, kind, value, env = _core.measurement_stream(
+        *table.stream_grid(),
+        sun_t_s=sun_t_s,
+        sun_angles_rad=sun_angles_rad,
+        mag_t_s=mag_t_s,
+        mag_sensor_nT=mag_sensor_nT,
+        horizon_t_s=horizon_t_s,
+        horizon_earth_in=horizon_earth_in,
+    )
+    return MeasurementStream(epoch, t_s, kind, value, env)

@@ -14,11 +14,13 @@
 //!   a second thread, the products), the loop over the epochs, and the count of time updates
 //!   the smoother record is reserved for;
 //! * `stream`: the measurement stream and what becomes of each measurement;
+//! * `assemble`: the stream assembled from each sensor's rows and the environment grid;
 //! * `filter`: the filter between epochs and its measurement and time updates.
 //!
 //! The record itself is [`SmootherRecord`] (`estimator::record`). docs/models/estimator.md
 //! ("Driver", "What is stored for the smoother") has the maths.
 
+mod assemble;
 mod filter;
 mod stream;
 
@@ -27,6 +29,7 @@ mod stream;
 pub use super::propagate::{propagate_from_epochs, propagate_states};
 pub use super::record::SmootherRecord;
 pub use super::state::rate_error_columns;
+pub use assemble::{assemble_stream, SensorRows, StreamColumns, StreamEnvironment};
 pub use stream::{
     HorizonEdge, Measurement, MeasurementData, MeasurementKind, MeasurementStatus, ResidualRecord,
     UNIT_VECTOR_TOLERANCE,

@@ -1,0 +1,177 @@
+//! The measurement stream assembled in the core from each sensor's rows and the environment
+//! table's grid, returned as the four time-major arrays `estimator_run` takes.
+
+// Unit symbols keep their case in names, as docs/conventions.md asks.
+#![allow(non_snake_case)]
+
+use crate::convert::*;
+use crate::errors::estimator_error;
+use attrecon_core::estimator::{
+    assemble_stream, HorizonEdge, MeasurementData, SensorRows, StreamColumns, StreamEnvironment,
+};
+use attrecon_core::interp::UniformGrid;
+use numpy::ndarray::{Array1, Array2};
+use numpy::{IntoPyArray, PyArray1, PyArray2};
+use pyo3::prelude::*;
+
+type StreamArrays<'py> = (
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<i64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+);
+
+/// The measurement stream of the given sensor rows: `(t_s, kind, value, env)` sorted by time
+/// and kind, laid out as `estimator_run` reads them (python/attrecon/estimation/stream.py).
+///
+/// The grid is the environment table's (`EnvironmentTable.stream_grid()`): its first time and
+/// step (s), then per point the position, velocity and acceleration (GCRS, km, km/s, km/s²),
+/// the geocentric Sun and its velocity, the Earth's barycentric velocity and acceleration,
+/// the model field and its rate (nT, nT/s), and the GCRS -> ITRS matrix and its rate (row-
+/// major, (M, 9)). The rows: sun times (s) with α, β (rad, (N, 2)); magnetometer times with
+/// the readings (nT, sensor axes, (N, 3)); crossing times with 1 for Earth-in, 0 for
+/// Earth-out. The GIL is released while the stream is assembled.
+#[pyfunction]
+#[pyo3(signature = (
+    grid_t0_s, grid_step_s, r_gcrs_km, v_gcrs_km_s, a_gcrs_km_s2, sun_gcrs_km,
+    sun_velocity_gcrs_km_s, earth_velocity_bcrs_km_s, earth_acceleration_bcrs_km_s2, b_gcrs_nT,
+    b_rate_gcrs_nT_s, gcrs_to_itrs, gcrs_to_itrs_rate, *, sun_t_s, sun_angles_rad, mag_t_s,
+    mag_sensor_nT, horizon_t_s, horizon_earth_in
+))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn measurement_stream<'py>(
+    py: Python<'py>,
+    grid_t0_s: f64,
+    grid_step_s: f64,
+    r_gcrs_km: ArrayIn<'py>,
+    v_gcrs_km_s: ArrayIn<'py>,
+    a_gcrs_km_s2: ArrayIn<'py>,
+    sun_gcrs_km: ArrayIn<'py>,
+    sun_velocity_gcrs_km_s: ArrayIn<'py>,
+    earth_velocity_bcrs_km_s: ArrayIn<'py>,
+    earth_acceleration_bcrs_km_s2: ArrayIn<'py>,
+    b_gcrs_nT: ArrayIn<'py>,
+    b_rate_gcrs_nT_s: ArrayIn<'py>,
+    gcrs_to_itrs: ArrayIn<'py>,
+    gcrs_to_itrs_rate: ArrayIn<'py>,
+    sun_t_s: ArrayIn<'py>,
+    sun_angles_rad: ArrayIn<'py>,
+    mag_t_s: ArrayIn<'py>,
+    mag_sensor_nT: ArrayIn<'py>,
+    horizon_t_s: ArrayIn<'py>,
+    horizon_earth_in: ArrayIn<'py>,
+) -> PyResult<StreamArrays<'py>> {
+    let per_point = "one row per grid point";
+    let columns = StreamColumns {
+        r_gcrs_km: grid_vectors("r_gcrs_km", &r_gcrs_km)?,
+        v_gcrs_km_s: grid_vectors("v_gcrs_km_s", &v_gcrs_km_s)?,
+        a_gcrs_km_s2: grid_vectors("a_gcrs_km_s2", &a_gcrs_km_s2)?,
+        sun_gcrs_km: grid_vectors("sun_gcrs_km", &sun_gcrs_km)?,
+        sun_velocity_gcrs_km_s: grid_vectors("sun_velocity_gcrs_km_s", &sun_velocity_gcrs_km_s)?,
+        earth_velocity_bcrs_km_s: grid_vectors(
+            "earth_velocity_bcrs_km_s",
+            &earth_velocity_bcrs_km_s,
+        )?,
+        earth_acceleration_bcrs_km_s2: grid_vectors(
+            "earth_acceleration_bcrs_km_s2",
+            &earth_acceleration_bcrs_km_s2,
+        )?,
+        b_gcrs_nT: grid_vectors("b_gcrs_nT", &b_gcrs_nT)?,
+        b_rate_gcrs_nT_s: grid_vectors("b_rate_gcrs_nT_s", &b_rate_gcrs_nT_s)?,
+        gcrs_to_itrs: fixed_rows::<9>("gcrs_to_itrs", &gcrs_to_itrs, per_point)?,
+        gcrs_to_itrs_rate: fixed_rows::<9>("gcrs_to_itrs_rate", &gcrs_to_itrs_rate, per_point)?,
+    };
+    let grid = UniformGrid::new(grid_t0_s, grid_step_s, columns.r_gcrs_km.len())
+        .map_err(|e| value_error(e.to_string()))?;
+    let environment =
+        StreamEnvironment::new(grid, columns).map_err(|e| value_error(e.to_string()))?;
+    let times = "(N,) of times in s";
+    let sun_t = flat("sun_t_s", &sun_t_s, times)?;
+    let sun_angles = fixed_rows::<2>("sun_angles_rad", &sun_angles_rad, "α and β per sun time")?;
+    let mag_t = flat("mag_t_s", &mag_t_s, times)?;
+    let mag_nT = fixed_rows::<3>("mag_sensor_nT", &mag_sensor_nT, "a reading per time")?;
+    let horizon_t = flat("horizon_t_s", &horizon_t_s, times)?;
+    let edges = flat(
+        "horizon_earth_in",
+        &horizon_earth_in,
+        "(N,) of 1 (Earth-in) or 0 (Earth-out)",
+    )?;
+    if let Some(i) = edges.iter().position(|e| *e != 0.0 && *e != 1.0) {
+        return Err(value_error(format!(
+            "horizon_earth_in[{i}] is {}; expected 1 (Earth-in) or 0 (Earth-out)",
+            edges[i]
+        )));
+    }
+    let earth_in: Vec<bool> = edges.iter().map(|e| *e == 1.0).collect();
+    let stream = py
+        .detach(|| {
+            assemble_stream(
+                &environment,
+                &SensorRows {
+                    sun_t_s: &sun_t,
+                    sun_angles_rad: &sun_angles,
+                    mag_t_s: &mag_t,
+                    mag_sensor_nT: &mag_nT,
+                    horizon_t_s: &horizon_t,
+                    horizon_earth_in: &earth_in,
+                },
+            )
+        })
+        .map_err(estimator_error)?;
+
+    let n = stream.len();
+    let mut t = Vec::with_capacity(n);
+    let mut kind = Vec::with_capacity(n);
+    let mut value = vec![0.0; 3 * n];
+    let mut env = vec![0.0; 12 * n];
+    for (i, m) in stream.iter().enumerate() {
+        t.push(m.t_s);
+        kind.push(m.kind() as i64);
+        let (value_row, env_row) = (&mut value[3 * i..3 * i + 3], &mut env[12 * i..12 * i + 12]);
+        match m.data {
+            MeasurementData::Sun {
+                alpha_rad,
+                beta_rad,
+                sun_gcrs,
+            } => {
+                value_row[..2].copy_from_slice(&[alpha_rad, beta_rad]);
+                env_row[..3].copy_from_slice(sun_gcrs.as_slice());
+            }
+            MeasurementData::Magnetometer {
+                reading_nT,
+                b_gcrs_nT,
+            } => {
+                value_row.copy_from_slice(reading_nT.as_slice());
+                env_row[..3].copy_from_slice(b_gcrs_nT.as_slice());
+            }
+            MeasurementData::Horizon {
+                edge,
+                r_itrs_km,
+                gcrs_to_itrs,
+            } => {
+                value_row[0] = if edge == HorizonEdge::EarthIn {
+                    1.0
+                } else {
+                    -1.0
+                };
+                env_row[..3].copy_from_slice(r_itrs_km.as_slice());
+                // Row-major, as the stream's layout has it (nalgebra stores columns).
+                for r in 0..3 {
+                    for c in 0..3 {
+                        env_row[3 + 3 * r + c] = gcrs_to_itrs[(r, c)];
+                    }
+                }
+            }
+        }
+    }
+    let shaped = |data: Vec<f64>, width: usize| {
+        Array2::from_shape_vec((n, width), data)
+            .map_err(|e| value_error(format!("internal shape error building the stream: {e}")))
+    };
+    Ok((
+        Array1::from(t).into_pyarray(py),
+        Array1::from(kind).into_pyarray(py),
+        shaped(value, 3)?.into_pyarray(py),
+        shaped(env, 12)?.into_pyarray(py),
+    ))
+}
