@@ -159,21 +159,52 @@ def test_products_are_complete_and_hold_no_truth_in_the_spacecraft_file(two_orbi
     assert "torque_eddy_current_z_body_N_m" in header
 
 
-def test_initial_truth_follows_the_scenario(two_orbits):
+SUN_PARALLAX_DEG = 0.003
+
+
+def _initial_spin(folder):
+    """The truth's initial angular momentum (GCRS, unit) and its angle to the truth inertia's
+    major principal axis and to body +z (deg), from the truth files alone."""
     from attrecon import _core
+
+    parameters = json.loads((folder / "truth_parameters.json").read_text())
+    inertia = np.array(parameters["inertia_kg_m2"])
+    q = np.array(parameters["initial_q_body_gcrs"])
+    omega = np.array(parameters["initial_omega_body_rad_s"])
+    h_body = inertia @ omega
+    h_body /= np.linalg.norm(h_body)
+    values, vectors = np.linalg.eigh(inertia)
+    major = vectors[:, np.argmax(values)]
+    to_major, to_z = (
+        np.degrees(np.arccos(min(1.0, abs(h_body @ axis)))) for axis in (major, [0.0, 0, 1])
+    )
+    h_gcrs = _core.quat_rotate(q * [1, -1, -1, -1], h_body)
+    return h_gcrs, to_major, to_z, omega
+
+
+def test_initial_truth_follows_the_scenario(two_orbits):
     from attrecon.environment.sun import sun_gcrs
 
     scenario, _, folder = two_orbits
-    first = (folder / "truth.csv").read_text().splitlines()[1].split(",")
-    q = np.array([float(v) for v in first[2:6]])
-    omega = np.array([float(v) for v in first[6:9]])
+    h_gcrs, to_major, _, omega = _initial_spin(folder)
     assert omega[2] == pytest.approx(2 * np.pi / scenario.truth.spin_period_s, rel=1e-12)
-    spin_axis = _core.quat_rotate(q * [1, -1, -1, -1], np.array([0.0, 0, 1]))
     sun = sun_gcrs([scenario.epoch.utc_iso()])[0]
-    offset = np.degrees(np.arccos(spin_axis @ sun))
-    # Body +z is within the sun offset plus the nutation half-cone of the Sun.
-    bound = scenario.truth.spin_axis_sun_offset_deg + scenario.truth.nutation_half_cone_deg
-    assert offset <= bound + 1e-9
+    offset = np.degrees(np.arccos(h_gcrs @ sun))
+    # The simulator aims at the Sun seen from the spacecraft; this is the geocentric Sun
+    # (the parallax of the orbit, up to 7000 km / 1 AU = 0.003 deg).
+    assert offset == pytest.approx(scenario.truth.spin_axis_sun_offset_deg, abs=SUN_PARALLAX_DEG)
+    # The nutation: the momentum's angle to the truth's major principal axis.
+    assert to_major == pytest.approx(scenario.truth.nutation_half_cone_deg, abs=1e-9)
+
+
+def test_the_wobble_variant_measures_its_nutation_from_body_z(tmp_path):
+    scenario = load_scenario("alexis-wobble")
+    simulate(scenario, tmp_path, duration_s=10.0, seed=3)
+    _, to_major, to_z, _ = _initial_spin(tmp_path)
+    assert to_z == pytest.approx(scenario.truth.nutation_half_cone_deg, abs=1e-9)
+    # The nominal products of inertia tilt the major axis 1.7 deg from +z: a wobble of about
+    # two degrees about it (between 1.7 - 0.3 and 1.7 + 0.3, as the phase falls).
+    assert 1.3 < to_major < 2.1
 
 
 @pytest.mark.parametrize("name", embedded_scenarios())

@@ -63,3 +63,11 @@ def sensor_frame_from_line_of_sight(line_of_sight_body: np.ndarray) -> np.ndarra
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     return _core.dcm_to_quat(np.array([x, y, z]))
+
+
+def major_principal_axis(inertia_kg_m2) -> np.ndarray:
+    """The unit axis of largest inertia, on the +z side: a spinner turns about it, and with
+    products of inertia it is not body +z (1.7 deg off for the default nominal inertia)."""
+    values, vectors = np.linalg.eigh(np.asarray(inertia_kg_m2, float))
+    axis = vectors[:, np.argmax(values)]
+    return axis if axis[2] >= 0.0 else -axis

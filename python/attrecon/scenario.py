@@ -432,6 +432,10 @@ class Fault:
         return f"truth.faults[{self.index}] ({self.kind})"
 
 
+#: What ``truth.spacecraft.nutation_half_cone_deg`` may be measured from.
+NUTATION_AXES = ("principal_axis", "body_z")
+
+
 @dataclass(frozen=True)
 class TruthSpec:
     """What only the simulator reads."""
@@ -440,6 +444,9 @@ class TruthSpec:
     spin_period_s: float
     spin_axis_sun_offset_deg: float
     nutation_half_cone_deg: float
+    #: What the nutation half-cone is measured from: "principal_axis" (the truth inertia's
+    #: axis of largest inertia, the physical nutation) or "body_z".
+    nutation_axis: str
     gravity_gradient: bool
     eddy_factor_N_m_s_T2: float
     residual_dipole_body_A_m2: np.ndarray
@@ -733,6 +740,7 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     spin_period = t.number("spin_period_s", 1.0, 10000.0)
     sun_offset = t.number("spin_axis_sun_offset_deg", 0.0, 90.0)
     nutation = t.number("nutation_half_cone_deg", 0.0, 45.0)
+    nutation_axis = t.text("nutation_axis", "principal_axis", choices=NUTATION_AXES)
     t.finish()
     t = Section(data, "truth.torques", source)
     torques = dict(
@@ -772,6 +780,7 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         spin_period_s=spin_period,
         spin_axis_sun_offset_deg=sun_offset,
         nutation_half_cone_deg=nutation,
+        nutation_axis=nutation_axis,
         sun_misalignment_deg=sun_misalignment,
         **torques,
         **mag_truth,

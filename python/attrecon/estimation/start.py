@@ -18,7 +18,7 @@ import numpy as np
 from attrecon import _core
 from attrecon.errors import TelemetryError
 from attrecon.estimation.stream import HORIZON, MAG, SUN, MeasurementStream
-from attrecon.rotations import conjugate, sensor_frame_from_line_of_sight
+from attrecon.rotations import conjugate, major_principal_axis, sensor_frame_from_line_of_sight
 from attrecon.scenario import Knowledge
 
 #: Measurements this close in time count as simultaneous [s].
@@ -93,15 +93,6 @@ def start_sun_mag(stream: MeasurementStream, knowledge: Knowledge) -> Start | No
     return Start("TRIAD sun + magnetometer", float(times[n]), q0, omega, "two fixes")
 
 
-def major_axis_body(inertia_kg_m2) -> np.ndarray:
-    """The unit axis of largest nominal inertia, on the +z side: a spinner turns about it, and
-    with products of inertia it is not body +z (1.7 deg off for the default inertia, a
-    transverse rate of 4e-3 rad/s at the default spin, four times the rate prior)."""
-    values, vectors = np.linalg.eigh(np.asarray(inertia_kg_m2, float))
-    axis = vectors[:, np.argmax(values)]
-    return axis if axis[2] >= 0.0 else -axis
-
-
 def start_sun_horizon(stream: MeasurementStream, knowledge: Knowledge) -> Start | None:
     """Sun plus the nadir from a crossing pair; the spin rate from successive pairs."""
     horizon = stream.of_kind(HORIZON)
@@ -143,7 +134,9 @@ def start_sun_horizon(stream: MeasurementStream, knowledge: Knowledge) -> Start 
         across /= np.linalg.norm(across)
         los_gcrs = np.cos(cone) * sun_gcrs + np.sin(cone) * across
         q, _ = _core.triad(s_body, sun_gcrs, los_body, los_gcrs)
-        omega = 2.0 * np.pi / period * major_axis_body(knowledge.spacecraft.inertia_kg_m2)
+        # The spin is about the axis of largest nominal inertia, not body +z: with the default
+        # inertia 1.7 deg apart, a transverse rate of 4e-3 rad/s, four times the rate prior.
+        omega = 2.0 * np.pi / period * major_principal_axis(knowledge.spacecraft.inertia_kg_m2)
         return Start(
             "sun + nadir from horizon crossings", float(t_mid), q, omega, "crossing period"
         )

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from attrecon import _core
-from attrecon.rotations import compose, sensor_frame_from_line_of_sight
+from attrecon.rotations import compose, major_principal_axis, sensor_frame_from_line_of_sight
 from attrecon.scenario import Scenario
 from attrecon.simulation.field_error import FieldError
 from attrecon.simulation.sensors import (
@@ -24,6 +24,9 @@ from attrecon.simulation.sensors import (
 )
 
 # Independent random streams of a run, by name (the order is part of the format of a seed).
+#: Body +z, the axis the nutation is measured from with ``nutation_axis = "body_z"``.
+_Z_BODY = np.array([0.0, 0.0, 1.0])
+
 STREAMS = (
     "inertia",
     "initial_attitude",
@@ -123,15 +126,27 @@ def _tilt(rng, axis: np.ndarray, angle_rad: float) -> np.ndarray:
 
 
 def initial_state(rng, scenario: Scenario, inertia: np.ndarray, sun_gcrs_0: np.ndarray):
-    """The angular momentum at ``spin_axis_sun_offset_deg`` from the Sun, the body +z axis at
-    the nutation half-cone from it, a random spin phase, and the rate whose angular momentum
-    ``I ω`` lies along that direction with a spin component of 2π/period about body +z."""
+    """The angular momentum at ``spin_axis_sun_offset_deg`` from the Sun; the truth inertia's
+    major principal axis (or body +z, as ``nutation_axis`` says) at the nutation half-cone
+    from it; a random phase about that axis; and the rate whose angular momentum ``I ω`` lies
+    along the momentum's direction with a spin component of 2π/period about body +z."""
     t = scenario.truth
     h_gcrs = _tilt(rng, sun_gcrs_0, np.radians(t.spin_axis_sun_offset_deg))
-    z_body = _tilt(rng, h_gcrs, np.radians(t.nutation_half_cone_deg))
-    x_body = _perpendicular_unit(rng, z_body)
-    y_body = np.cross(z_body, x_body)
-    dcm_body_gcrs = np.array([x_body, y_body, z_body])
+    axis_gcrs = _tilt(rng, h_gcrs, np.radians(t.nutation_half_cone_deg))
+    axis_body = (
+        major_principal_axis(inertia) if t.nutation_axis == "principal_axis" else _Z_BODY
+    )
+    # The rotation that takes the axis in GCRS onto the axis in body axes, with a random
+    # phase about it: the columns of each basis are the axis and two unit vectors across it.
+    across_gcrs = _perpendicular_unit(rng, axis_gcrs)
+    basis_gcrs = np.column_stack([axis_gcrs, across_gcrs, np.cross(axis_gcrs, across_gcrs)])
+    # Across it in the body: body +x turned into the plane across the axis (exactly +x when
+    # the axis is +z, so that "body_z" keeps the frame the random phase was drawn for).
+    x_body = np.array([1.0, 0.0, 0.0]) if abs(axis_body[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    across_body = x_body - (x_body @ axis_body) * axis_body
+    across_body /= np.linalg.norm(across_body)
+    basis_body = np.column_stack([axis_body, across_body, np.cross(axis_body, across_body)])
+    dcm_body_gcrs = basis_body @ basis_gcrs.T
     q_body_gcrs = _core.dcm_to_quat(dcm_body_gcrs)
     h_body = dcm_body_gcrs @ h_gcrs
     omega = np.linalg.solve(inertia, h_body)
