@@ -10,7 +10,7 @@ can be evaluated at any time with its exact derivative.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -26,6 +26,11 @@ class FieldError:
     rms_nT: float
     frequencies_rad_s: np.ndarray  # (3, M)
     phases_rad: np.ndarray  # (3, M)
+
+    #: The values already evaluated, by time (sorted times, (N, 3) values): the 10 s grid, the
+    #: magnetometer's samples and the 1 Hz truth record share most of their times, and the
+    #: cosines are most of a simulated day's cost.
+    _known: dict = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def draw(cls, rng: np.random.Generator, rms_nT: float, correlation_s: float) -> FieldError:
@@ -50,8 +55,24 @@ class FieldError:
         return out
 
     def value_nT(self, t_s) -> np.ndarray:
-        """(N, 3) perturbation at times ``t_s`` [s]."""
-        return self._evaluate(t_s, derivative=False)
+        """(N, 3) perturbation at times ``t_s`` [s]. A time evaluated before is looked up (the
+        value at a time does not depend on what else is evaluated with it)."""
+        t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
+        known_t = self._known.get("t_s", np.zeros(0))
+        known_nT = self._known.get("value_nT", np.zeros((0, 3)))
+        place = np.minimum(np.searchsorted(known_t, t_s), max(len(known_t) - 1, 0))
+        found = (known_t[place] == t_s) if len(known_t) else np.zeros(len(t_s), dtype=bool)
+        out = np.empty((len(t_s), 3))
+        out[found] = known_nT[place[found]]
+        new_t = t_s[~found]
+        if len(new_t):
+            out[~found] = self._evaluate(new_t, derivative=False)
+            all_t = np.concatenate([known_t, new_t])
+            order = np.argsort(all_t, kind="stable")
+            keep = np.concatenate([[True], np.diff(all_t[order]) != 0])
+            self._known["t_s"] = all_t[order][keep]
+            self._known["value_nT"] = np.concatenate([known_nT, out[~found]])[order][keep]
+        return out
 
     def rate_nT_s(self, t_s) -> np.ndarray:
         """(N, 3) time derivative of the perturbation."""

@@ -29,7 +29,7 @@ import numpy as np
 
 from attrecon import _core, toml_writer
 from attrecon.environment.earth import OMEGA_EARTH_RAD_S, WGS84_A_KM
-from attrecon.environment.table import EnvironmentTable, _derivative
+from attrecon.environment.table import EnvironmentSample, EnvironmentTable, _derivative
 from attrecon.errors import ConfigError
 from attrecon.io import check_output_folder, staged_folder, write_csv
 from attrecon.orbit.tle import TleOrbit
@@ -244,7 +244,11 @@ def simulate(
             torques[name][0] = 0.0
     progress.stage("truth attitude integrated")
 
-    telemetry = _sensor_telemetry(scenario, truth, table, rng, out_t, q, omega, duration_s)
+    whole = np.isclose(out_t % (1.0 / TRUTH_RATE_HZ), 0.0) | np.isclose(
+        out_t % (1.0 / TRUTH_RATE_HZ), 1.0 / TRUTH_RATE_HZ
+    )
+    record = _Record(out_t[whole], np.flatnonzero(whole), table.at(out_t[whole]))
+    telemetry = _sensor_telemetry(scenario, truth, table, record, rng, out_t, q, omega, duration_s)
     telemetry = _apply_dropouts(scenario, telemetry, epoch)
     if len(coil_t_s):
         telemetry.coil_time = epoch + coil_t_s
@@ -257,7 +261,7 @@ def simulate(
     telemetry = faulty.telemetry
     progress.stage("sensor outputs made")
 
-    coverage = _coverage(scenario, truth, table, out_t, q)
+    coverage = _coverage(scenario, truth, record, q)
     result = SimulationResult(
         out_dir=Path(out_dir),
         duration_s=duration_s,
@@ -276,19 +280,28 @@ def simulate(
         telemetry_format,
         ground_lines,
         truth,
-        out_t,
+        record,
         q,
         omega,
         torques,
         epoch,
-        table,
         packets,
     )
     progress.stage("outputs written")
     return result
 
 
-def _sensor_telemetry(scenario, truth: Truth, table, rng, out_t, q, omega, duration_s):
+@dataclass(frozen=True)
+class _Record:
+    """The truth record's times (whole seconds at 1 Hz), their rows in the truth output and
+    the environment there, which truth.csv, the coverage figures and a 1 Hz sun sensor share."""
+
+    t_s: np.ndarray
+    rows: np.ndarray
+    env: EnvironmentSample
+
+
+def _sensor_telemetry(scenario, truth: Truth, table, record, rng, out_t, q, omega, duration_s):
     telemetry = Telemetry.empty()
     epoch = table.epoch
 
@@ -299,7 +312,7 @@ def _sensor_telemetry(scenario, truth: Truth, table, rng, out_t, q, omega, durat
 
     if scenario.sun_sensor.available:
         t, index = at_rate(scenario.sun_sensor.rate_hz)
-        env = table.at(t)
+        env = record.env if np.array_equal(t, record.t_s) else table.at(t)
         valid, alpha, beta = truth.sun_sensor.measure(
             rng["sun_noise"], q[index], env.sun_gcrs, env.illuminated_fraction
         )
@@ -381,12 +394,10 @@ def _apply_dropouts(scenario: Scenario, telemetry: Telemetry, epoch: Time) -> Te
     return telemetry
 
 
-def _coverage(scenario: Scenario, truth: Truth, table, out_t, q) -> dict:
+def _coverage(scenario: Scenario, truth: Truth, record: _Record, q) -> dict:
     """Eclipse fraction, and when the Earth is in the horizon sensor's sweep: the line of
     sight's cone about the spin axis meets the Earth's disc (inflated by the CO2 height)."""
-    t = out_t[np.isclose(out_t % 1.0, 0.0) | np.isclose(out_t % 1.0, 1.0)]
-    index = np.searchsorted(out_t, t)
-    env = table.at(t)
+    t, index, env = record.t_s, record.rows, record.env
     spin_axis = _core.quat_rotate(conjugate(q[index]), np.array([0.0, 0.0, 1.0]))
     los_body = _core.quat_rotate(
         conjugate(truth.horizon_sensor.q_sensor_body), np.array([0.0, 0.0, 1.0])
@@ -477,15 +488,11 @@ def spacecraft_knowledge(scenario: Scenario) -> dict:
     }
 
 
-def _truth_columns(epoch: Time, out_t, q, omega, torques, table, truth: Truth) -> dict:
+def _truth_columns(epoch: Time, record: _Record, q, omega, torques, truth: Truth) -> dict:
     """The truth record at 1 Hz: attitude, rate and torques, and the environment the sensors
     saw (the orbit, the Sun, the lit fraction and the field with its model error), so that a
     check from outside needs no model of attrecon's to rebuild them."""
-    whole = np.isclose(out_t % (1.0 / TRUTH_RATE_HZ), 0.0) | np.isclose(
-        out_t % (1.0 / TRUTH_RATE_HZ), 1.0 / TRUTH_RATE_HZ
-    )
-    t_s = out_t[whole]
-    env = table.at(t_s)
+    t_s, whole, env = record.t_s, record.rows, record.env
     b_body = _core.quat_rotate(
         np.ascontiguousarray(q[whole]), env.b_gcrs_nT + truth.field_error.value_nT(t_s)
     )
@@ -518,12 +525,11 @@ def _write_outputs(
     telemetry_format,
     ground_lines,
     truth,
-    out_t,
+    record,
     q,
     omega,
     torques,
     epoch,
-    table,
     packets=False,
 ) -> None:
     """Write every product into a staging folder beside ``out_dir``, then move them in; a
@@ -534,9 +540,7 @@ def _write_outputs(
             write_packets(staging, faulty.telemetry, epoch, duration_s)
         name = f"{scenario.name.upper()} (simulated)"
         (staging / "orbit.tle").write_text(f"{name}\n{ground_lines[0]}\n{ground_lines[1]}\n")
-        write_csv(
-            staging / "truth.csv", _truth_columns(epoch, out_t, q, omega, torques, table, truth)
-        )
+        write_csv(staging / "truth.csv", _truth_columns(epoch, record, q, omega, torques, truth))
         parameters = truth.parameters_json(scenario)
         parameters["seed"] = seed
         (staging / "truth_parameters.json").write_text(json.dumps(parameters, indent=2) + "\n")
