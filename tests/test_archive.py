@@ -172,6 +172,7 @@ def test_ingest_is_idempotent_and_merges_overlapping_passes(data, tmp_path, caps
     table = pa_csv.read_csv(data["p1"], convert_options=_AS_WRITTEN)
     index = next(i for i, k in enumerate(table.column("kind").to_pylist()) if k == "sun" and i > 10)
     alpha = table.column("sun_alpha_deg").to_numpy(zero_copy_only=False).copy()
+    kept_alpha = alpha[index]
     alpha[index] += 0.5
     table = table.set_column(2, "sun_alpha_deg", pa.array(alpha)).slice(index - 5, 20)
     changed = tmp_path / "changed.parquet"
@@ -184,7 +185,7 @@ def test_ingest_is_idempotent_and_merges_overlapping_passes(data, tmp_path, caps
     )
     t = int(Time.from_utc(table.column("time_utc")[5].as_py()).tai_ns)
     row = np.flatnonzero((stored.tai_ns == t) & (stored.columns["kind"] == 0))
-    assert stored.columns["sun_alpha_deg"][row] == alpha[index] - 0.5
+    assert stored.columns["sun_alpha_deg"][row] == kept_alpha
 
 
 def test_a_second_satellite_is_told_apart_by_its_telemetry(data, tmp_path, capsys):

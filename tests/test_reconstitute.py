@@ -118,7 +118,12 @@ def test_the_inertia_scale_does_not_drift_with_the_torque_walk(tmp_path, short_a
     inertia prior to 3 % and keeps its torque walk. The inertia's overall scale is seen by no
     measurement, so the filter's diagonal must stay where the prior put it."""
     text = PERFECT.replace("[ground]", "[ground]\ninertia_prior_fraction = 0.03")
-    text = text.replace("[truth.spacecraft]", "[truth.spacecraft]\nnutation_half_cone_deg = 0.0")
+    # The momentum along body +z: a wobble of 1.7 deg about the major axis, the geometry the
+    # bound was set on.
+    text = text.replace(
+        "[truth.spacecraft]",
+        '[truth.spacecraft]\nnutation_half_cone_deg = 0.0\nnutation_axis = "body_z"',
+    )
     solution, truth = short_arc(_scenario(tmp_path, text), 11_963.0, seed=4)
     nominal = load_scenario("alexis").spacecraft.inertia_kg_m2
     for axis, element in (("xx", (0, 0)), ("yy", (1, 1)), ("zz", (2, 2))):

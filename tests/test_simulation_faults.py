@@ -436,7 +436,9 @@ def test_the_moon_track_follows_moon98():
 
 
 def test_a_fault_free_arc_is_written_as_before_the_faults_existed(tmp_path):
-    simulate(load_scenario("alexis"), tmp_path / "run", duration_s=600.0, seed=1)
+    # The kept arc is of the wobbling spinner (the default before its nutation was measured
+    # from the principal axis, which alexis-wobble keeps draw for draw).
+    simulate(load_scenario("alexis-wobble"), tmp_path / "run", duration_s=600.0, seed=1)
     ours = read_telemetry(tmp_path / "run" / "telemetry.csv")
     kept = read_telemetry(KEPT_ARC / "telemetry.csv")
     assert ours.counts() == kept.counts()

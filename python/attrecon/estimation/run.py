@@ -15,6 +15,7 @@ from attrecon.errors import AttreconError, AttreconWarning, TelemetryError
 from attrecon.estimation.calibration import Calibration, Gaussian, constants_prior, prior_from
 from attrecon.estimation.config import filter_config, prior
 from attrecon.estimation.layout import ERROR_NAMES, KIND_NAMES, REJECTION_REASONS
+from attrecon.estimation.phase import phase_budget
 from attrecon.estimation.start import Start, deterministic_start
 from attrecon.estimation.stream import MeasurementStream, build_stream
 from attrecon.progress import Progress
@@ -192,6 +193,7 @@ def run_filter(
             "config": {k: np.asarray(v).tolist() for k, v in filter_config(knowledge).items()},
         },
     }
+    summary["body_phase"] = phase_budget(result.final_x, result.final_r, r0)
     # The measurement stream (about 25 MB a day) is not kept: only its counts are needed.
     if calibration is not None:
         summary["calibration_in"] = {

@@ -202,6 +202,65 @@ def common_misalignment_deg(solution: Solution, truth: Truth) -> dict | None:
     }
 
 
+def _prior_errors(solution: Solution, truth: Truth) -> dict[str, float] | None:
+    """The constants' prior errors ``x₀ ⊖ x_true`` by error-state name (the priors' means:
+    no misalignment, the nominal inertia, no bias, the spacecraft file's eddy factor and CO2
+    height); None without the spacecraft file the solution was made with."""
+    from attrecon.estimation.layout import INERTIA_ELEMENTS
+    from attrecon.products.solution import SPACECRAFT_COPY
+    from attrecon.rotations import rotation_vector
+    from attrecon.scenario import load_knowledge
+
+    path = solution.folder / SPACECRAFT_COPY
+    p = truth.parameters
+    if not path.is_file() or "misalignment" not in p:
+        return None
+    knowledge = load_knowledge(path)
+    errors = {}
+    for sensor in ("mag", "sun", "hor"):
+        theta = -rotation_vector(np.array(p["misalignment"][f"dq_{sensor}"]))
+        errors.update({f"theta_{a}_{sensor}_rad": v for a, v in zip("xyz", theta, strict=True)})
+    d_inertia = np.array(p["inertia_kg_m2"]) - knowledge.spacecraft.inertia_kg_m2
+    pairs = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
+    for element in INERTIA_ELEMENTS:
+        errors[f"d_inertia_{element}_body_kg_m2"] = -float(d_inertia[pairs[element]])
+    for axis, bias in zip("xyz", p["mag_bias_nT"], strict=True):
+        errors[f"b_mag_{axis}_nT"] = -float(bias)
+    errors["k_e_N_m_s_T2"] = knowledge.ground.eddy_factor_prior_N_m_s_T2 - p["eddy_factor_N_m_s_T2"]
+    model = p.get("co2_height_model")
+    if model is not None:
+        errors["co2_height_bias_km"] = -(model["h0_km"] - knowledge.horizon_sensor.co2_height_km)
+        errors["co2_height_latitude_km"] = -model["dh_km"]
+    return errors
+
+
+def body_phase_figures(solution: Solution, truth: Truth, dtheta: np.ndarray, late) -> dict | None:
+    """The constant error of the body's phase about the spin axis (the rotation common to
+    the body and the sensor frames, which no reading sees) beside what the solution's
+    ``body_phase`` budget predicts from the truth's constants: ``gᵀPΛ₀(x₀ ⊖ x)``, in total and
+    per prior; and the attitude error of each sensor frame, which the data determine."""
+    budget = solution.summary.get("body_phase")
+    errors = _prior_errors(solution, truth)
+    if budget is None or errors is None or not late.any():
+        return None
+    from attrecon.estimation.layout import ERROR_NAMES
+    from attrecon.estimation.phase import PRIOR_BLOCKS
+
+    spin_axis = np.array(budget["spin_axis_body"])
+    measured = float(np.degrees(np.mean(dtheta[late] @ spin_axis)))
+    gain = budget["prior_error_gain_deg"]
+    by_prior = {
+        name: float(sum(gain[n] * errors[n] for n in ERROR_NAMES[block] if n in errors))
+        for name, block in PRIOR_BLOCKS.items()
+    }
+    return {
+        "constant_error_deg": measured,
+        "sigma_deg": budget["sigma_deg"],
+        "predicted_from_priors_deg": float(sum(by_prior.values())),
+        "predicted_by_prior_deg": by_prior,
+    }
+
+
 def _check_same_spacecraft(solution: Solution, truth: Truth) -> None:
     """Warn when the truth's folder holds another spacecraft file than the solution was made
     with: the figures would compare two different runs."""
@@ -303,6 +362,7 @@ def evaluate(
         "co2_height_error_sigmas": co2_sigmas,
         "misalignment_error_deg": misalignment,
         "common_misalignment_deg": common_misalignment_deg(solution, truth),
+        "body_phase": body_phase_figures(solution, truth, dtheta, late),
         "attitude_error_body_mean_deg": np.degrees(dtheta[late].mean(axis=0)).tolist()
         if late.any()
         else None,

@@ -133,9 +133,7 @@ def initial_state(rng, scenario: Scenario, inertia: np.ndarray, sun_gcrs_0: np.n
     t = scenario.truth
     h_gcrs = _tilt(rng, sun_gcrs_0, np.radians(t.spin_axis_sun_offset_deg))
     axis_gcrs = _tilt(rng, h_gcrs, np.radians(t.nutation_half_cone_deg))
-    axis_body = (
-        major_principal_axis(inertia) if t.nutation_axis == "principal_axis" else _Z_BODY
-    )
+    axis_body = major_principal_axis(inertia) if t.nutation_axis == "principal_axis" else _Z_BODY
     # The rotation that takes the axis in GCRS onto the axis in body axes, with a random
     # phase about it: the columns of each basis are the axis and two unit vectors across it.
     across_gcrs = _perpendicular_unit(rng, axis_gcrs)
