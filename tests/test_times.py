@@ -179,9 +179,9 @@ def test_a_finals_file_reads_the_same_with_lines_of_one_width_or_ragged(tmp_path
 
     lines = Path_of_table(earth_orientation()).read_text().splitlines()[7000:7010]
     assert len({len(line) for line in lines}) == 1
-    assert times._finals_fixed_width("\n".join(lines) + "\n") is not None
+    assert times._finals_fixed_width(("\n".join(lines) + "\n").encode()) is not None
     ragged = [line[: 80 + i] for i, line in enumerate(lines)]
-    assert times._finals_fixed_width("\n".join(ragged) + "\n") is None
+    assert times._finals_fixed_width(("\n".join(ragged) + "\n").encode()) is None
     assert len({len(line) for line in ragged}) > 1
     tables = []
     for name, rows in (("fixed.txt", lines), ("ragged.txt", ragged)):

@@ -25,6 +25,7 @@ from pathlib import Path
 import erfa
 import numpy as np
 
+from attrecon import _core
 from attrecon.errors import AttreconWarning, EarthOrientationRangeError, TimeError
 from attrecon.textfiles import read_text
 
@@ -137,35 +138,24 @@ MAX_UT1_MINUS_UTC_S = 1.0
 _FINALS_COLUMNS = ((7, 15), (18, 27), (37, 46), (58, 68))
 
 
-def _finals_fixed_width(text: str) -> tuple[np.ndarray, ...] | None:
-    """The four columns of a finals file whose lines all have one width, read as arrays in one
-    pass (the bundled table's 20 000 lines in a few ms instead of 50); None when the lines
-    differ in width or are too short, or a field does not read as a number, which the
-    line-by-line reading then reports. The lines are the ones that reading takes."""
-    lines = text.splitlines()
-    widths = set(map(len, lines))
-    if len(widths) != 1 or widths.pop() < _FINALS_COLUMNS[-1][1]:
-        return None
-    # One byte per character (a character that is not ASCII becomes "?", not a number).
-    data = "".join(lines).encode("ascii", errors="replace")
-    rows = np.frombuffer(data, np.uint8).reshape(len(lines), -1)
-    # A future day without a prediction has no UT1-UTC; such rows are left out.
-    start, end = _FINALS_COLUMNS[-1]
-    rows = rows[np.any(rows[:, start:end] != ord(" "), axis=1)]
-    try:
-        return tuple(
-            np.ascontiguousarray(rows[:, a:b]).view(f"S{b - a}").ravel().astype(float)
-            for a, b in _FINALS_COLUMNS
-        )
-    except ValueError:
-        return None
+def _finals_fixed_width(data: bytes) -> tuple[np.ndarray, ...] | None:
+    """The four columns of a finals file whose lines all have one width, read by the core in
+    one pass (the bundled table's 20 000 lines in a few ms instead of 50); None for anything
+    but a plain table (lines of other widths, a field that is not a plain number, a character
+    that is not printable ASCII), which the line-by-line reading then reads or reports. The
+    rows are the ones that reading takes."""
+    columns = _core.fixed_width_columns(data, list(_FINALS_COLUMNS), len(_FINALS_COLUMNS) - 1)
+    return None if columns is None else tuple(columns)
 
 
 def _parse_finals(path: Path) -> EarthOrientationTable:
-    text = read_text(path)
-    columns = _finals_fixed_width(text)
+    try:
+        columns = _finals_fixed_width(path.read_bytes())
+    except OSError:
+        columns = None  # the reading below names the problem
     if columns is not None:
         return _earth_orientation_table(path, *columns)
+    text = read_text(path)
     mjd, xp, yp, dut1 = [], [], [], []
     for line_number, line in enumerate(text.splitlines(), start=1):
         if len(line) < 68 or not line[58:68].strip():

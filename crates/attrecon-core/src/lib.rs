@@ -15,12 +15,14 @@
 //!   output, over fixed-size states.
 //! * [`truth`]: the truth rigid-body attitude dynamics and their propagation to output times.
 //! * [`csv`]: named columns written as CSV text, floats in their shortest round-trip digits.
+//! * [`fixed_width`]: numbers read from a plain table of fixed-width fields (the IERS file).
 //! * [`estimator`]: the square-root information filter over the paper's 26-element state plus the
 //!   inertia, field-model and CO2 horizon errors (37 numbers, 33 error states), with its
 //!   own dynamics and sensor models, the deterministic start and the sequential driver.
 
 pub mod csv;
 pub mod estimator;
+pub mod fixed_width;
 pub mod geomagnetic;
 pub mod householder;
 pub mod integrator;

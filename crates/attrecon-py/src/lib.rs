@@ -11,13 +11,14 @@
 //! * [`geomagnetic`]: the field model's synthesis;
 //! * [`estimator`]: the filter run object, its smoother, priors, start and propagation;
 //! * [`schema`]: the core's names (state layout, tuning knobs, kinds, reasons, torques);
-//! * [`csv`]: the table writer; [`testing`] (feature `testing`): the primitives the tests check.
+//! * [`csv`]: the table writer; [`fixed_width`]: the fixed-width table reader; [`testing`] (feature `testing`): the primitives the tests check.
 
 mod algebra;
 mod convert;
 mod csv;
 mod errors;
 mod estimator;
+mod fixed_width;
 mod geomagnetic;
 mod schema;
 #[cfg(feature = "testing")]
@@ -59,6 +60,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(estimator::prior::a_priori_sqrt_info, m)?)?;
     m.add_function(wrap_pyfunction!(schema::schema, m)?)?;
     m.add_function(wrap_pyfunction!(csv::write_csv_columns, m)?)?;
+    m.add_function(wrap_pyfunction!(fixed_width::fixed_width_columns, m)?)?;
     #[cfg(feature = "testing")]
     testing::register(m)?;
     Ok(())
