@@ -120,9 +120,10 @@ def bench_estimate_smooth_day(folder: Path) -> dict:
     """What ``reconstitute`` computes for one day of 1 Hz telemetry: the environment table,
     the measurement stream, the start, the filter and the smoother. The telemetry is read
     before the clock starts and no product is written (``reconstitute_smooth_day`` times the
-    whole command). ``python_s`` is the time outside the core's calls (the field model's
-    synthesis, the measurement stream's assembly, the filter, the smoother): the rest of the
-    environment table, the start and the glue around them."""
+    whole command). ``python_s`` is the time outside the core's calls (the Earth-orientation
+    table's reading, the field model's synthesis, the measurement stream's assembly, the
+    filter, the smoother): the rest of the environment table, the start and the glue around
+    them."""
     from attrecon import _core
     from attrecon.estimation.run import run_filter
     from attrecon.orbit import load_orbit
@@ -134,7 +135,12 @@ def bench_estimate_smooth_day(folder: Path) -> dict:
     core_s = 0.0
     originals = {
         name: getattr(_core, name)
-        for name in ("field_synthesis", "measurement_stream", "estimator_run")
+        for name in (
+            "fixed_width_columns",
+            "field_synthesis",
+            "measurement_stream",
+            "estimator_run",
+        )
     }
 
     def timed(function):
