@@ -300,6 +300,9 @@ class HorizonSensorSpec:
     line_of_sight_body: np.ndarray
     timing_noise_s: float
     co2_height_km: float
+    #: Half-width of the field of view [deg]: the Moon triggers the sensor when the line of
+    #: sight passes within this much of its disc (0: a line of sight without width).
+    field_of_view_half_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -612,6 +615,7 @@ def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledg
         line_of_sight_body=_unit_vector(s, "line_of_sight_body", default=[1.0, 0.0, 0.0]),
         timing_noise_s=s.number("timing_noise_s", 0.0, 10.0),
         co2_height_km=s.number("co2_height_km", 0.0, 200.0, default=40.0),
+        field_of_view_half_deg=s.number("field_of_view_half_deg", 0.0, 10.0, default=0.0),
     )
     s.finish()
 
@@ -625,7 +629,10 @@ def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledg
         default = knob["default"]
         if default is None:
             default = knobs[knob["default_same_as"]]
-        knobs[knob["name"]] = g.number(knob["name"], knob["low"], knob["high"], default=default)
+        value = g.number(knob["name"], knob["low"], knob["high"], default=default)
+        if knob["whole"] and value != int(value):
+            raise ConfigError(f"{source}: ground.{knob['name']} = {value!r} should be a whole number")
+        knobs[knob["name"]] = value
     values["knobs"] = knobs
     values["calibration_drift"] = {
         key: g.number(key, low, high, default=default)

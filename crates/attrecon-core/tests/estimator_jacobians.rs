@@ -13,7 +13,8 @@ mod scenario;
 
 use attrecon_core::estimator::dynamics::PropagationStats;
 use attrecon_core::estimator::measurements::{
-    horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry,
+    horizon_model, line_of_sight_angle_model, magnetometer_model, sun_sensor_model,
+    HorizonGeometry,
 };
 use attrecon_core::estimator::state::*;
 use attrecon_core::estimator::{error_state_transition, FieldErrorModel, FilterDynamics};
@@ -189,6 +190,30 @@ fn sun_sensor_jacobian_matches_finite_differences() {
         worst = worst.max(row_relative_error(&to_dmatrix(&analytic.jacobian), &fd));
     }
     println!("sun sensor Jacobian: worst relative difference {worst:.2e}");
+    assert!(worst < JACOBIAN_REL_TOL, "{worst:e}");
+}
+
+#[test]
+fn line_of_sight_angle_jacobian_matches_finite_differences() {
+    let mut rng = SplitMix64::new(23);
+    let q_nominal = rng.unit_quaternion();
+    let mut worst: f64 = 0.0;
+    for k in 0..40 {
+        let x = random_state(&mut rng);
+        // A target from 0.5 to 60 deg off the line of sight, expressed in GCRS.
+        let a_sensor_gcrs = x.q_hor.multiply(&q_nominal).multiply(&x.q_body_gcrs);
+        let off_rad = (0.5 + 59.5 * k as f64 / 39.0).to_radians();
+        let across = Vector3::new(rng.normal(), rng.normal(), 0.0).normalize();
+        let t_sensor = Vector3::z() * off_rad.cos() + across * off_rad.sin();
+        let target = a_sensor_gcrs.conjugate().rotate(&t_sensor);
+        let analytic = line_of_sight_angle_model(&x, &target, &q_nominal);
+        assert!((analytic.value[0] - off_rad).abs() < 1e-12, "{}", analytic.value[0]);
+        let fd = finite_differences(&x, |x| {
+            vec![line_of_sight_angle_model(x, &target, &q_nominal).value[0]]
+        });
+        worst = worst.max(row_relative_error(&to_dmatrix(&analytic.jacobian), &fd));
+    }
+    println!("line of sight angle Jacobian: worst relative difference {worst:.2e}");
     assert!(worst < JACOBIAN_REL_TOL, "{worst:e}");
 }
 

@@ -261,6 +261,7 @@ pub fn fly(
                         },
                         r_itrs_km: m * orbit(t_c).0,
                         gcrs_to_itrs: m,
+                        moon: None,
                     },
                 });
                 truth.horizon_count += 1;

@@ -34,9 +34,17 @@ fn knob_names_are_unique_and_defaults_inside_their_ranges() {
     }
 }
 
-/// A value inside the knob's range and away from its default.
+/// A value inside the knob's range and away from its default (for a count, the end of its
+/// range that is not its default).
 fn probe(index: usize) -> f64 {
     let knob = &KNOBS[index];
+    if knob.whole {
+        return if knob.default == KnobDefault::Value(knob.high) {
+            knob.low
+        } else {
+            knob.high
+        };
+    }
     let high = knob.high.min(knob.low + 1.0);
     knob.low + (high - knob.low) * (0.3 + 0.02 * index as f64)
 }

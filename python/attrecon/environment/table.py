@@ -27,6 +27,7 @@ from attrecon.environment import magfield
 from attrecon.environment.atmosphere import exponential_density_kg_m3
 from attrecon.environment.earth import itrs_to_geodetic
 from attrecon.environment.eclipse import illuminated_fraction
+from attrecon.environment.moon import moon_gcrs_km
 from attrecon.environment.sun import apparent_direction, sun_state_gcrs
 from attrecon.errors import AttreconError, OrbitError
 from attrecon.times import Time
@@ -181,6 +182,10 @@ class EnvironmentTable:
     gcrs_to_itrs_rate: np.ndarray
     start_s: float
     stop_s: float
+    #: The geocentric Moon and its velocity (ERFA ``moon98``), for the horizon sensor's model
+    #: of what the Moon does to it; None in a table built without them.
+    moon_gcrs_km: np.ndarray | None = None
+    moon_velocity_gcrs_km_s: np.ndarray | None = None
 
     def filter_grid(self) -> tuple:
         """The grid as the core's filter and propagators take it: ``(t0_s, step_s,
@@ -213,6 +218,16 @@ class EnvironmentTable:
             self.gcrs_to_itrs.reshape(count, 9),
             self.gcrs_to_itrs_rate.reshape(count, 9),
         )
+
+    def moon_grid(self) -> dict[str, np.ndarray]:
+        """The Moon's columns as the core's measurement stream takes them (keywords; none
+        when the table has no Moon)."""
+        if self.moon_gcrs_km is None:
+            return {}
+        return {
+            "moon_gcrs_km": self.moon_gcrs_km,
+            "moon_velocity_gcrs_km_s": self.moon_velocity_gcrs_km_s,
+        }
 
     @property
     def t_s(self) -> np.ndarray:
@@ -271,6 +286,7 @@ class EnvironmentTable:
         r_itrs = np.einsum("nij,nj->ni", m, r)
         b_itrs = magfield.field_itrs_nT(r_itrs, grid.decimal_year(), model=field_model)
         b_gcrs = np.einsum("nji,nj->ni", m, b_itrs)
+        moon_km, moon_velocity = moon_gcrs_km(grid)
         return cls(
             epoch=start,
             t0_s=t0_s,
@@ -288,6 +304,8 @@ class EnvironmentTable:
             gcrs_to_itrs_rate=_derivative(m, step_s),
             start_s=0.0,
             stop_s=float(span_s),
+            moon_gcrs_km=moon_km,
+            moon_velocity_gcrs_km_s=moon_velocity,
         )
 
     # ---- interpolation ---------------------------------------------------------------------

@@ -27,6 +27,9 @@ def filter_config(knowledge: Knowledge) -> dict:
         "mag_sigma_nT": knowledge.magnetometer.noise_nT,
         "horizon_timing_sigma_s": knowledge.horizon_sensor.timing_noise_s,
         "co2_height_km": knowledge.horizon_sensor.co2_height_km,
+        "horizon_field_of_view_half_rad": np.radians(
+            knowledge.horizon_sensor.field_of_view_half_deg
+        ),
         **knowledge.ground.knobs,
     }
 

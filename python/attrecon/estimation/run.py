@@ -15,6 +15,7 @@ from attrecon.errors import AttreconError, AttreconWarning, TelemetryError
 from attrecon.estimation.calibration import Calibration, Gaussian, constants_prior, prior_from
 from attrecon.estimation.config import filter_config, prior
 from attrecon.estimation.layout import ERROR_NAMES, KIND_NAMES, REJECTION_REASONS
+from attrecon.estimation.segments import SegmentedRun, run_segments
 from attrecon.estimation.start import Start, deterministic_start
 from attrecon.estimation.stream import MeasurementStream, build_stream
 from attrecon.progress import Progress
@@ -64,9 +65,10 @@ class Reconstitution:
     epoch: Time
     start: Start
     table: EnvironmentTable
-    filter_result: _core.FilterRun
+    #: The core's run, or the segments' joined when the filter restarted or reinitialized.
+    filter_result: _core.FilterRun | SegmentedRun
     #: The residual columns until the product writer takes them (about 40 MB a day).
-    residuals: _core.Residuals | None
+    residuals: object
     summary: dict
     #: The constants' prior the run started from (parameter space), for the calibration out.
     constants_prior: Gaussian
@@ -140,30 +142,53 @@ def run_filter(
     # (+ 0.0: a start at 0 would otherwise give the first epoch as -0.0.)
     output_t_s = np.arange(np.ceil(start.t_s / step - 1e-9) * step + 0.0, span_s + 1e-9, step)
     coil_t_s = telemetry.coil_time.seconds_since(epoch) if len(telemetry.coil_time) else None
-    try:
-        result = _core.estimator_run(
-            *table.filter_grid(),
-            filter_config(knowledge),
-            stream.t_s,
-            stream.kind,
-            stream.value,
-            stream.env,
-            x0,
-            r0,
-            start.t_s,
-            output_t_s,
-            coil_t_s=coil_t_s,
-            coil_dipole_body_A_m2=telemetry.coil_dipole_body_A_m2 if coil_t_s is not None else None,
-            keep_record=keep_record,
-        )
-    except _core.CoreError as exc:
-        raise AttreconError(f"the filter cannot run on this input: {exc}") from exc
+
+    def run_core(rows: slice, x0, r0, t0_s: float, outputs, config: dict) -> _core.FilterRun:
+        try:
+            return _core.estimator_run(
+                *table.filter_grid(),
+                config,
+                stream.t_s[rows],
+                stream.kind[rows],
+                stream.value[rows],
+                stream.env[rows],
+                x0,
+                r0,
+                t0_s,
+                outputs,
+                coil_t_s=coil_t_s,
+                coil_dipole_body_A_m2=(
+                    telemetry.coil_dipole_body_A_m2 if coil_t_s is not None else None
+                ),
+                keep_record=keep_record,
+            )
+        except _core.CoreError as exc:
+            raise AttreconError(f"the filter cannot run on this input: {exc}") from exc
+
+    result, residuals, handling = run_segments(
+        run_core,
+        stream,
+        knowledge,
+        start,
+        x0,
+        r0,
+        constants,
+        output_t_s,
+        epoch,
+        filter_config(knowledge),
+        calibration,
+    )
     counts = result.counts
     progress.stage(
         f"filter: {counts['epochs']} epochs, {counts['measurements_used']} "
         f"measurements used, {counts['measurements_rejected']} rejected"
     )
-    residuals = result.take_residuals()
+    for event, entries in (
+        ("restart", handling.restarts),
+        ("reinitialization", handling.reinitializations),
+    ):
+        for entry in entries:
+            progress.stage(f"{event}: {entry['start']['method']} at {entry['time_utc']}")
     summary = {
         "software": f"attrecon {__version__}",
         "spacecraft": knowledge.name,
@@ -186,6 +211,7 @@ def run_filter(
         "telemetry_rows_rejected": dict(telemetry.rejected),
         "telemetry_rows_reordered": telemetry.reordered_rows,
         "measurements": _measurement_counts(stream, residuals),
+        "fault_handling": handling.summary(),
         "settings": {
             "output_step_s": step,
             "parameter_step_s": knowledge.ground.parameter_step_s,
@@ -202,7 +228,7 @@ def run_filter(
     return Reconstitution(epoch, start, table, result, residuals, summary, constants)
 
 
-def _measurement_counts(stream: MeasurementStream, residuals: _core.Residuals) -> dict:
+def _measurement_counts(stream: MeasurementStream, residuals) -> dict:
     counts = {}
     index = residuals.index
     status = residuals.status

@@ -134,7 +134,7 @@ def start_sun_horizon(stream: MeasurementStream, knowledge: Knowledge) -> Start 
         )[0]
         sun_gcrs = stream.env[nearest, :3]
         # Nadir at the middle time: -r, r_gcrs from the ITRS position and the matrix.
-        m = stream.env[a, 3:].reshape(3, 3)
+        m = stream.env[a, 3:12].reshape(3, 3)
         nadir = -(m.T @ stream.env[a, :3])
         nadir /= np.linalg.norm(nadir)
         # The line of sight at mid-pair: on its cone about the spin axis (≈ the Sun), on the

@@ -4,9 +4,10 @@ does only attitude work.
 
 Per row: ``t_s`` (seconds since the arc's epoch), ``kind`` (0 sun, 1 magnetometer, 2 horizon),
 ``value`` (sun: α, β in rad; magnetometer: nT in sensor axes; horizon: +1 Earth-in, -1
-Earth-out) and ``env`` (sun: the apparent Sun direction from the spacecraft in GCRS;
-magnetometer: the IGRF field in GCRS, nT; horizon: the position in ITRS, km, and the GCRS ->
-ITRS matrix, row-major).
+Earth-out) and ``env`` (16 columns; sun: the apparent Sun direction from the spacecraft in
+GCRS; magnetometer: the IGRF field in GCRS, nT; horizon: the position in ITRS, km, the GCRS ->
+ITRS matrix, row-major, and the Moon's direction from the spacecraft in GCRS with its angular
+radius in rad; the rest zeros).
 """
 
 from __future__ import annotations
@@ -40,6 +41,12 @@ class MeasurementStream:
 
     def of_kind(self, kind: int) -> np.ndarray:
         return np.flatnonzero(self.kind == kind)
+
+    def part(self, rows: slice) -> MeasurementStream:
+        """The measurements of ``rows`` (a slice of the time-ordered stream)."""
+        return MeasurementStream(
+            self.epoch, self.t_s[rows], self.kind[rows], self.value[rows], self.env[rows]
+        )
 
 
 def build_stream(
@@ -75,5 +82,6 @@ def build_stream(
         mag_sensor_nT=mag_sensor_nT,
         horizon_t_s=horizon_t_s,
         horizon_earth_in=horizon_earth_in,
+        **table.moon_grid(),
     )
     return MeasurementStream(epoch, t_s, kind, value, env)

@@ -463,6 +463,7 @@ def spacecraft_knowledge(scenario: Scenario) -> dict:
             "line_of_sight_body": s.horizon_sensor.line_of_sight_body.tolist(),
             "timing_noise_s": s.horizon_sensor.timing_noise_s,
             "co2_height_km": s.horizon_sensor.co2_height_km,
+            "field_of_view_half_deg": s.horizon_sensor.field_of_view_half_deg,
         },
         # Priors and output settings, every tuning knob under its schema name, the drifts.
         "ground": {

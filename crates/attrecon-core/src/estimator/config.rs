@@ -47,6 +47,29 @@ pub const DEFAULT_FIELD_ERROR_CORRELATION_S: f64 = 600.0;
 /// invertible (no infinite information).
 pub const FIELD_ERROR_OFF_SIGMA_NT: f64 = 1e-6;
 
+/// Default count of gate rejections among a sensor's last `2n − 1` measurements that opens a
+/// failed span of that sensor: a good measurement is rejected with the gate's probability
+/// (1e-6 by default), so three among five good ones have a probability near 1e-17, while
+/// isolated outliers striking a fraction f of the measurements reach it with about 10 f³
+/// (1e-4 at 2 %).
+pub const DEFAULT_FAILED_SPAN_REJECTIONS: f64 = 3.0;
+/// Default count of consecutive measurements, assessed but not used, whose chi-square sum must
+/// lie inside its quantile for the sensor to recover.
+pub const DEFAULT_RECOVERY_MEASUREMENTS: f64 = 3.0;
+/// Default probability of that quantile: good measurements recover at the first try with 99 %,
+/// and a fault that the state's uncertainty half hides (a 440 nT offset against a 150 nT
+/// innovation sigma: a chi-square of 26 over 9 components) does not.
+pub const DEFAULT_RECOVERY_PROBABILITY: f64 = 0.99;
+/// Default time (s) during which every sensor that reports must be in a failed span before the
+/// filter counts as lost and the run restarts: six spins of the ALEXIS-like spacecraft, longer
+/// than the faults of two sensors that happen together (a moved stretch of telemetry).
+pub const DEFAULT_LOST_FILTER_S: f64 = 300.0;
+/// Default gap (s) without any measurement after which the dynamic states are started again
+/// from the data: with the ALEXIS-like tuning (a disturbance torque walking at 5e-6 N m/√s
+/// across the spin axis) an hour without data leaves the spin axis uncertain by some 20 deg,
+/// beyond the reach of the linearized measurement models.
+pub const DEFAULT_REINITIALIZATION_GAP_S: f64 = 3600.0;
+
 /// Spectral densities of the random walks (sqrt of the power spectral density of the white
 /// noise driving each element). Zero switches a walk off; only `disturbance_torque` is on in
 /// a usual run.
@@ -213,6 +236,23 @@ pub struct EstimatorConfig {
     pub field_error_noise_interval_s: f64,
     pub integrator_rtol: f64,
     pub integrator_atol: f64,
+    /// Half-width of the horizon sensor's field of view (rad): the Moon gives a crossing when
+    /// the line of sight passes within this much of its disc. 0: a line of sight without
+    /// width (the simulator's model).
+    pub horizon_field_of_view_half_rad: f64,
+    /// Gate rejections among a sensor's last `2n − 1` measurements that open a failed span
+    /// (a whole number).
+    pub failed_span_rejections: f64,
+    /// Consecutive measurements whose chi-square sum must lie inside its quantile of
+    /// `recovery_probability` for a failed sensor to recover (a whole number, 1 to 3).
+    pub recovery_measurements: f64,
+    pub recovery_probability: f64,
+    /// Every reporting sensor in a failed span this long (s): the filter is lost and the run
+    /// restarts. 0: never.
+    pub lost_filter_s: f64,
+    /// A gap without measurements longer than this (s) starts the dynamic states again from
+    /// the data (the driver of python/attrecon/estimation/segments.py reads it).
+    pub reinitialization_gap_s: f64,
 }
 
 impl EstimatorConfig {
@@ -248,6 +288,12 @@ impl EstimatorConfig {
             field_error_noise_interval_s: DEFAULT_PROCESS_NOISE_INTERVAL_S,
             integrator_rtol: DEFAULT_INTEGRATOR_RTOL,
             integrator_atol: DEFAULT_INTEGRATOR_ATOL,
+            horizon_field_of_view_half_rad: 0.0,
+            failed_span_rejections: DEFAULT_FAILED_SPAN_REJECTIONS,
+            recovery_measurements: DEFAULT_RECOVERY_MEASUREMENTS,
+            recovery_probability: DEFAULT_RECOVERY_PROBABILITY,
+            lost_filter_s: DEFAULT_LOST_FILTER_S,
+            reinitialization_gap_s: DEFAULT_REINITIALIZATION_GAP_S,
         }
     }
 
@@ -352,6 +398,44 @@ impl EstimatorConfig {
                     self.gate_probability
                 ),
             );
+        }
+        let counts = [
+            ("failed_span_rejections", self.failed_span_rejections, 1.0, 50.0),
+            ("recovery_measurements", self.recovery_measurements, 1.0, 3.0),
+        ];
+        for (name, value, low, high) in counts {
+            if !(value >= low && value <= high && value.fract() == 0.0) {
+                return bad(
+                    name,
+                    format!("{name} is {value}; expected a whole number from {low} to {high}"),
+                );
+            }
+        }
+        if !(self.recovery_probability > 0.0 && self.recovery_probability < 1.0) {
+            return bad(
+                "recovery_probability",
+                format!(
+                    "recovery_probability is {}; expected a probability strictly between 0 \
+                     and 1",
+                    self.recovery_probability
+                ),
+            );
+        }
+        let spans = [
+            ("lost_filter_s", self.lost_filter_s),
+            ("reinitialization_gap_s", self.reinitialization_gap_s),
+            (
+                "horizon_field_of_view_half_rad",
+                self.horizon_field_of_view_half_rad,
+            ),
+        ];
+        for (name, value) in spans {
+            if !(value >= 0.0 && value.is_finite()) {
+                return bad(
+                    name,
+                    format!("{name} is {value}; expected a finite number >= 0"),
+                );
+            }
         }
         // The integrator's own limits (see integrator::Dop853Options::validate).
         if !(self.integrator_rtol >= 1e-14 && self.integrator_rtol < 1e-3) {

@@ -277,3 +277,47 @@ pub fn horizon_model(
         dg_dh_rad_per_km,
     })
 }
+
+/// The angle (rad) between the horizon sensor's line of sight (sensor +z of `q_hor ⊗
+/// q_hor_body_nominal`) and a direction `target_gcrs` (unit), and its Jacobian: how far the
+/// line of sight passes from the Moon's centre at a crossing's time. The line of sight
+/// `u = Aᵀ A_sbᵀ e_z` turns by `−Aᵀ [u_body×] δθ` and `−Aᵀ A_sbᵀ [e_z×] δθ_hor`; the angle
+/// changes by `−eᵀ δu`, `e` the unit tangent from `u` toward the target (any tangent when the
+/// two coincide, where the angle's gradient has no direction).
+pub fn line_of_sight_angle_model(
+    x: &ReferenceState,
+    target_gcrs: &Vector3<f64>,
+    q_hor_body_nominal: &Quaternion,
+) -> Prediction<1> {
+    let a_body_gcrs = x.q_body_gcrs.to_dcm();
+    let a_sensor_body = sensor_matrix(&x.q_hor, q_hor_body_nominal);
+    let u_body = a_sensor_body.row(2).transpose();
+    let u = a_body_gcrs.transpose() * u_body;
+    let across = target_gcrs - u * u.dot(target_gcrs);
+    let sine = across.norm();
+    let angle = sine.atan2(u.dot(target_gcrs));
+    let toward = if sine > MIN_NADIR_SINE {
+        across / sine
+    } else {
+        // Any unit vector perpendicular to u.
+        let other = if u.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        u.cross(&other).normalize()
+    };
+    // ∂angle/∂u_gcrs = −eᵀ, and through u_gcrs = Aᵀ u_body.
+    let d_angle_du_body = -toward.transpose() * a_body_gcrs.transpose();
+    let mut jacobian = SMatrix::<f64, 1, ERROR_LEN>::zeros();
+    jacobian
+        .fixed_view_mut::<1, 3>(0, DX_THETA)
+        .copy_from(&(-d_angle_du_body * skew(&u_body)));
+    jacobian
+        .fixed_view_mut::<1, 3>(0, DX_THETA_HOR)
+        .copy_from(&(-d_angle_du_body * a_sensor_body.transpose() * skew(&Vector3::z())));
+    Prediction {
+        value: SMatrix::<f64, 1, 1>::new(angle),
+        jacobian,
+    }
+}

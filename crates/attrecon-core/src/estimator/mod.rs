@@ -38,9 +38,9 @@ pub use dynamics::{CoilCommand, CoilSchedule, FilterDynamics, FilterEnvironment}
 pub use propagate::{error_state_transition, propagate_from_epochs, propagate_states};
 pub use record::{RecordView, SmootherRecord};
 pub use run::{
-    assemble_stream, run_filter, FilterRun, HorizonEdge, Measurement, MeasurementData,
-    MeasurementKind, MeasurementStatus, ResidualRecord, SensorRows, StreamColumns,
-    StreamEnvironment,
+    assemble_stream, run_filter, FailedSpan, FilterRun, HorizonEdge, LostFilter, Measurement,
+    MeasurementData, MeasurementKind, MeasurementStatus, MoonSight, ResidualRecord, SensorRows,
+    StreamColumns, StreamEnvironment,
 };
 pub use smoother::{smooth_record, smooth_run, SmoothedRun};
 pub use state::{ErrorVector, ReferenceState, SqrtInfo};

@@ -11,7 +11,11 @@
 
 #![allow(non_snake_case)]
 
-use super::config::{EstimatorConfig, DEFAULT_FIELD_ERROR_CORRELATION_S};
+use super::config::{
+    EstimatorConfig, DEFAULT_FAILED_SPAN_REJECTIONS, DEFAULT_FIELD_ERROR_CORRELATION_S,
+    DEFAULT_LOST_FILTER_S, DEFAULT_RECOVERY_MEASUREMENTS, DEFAULT_RECOVERY_PROBABILITY,
+    DEFAULT_REINITIALIZATION_GAP_S,
+};
 use super::EstimatorError;
 
 /// Where a knob's value comes from when it is not given.
@@ -31,6 +35,8 @@ pub struct Knob {
     pub low: f64,
     pub high: f64,
     pub default: KnobDefault,
+    /// A count: only whole numbers are accepted.
+    pub whole: bool,
     pub doc: &'static str,
     pub set: fn(&mut EstimatorConfig, f64),
 }
@@ -38,12 +44,21 @@ pub struct Knob {
 macro_rules! knob {
     ($name:literal, $unit:literal, [$low:expr, $high:expr], $default:expr, $doc:literal,
      |$c:ident, $v:ident| $set:expr) => {
+        knob!(@ false, $name, $unit, [$low, $high], $default, $doc, |$c, $v| $set)
+    };
+    (whole $name:literal, $unit:literal, [$low:expr, $high:expr], $default:expr, $doc:literal,
+     |$c:ident, $v:ident| $set:expr) => {
+        knob!(@ true, $name, $unit, [$low, $high], $default, $doc, |$c, $v| $set)
+    };
+    (@ $whole:expr, $name:literal, $unit:literal, [$low:expr, $high:expr], $default:expr,
+     $doc:literal, |$c:ident, $v:ident| $set:expr) => {
         Knob {
             name: $name,
             unit: $unit,
             low: $low,
             high: $high,
             default: $default,
+            whole: $whole,
             doc: $doc,
             set: |$c: &mut EstimatorConfig, $v: f64| $set,
         }
@@ -53,7 +68,7 @@ macro_rules! knob {
 use KnobDefault::{SameAs, Value};
 
 /// Every tuning knob, in the order docs/models/estimator.md lists them.
-pub const KNOBS: [Knob; 18] =
+pub const KNOBS: [Knob; 23] =
     [
         knob!(
             "disturbance_torque_random_walk_N_m_per_sqrt_s",
@@ -195,6 +210,50 @@ pub const KNOBS: [Knob; 18] =
             "absolute tolerance of that integration",
             |c, v| c.integrator_atol = v
         ),
+        knob!(
+            whole "failed_span_rejections",
+            "",
+            [1.0, 50.0],
+            Value(DEFAULT_FAILED_SPAN_REJECTIONS),
+            "gate rejections n among a sensor's last 2n - 1 measurements that open a failed \
+             span of the sensor (a whole number)",
+            |c, v| c.failed_span_rejections = v
+        ),
+        knob!(
+            whole "recovery_measurements",
+            "",
+            [1.0, 3.0],
+            Value(DEFAULT_RECOVERY_MEASUREMENTS),
+            "consecutive measurements of a failed sensor, assessed but not used, whose \
+             chi-square sum inside its recovery_probability quantile ends the span",
+            |c, v| c.recovery_measurements = v
+        ),
+        knob!(
+            "recovery_probability",
+            "",
+            [0.5, 1.0 - 1e-15],
+            Value(DEFAULT_RECOVERY_PROBABILITY),
+            "probability of the quantile a recovering sensor's chi-square sum must lie within",
+            |c, v| c.recovery_probability = v
+        ),
+        knob!(
+            "lost_filter_s",
+            "s",
+            [0.0, 86400.0],
+            Value(DEFAULT_LOST_FILTER_S),
+            "every reporting sensor in a failed span this long: the filter is lost and the run \
+             restarts from a new fix (0: never)",
+            |c, v| c.lost_filter_s = v
+        ),
+        knob!(
+            "reinitialization_gap_s",
+            "s",
+            [10.0, 1e7],
+            Value(DEFAULT_REINITIALIZATION_GAP_S),
+            "a gap without measurements longer than this starts the attitude and rate again \
+             from the data, the constants kept",
+            |c, v| c.reinitialization_gap_s = v
+        ),
     ];
 
 /// The knob of this name.
@@ -220,11 +279,12 @@ pub fn resolve(
     let mut out = Vec::with_capacity(KNOBS.len());
     for knob in &KNOBS {
         let value = value_of(knob, &given)?;
-        if !(value >= knob.low && value <= knob.high) {
+        if !(value >= knob.low && value <= knob.high) || (knob.whole && value.fract() != 0.0) {
+            let kind = if knob.whole { "a whole number from " } else { "" };
             return Err(EstimatorError::Config {
                 name: knob.name,
                 message: format!(
-                    "{} is {value}; expected {} to {} {}",
+                    "{} is {value}; expected {kind}{} to {} {}",
                     knob.name, knob.low, knob.high, knob.unit
                 ),
             });
@@ -251,4 +311,12 @@ pub const MEASUREMENT_KINDS: [&str; 3] = ["sun", "mag", "horizon"];
 
 /// Why a measurement was not used, by [`super::MeasurementStatus`] code (`""`: used): the
 /// `reason` column of the residual table and the summary's counts.
-pub const REJECTION_REASONS: [&str; 5] = ["", "gate", "geometry", "edge", "before start"];
+pub const REJECTION_REASONS: [&str; 7] = [
+    "",
+    "gate",
+    "geometry",
+    "edge",
+    "before start",
+    "failed span",
+    "moon",
+];

@@ -24,9 +24,14 @@ pub(crate) const REQUIRED_KEYS: [&str; 8] = [
     "co2_height_km",
 ];
 
+/// Keys a configuration may give, what the ground knows of a sensor beyond its noise: the
+/// horizon sensor's field of view (its half-width, rad; 0 by default, a line of sight without
+/// width), against which a crossing the Moon gives is predicted.
+pub(crate) const OPTIONAL_KEYS: [&str; 1] = ["horizon_field_of_view_half_rad"];
+
 fn known_keys() -> String {
     let knobs: Vec<&str> = KNOBS.iter().map(|k| k.name).collect();
-    format!("{REQUIRED_KEYS:?} and optionally the tuning knobs {knobs:?}")
+    format!("{REQUIRED_KEYS:?}, optionally {OPTIONAL_KEYS:?} and the tuning knobs {knobs:?}")
 }
 
 fn config_float(config: &Bound<'_, PyDict>, key: &str) -> PyResult<Option<f64>> {
@@ -74,7 +79,8 @@ pub(crate) fn estimator_config(config: &Bound<'_, PyDict>) -> PyResult<Estimator
         })?;
         if schema::knob(&key).is_some() {
             knob_values.push((key.clone(), config_float(config, &key)?.unwrap_or(f64::NAN)));
-        } else if !REQUIRED_KEYS.contains(&key.as_str()) {
+        } else if !REQUIRED_KEYS.contains(&key.as_str()) && !OPTIONAL_KEYS.contains(&key.as_str())
+        {
             return Err(value_error(format!(
                 "config has the unknown key '{key}'; expected {}",
                 known_keys()
@@ -106,6 +112,9 @@ pub(crate) fn estimator_config(config: &Bound<'_, PyDict>) -> PyResult<Estimator
     c.mag_sigma_nT = need("mag_sigma_nT")?;
     c.horizon_timing_sigma_s = need("horizon_timing_sigma_s")?;
     c.co2_height_km = need("co2_height_km")?;
+    if let Some(v) = config_float(config, "horizon_field_of_view_half_rad")? {
+        c.horizon_field_of_view_half_rad = v;
+    }
     schema::apply(&mut c, |name| {
         knob_values
             .iter()
@@ -116,8 +125,9 @@ pub(crate) fn estimator_config(config: &Bound<'_, PyDict>) -> PyResult<Estimator
     Ok(c)
 }
 
-/// The tuning knobs as dicts (name, unit, low, high, default, doc; `default_same_as` names the
-/// knob whose value a knob takes by default instead of a number).
+/// The tuning knobs as dicts (name, unit, low, high, default, whole, doc; `default_same_as`
+/// names the knob whose value a knob takes by default instead of a number; `whole` marks a
+/// count).
 pub(crate) fn knob_table(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
     KNOBS
         .iter()
@@ -134,6 +144,7 @@ pub(crate) fn knob_table(py: Python<'_>) -> PyResult<Vec<Bound<'_, PyDict>>> {
                     d.set_item("default_same_as", other)?;
                 }
             }
+            d.set_item("whole", k.whole)?;
             d.set_item("doc", k.doc)?;
             Ok(d)
         })

@@ -6,6 +6,7 @@ use crate::errors::estimator_error;
 use crate::truth::coil_schedule;
 use attrecon_core::estimator::{
     CoilCommand, CoilSchedule, FilterEnvironment, HorizonEdge, Measurement, MeasurementData,
+    MoonSight,
 };
 use attrecon_core::interp::UniformGrid;
 use attrecon_core::nalgebra::{Matrix3, Vector3};
@@ -53,6 +54,10 @@ pub(crate) fn filter_coils(
     .map_err(estimator_error)
 }
 
+/// Columns of `meas_env`: 12, or 16 with the Moon for the horizon rows.
+pub(crate) const ENV_COLUMNS: usize = 12;
+pub(crate) const ENV_COLUMNS_WITH_MOON: usize = 16;
+
 /// The measurement stream from the four time-major arrays (layout in `estimator_run`).
 pub(crate) fn measurement_stream(
     meas_t_s: &ArrayIn<'_>,
@@ -68,7 +73,7 @@ pub(crate) fn measurement_stream(
         "(N,) of kinds (0 sun, 1 mag, 2 horizon)",
     )?;
     let value = matrix_2d("meas_value", meas_value.as_array(), "(N, 3)")?;
-    let env = matrix_2d("meas_env", meas_env.as_array(), "(N, 12)")?;
+    let env = matrix_2d("meas_env", meas_env.as_array(), "(N, 12) or (N, 16)")?;
     if kind.len() != n {
         return Err(value_error(format!(
             "meas_kind has {} entries; expected {n}, one per time in meas_t_s",
@@ -81,9 +86,10 @@ pub(crate) fn measurement_stream(
             fmt_shape(value.shape())
         )));
     }
-    if env.shape() != [n, 12] {
+    let with_moon = env.shape() == [n, ENV_COLUMNS_WITH_MOON];
+    if env.shape() != [n, ENV_COLUMNS] && !with_moon {
         return Err(value_error(format!(
-            "meas_env has shape {}; expected ({n}, 12), one row per measurement",
+            "meas_env has shape {}; expected ({n}, 12) or ({n}, 16), one row per measurement",
             fmt_shape(env.shape())
         )));
     }
@@ -113,10 +119,16 @@ pub(crate) fn measurement_stream(
                         )))
                     }
                 };
+                // The Moon in 12..16 (direction, angular radius); a zero radius: not known.
+                let moon = (with_moon && env[[i, 15]] != 0.0).then(|| MoonSight {
+                    direction_gcrs: v3(&env, 12),
+                    angular_radius_rad: env[[i, 15]],
+                });
                 MeasurementData::Horizon {
                     edge,
                     r_itrs_km: v3(&env, 0),
                     gcrs_to_itrs: Matrix3::from_fn(|r, c| env[[i, 3 + 3 * r + c]]),
+                    moon,
                 }
             }
             k => {

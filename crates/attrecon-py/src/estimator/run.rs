@@ -8,8 +8,8 @@ use crate::convert::*;
 use crate::errors::{estimator_error, EstimatorError};
 use attrecon_core::estimator::state::{SqrtInfo, ERROR_LEN};
 use attrecon_core::estimator::{
-    run_filter, smooth_record, FilterRun as CoreFilterRun, ResidualRecord, SmoothedRun,
-    SmootherRecord,
+    run_filter, smooth_record, FailedSpan, FilterRun as CoreFilterRun, LostFilter,
+    ResidualRecord, SmoothedRun, SmootherRecord,
 };
 use numpy::ndarray::{Array, Array1, Array2, Dimension};
 use numpy::{Element, PyArray};
@@ -148,6 +148,8 @@ pub(crate) struct FilterRun {
     final_x: Array1<f64>,
     final_r: Array2<f64>,
     counts: [(&'static str, usize); 8],
+    failed_spans: Vec<FailedSpan>,
+    lost: Option<LostFilter>,
     residuals: Mutex<Option<Py<Residuals>>>,
     pub(crate) record: Mutex<Option<SmootherRecord>>,
 }
@@ -200,6 +202,42 @@ impl FilterRun {
             out.set_item(name, value)?;
         }
         Ok(out)
+    }
+
+    /// The sensors' failed spans, in order of their starts: a dict of columns, `kind` (a
+    /// measurement kind code), `start_s`, `end_s` (the first rejection that opened it and the
+    /// last measurement excluded in it), `reason` (the status code of those rejections: gate
+    /// or edge), `measurements` (excluded in it) and `recovered` (false: the run ended, or
+    /// stopped, inside it).
+    #[getter]
+    fn failed_spans<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let spans = &self.failed_spans;
+        let out = PyDict::new(py);
+        out.set_item("kind", spans.iter().map(|s| s.kind as i64).collect::<Vec<_>>())?;
+        out.set_item("start_s", spans.iter().map(|s| s.start_s).collect::<Vec<_>>())?;
+        out.set_item("end_s", spans.iter().map(|s| s.end_s).collect::<Vec<_>>())?;
+        out.set_item("reason", spans.iter().map(|s| s.reason as i64).collect::<Vec<_>>())?;
+        out.set_item(
+            "measurements",
+            spans.iter().map(|s| s.measurements).collect::<Vec<_>>(),
+        )?;
+        out.set_item("recovered", spans.iter().map(|s| s.recovered).collect::<Vec<_>>())?;
+        Ok(out)
+    }
+
+    /// Where the filter was lost (every reporting sensor in a failed span for
+    /// `lost_filter_s`), as `{"since_s", "detected_s"}`, or None; the run stopped at
+    /// `detected_s`, its outputs and residuals end there.
+    #[getter]
+    fn lost<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        self.lost
+            .map(|lost| {
+                let out = PyDict::new(py);
+                out.set_item("since_s", lost.since_s)?;
+                out.set_item("detected_s", lost.detected_s)?;
+                Ok(out)
+            })
+            .transpose()
     }
 
     /// Whether the smoother record is still held (kept by the run and not yet consumed).
@@ -340,6 +378,8 @@ impl FilterRun {
             final_x,
             final_r,
             stats,
+            failed_spans,
+            lost,
         } = run;
         let p = stats.propagation;
         let counts = [
@@ -361,6 +401,8 @@ impl FilterRun {
             final_r: Array2::from_shape_vec((ERROR_LEN, ERROR_LEN), final_r)
                 .expect("the final information is ERROR_LEN x ERROR_LEN"),
             counts,
+            failed_spans,
+            lost,
             residuals: Mutex::new(None),
             record: Mutex::new(record),
         };
@@ -385,7 +427,9 @@ impl FilterRun {
 /// schema()["measurement_kinds"]; meas_value (N, 3): sun alpha, beta (rad), mag reading (nT,
 /// sensor axes), horizon +1 Earth-in / -1 Earth-out in column 0; meas_env (N, 12): sun_gcrs
 /// (unit) or b_gcrs_nT in 0..3, or for a horizon crossing r_itrs_km in 0..3 and the
-/// GCRS->ITRS matrix row-major in 3..12. Measurements with the same time are one epoch.
+/// GCRS->ITRS matrix row-major in 3..12, and in an (N, 16) array the Moon's direction (unit)
+/// and angular radius (rad) in 12..16 (zeros: not known). Measurements with the same time are
+/// one epoch.
 ///
 /// x0 (37,) reference state at t0_s (the prior mean), r0 (33, 33) its square-root
 /// information about the error with the body-axes rate difference, as sigma is reported.

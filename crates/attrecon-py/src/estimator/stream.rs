@@ -28,15 +28,19 @@ type StreamArrays<'py> = (
 /// step (s), then per point the position, velocity and acceleration (GCRS, km, km/s, km/s²),
 /// the geocentric Sun and its velocity, the Earth's barycentric velocity and acceleration,
 /// the model field and its rate (nT, nT/s), and the GCRS -> ITRS matrix and its rate (row-
-/// major, (M, 9)). The rows: sun times (s) with α, β (rad, (N, 2)); magnetometer times with
-/// the readings (nT, sensor axes, (N, 3)); crossing times with 1 for Earth-in, 0 for
-/// Earth-out. The GIL is released while the stream is assembled.
+/// major, (M, 9)); optionally the geocentric Moon and its velocity (km, km/s), which puts the
+/// Moon's direction and angular radius into the horizon rows. The rows: sun times (s) with α,
+/// β (rad, (N, 2)); magnetometer times with the readings (nT, sensor axes, (N, 3)); crossing
+/// times with 1 for Earth-in, 0 for Earth-out. `env` is (N, 16): columns 12..15 hold the
+/// Moon's direction (GCRS, unit) and angular radius (rad) for a horizon row when the Moon is
+/// given, zeros otherwise. The GIL is released while the stream is assembled.
 #[pyfunction]
 #[pyo3(signature = (
     grid_t0_s, grid_step_s, r_gcrs_km, v_gcrs_km_s, a_gcrs_km_s2, sun_gcrs_km,
     sun_velocity_gcrs_km_s, earth_velocity_bcrs_km_s, earth_acceleration_bcrs_km_s2, b_gcrs_nT,
     b_rate_gcrs_nT_s, gcrs_to_itrs, gcrs_to_itrs_rate, *, sun_t_s, sun_angles_rad, mag_t_s,
-    mag_sensor_nT, horizon_t_s, horizon_earth_in
+    mag_sensor_nT, horizon_t_s, horizon_earth_in, moon_gcrs_km = None,
+    moon_velocity_gcrs_km_s = None
 ))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn measurement_stream<'py>(
@@ -60,7 +64,22 @@ pub(crate) fn measurement_stream<'py>(
     mag_sensor_nT: ArrayIn<'py>,
     horizon_t_s: ArrayIn<'py>,
     horizon_earth_in: ArrayIn<'py>,
+    moon_gcrs_km: Option<ArrayIn<'py>>,
+    moon_velocity_gcrs_km_s: Option<ArrayIn<'py>>,
 ) -> PyResult<StreamArrays<'py>> {
+    let (moon, moon_velocity) = match (&moon_gcrs_km, &moon_velocity_gcrs_km_s) {
+        (Some(m), Some(v)) => (
+            grid_vectors("moon_gcrs_km", m)?,
+            grid_vectors("moon_velocity_gcrs_km_s", v)?,
+        ),
+        (None, None) => (Vec::new(), Vec::new()),
+        _ => {
+            return Err(value_error(
+                "moon_gcrs_km and moon_velocity_gcrs_km_s go together; give both or neither"
+                    .to_string(),
+            ))
+        }
+    };
     let per_point = "one row per grid point";
     let columns = StreamColumns {
         r_gcrs_km: grid_vectors("r_gcrs_km", &r_gcrs_km)?,
@@ -80,6 +99,8 @@ pub(crate) fn measurement_stream<'py>(
         b_rate_gcrs_nT_s: grid_vectors("b_rate_gcrs_nT_s", &b_rate_gcrs_nT_s)?,
         gcrs_to_itrs: fixed_rows::<9>("gcrs_to_itrs", &gcrs_to_itrs, per_point)?,
         gcrs_to_itrs_rate: fixed_rows::<9>("gcrs_to_itrs_rate", &gcrs_to_itrs_rate, per_point)?,
+        moon_gcrs_km: moon,
+        moon_velocity_gcrs_km_s: moon_velocity,
     };
     let grid = UniformGrid::new(grid_t0_s, grid_step_s, columns.r_gcrs_km.len())
         .map_err(|e| value_error(e.to_string()))?;
@@ -123,11 +144,12 @@ pub(crate) fn measurement_stream<'py>(
     let mut t = Vec::with_capacity(n);
     let mut kind = Vec::with_capacity(n);
     let mut value = vec![0.0; 3 * n];
-    let mut env = vec![0.0; 12 * n];
+    const WIDTH: usize = 16;
+    let mut env = vec![0.0; WIDTH * n];
     for (i, m) in stream.iter().enumerate() {
         t.push(m.t_s);
         kind.push(m.kind() as i64);
-        let (value_row, env_row) = (&mut value[3 * i..3 * i + 3], &mut env[12 * i..12 * i + 12]);
+        let (value_row, env_row) = (&mut value[3 * i..3 * i + 3], &mut env[WIDTH * i..WIDTH * (i + 1)]);
         match m.data {
             MeasurementData::Sun {
                 alpha_rad,
@@ -148,6 +170,7 @@ pub(crate) fn measurement_stream<'py>(
                 edge,
                 r_itrs_km,
                 gcrs_to_itrs,
+                moon,
             } => {
                 value_row[0] = if edge == HorizonEdge::EarthIn {
                     1.0
@@ -161,6 +184,10 @@ pub(crate) fn measurement_stream<'py>(
                         env_row[3 + 3 * r + c] = gcrs_to_itrs[(r, c)];
                     }
                 }
+                if let Some(moon) = moon {
+                    env_row[12..15].copy_from_slice(moon.direction_gcrs.as_slice());
+                    env_row[15] = moon.angular_radius_rad;
+                }
             }
         }
     }
@@ -172,6 +199,6 @@ pub(crate) fn measurement_stream<'py>(
         Array1::from(t).into_pyarray(py),
         Array1::from(kind).into_pyarray(py),
         shaped(value, 3)?.into_pyarray(py),
-        shaped(env, 12)?.into_pyarray(py),
+        shaped(env, WIDTH)?.into_pyarray(py),
     ))
 }

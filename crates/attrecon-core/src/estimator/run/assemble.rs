@@ -7,13 +7,16 @@
 // Unit symbols keep their case in names (`b_gcrs_nT`), as docs/conventions.md asks.
 #![allow(non_snake_case)]
 
-use super::stream::{HorizonEdge, Measurement, MeasurementData, MeasurementKind};
+use super::stream::{HorizonEdge, Measurement, MeasurementData, MeasurementKind, MoonSight};
 use crate::estimator::EstimatorError;
 use crate::interp::{GridPoint, HermiteColumn, InterpError, UniformGrid};
 use nalgebra::{Matrix3, Vector3};
 
 /// The speed of light (km/s), for the aberration of the Sun's direction.
 pub const SPEED_OF_LIGHT_KM_S: f64 = 299_792.458;
+/// IAU mean radius of the Moon (km; Archinal et al. 2018, the IAU WGCCRE report of 2015), the
+/// value python/attrecon/environment/moon.py gives the simulator.
+pub const MOON_RADIUS_KM: f64 = 1737.4;
 
 /// The environment table's columns that the measurement models read, one row per grid point
 /// (the Python table's names; matrices row-major).
@@ -30,6 +33,10 @@ pub struct StreamColumns {
     pub b_rate_gcrs_nT_s: Vec<[f64; 3]>,
     pub gcrs_to_itrs: Vec<[f64; 9]>,
     pub gcrs_to_itrs_rate: Vec<[f64; 9]>,
+    /// The geocentric Moon and its velocity (GCRS, km, km/s); empty when not known, and the
+    /// horizon rows then carry no Moon.
+    pub moon_gcrs_km: Vec<[f64; 3]>,
+    pub moon_velocity_gcrs_km_s: Vec<[f64; 3]>,
 }
 
 /// The measurement models' environment, interpolated on the grid.
@@ -42,13 +49,25 @@ pub struct StreamEnvironment {
     earth_velocity: HermiteColumn<3>,
     field: HermiteColumn<3>,
     gcrs_to_itrs: HermiteColumn<9>,
+    moon: Option<HermiteColumn<3>>,
 }
 
 impl StreamEnvironment {
     /// Checks every column against the grid (one finite row per point).
     pub fn new(grid: UniformGrid, columns: StreamColumns) -> Result<Self, InterpError> {
         let c = columns;
+        let moon = if c.moon_gcrs_km.is_empty() && c.moon_velocity_gcrs_km_s.is_empty() {
+            None
+        } else {
+            Some(HermiteColumn::new(
+                &grid,
+                ("moon_gcrs_km", "moon_velocity_gcrs_km_s"),
+                c.moon_gcrs_km,
+                c.moon_velocity_gcrs_km_s,
+            )?)
+        };
         Ok(Self {
+            moon,
             position: HermiteColumn::new(
                 &grid,
                 ("r_gcrs_km", "v_gcrs_km_s"),
@@ -116,10 +135,22 @@ impl StreamEnvironment {
         // second), so that the stream is the Python table's to the bit.
         let r_itrs_km =
             Vector3::from_fn(|i, _| (m[3 * i] * r[0] + m[3 * i + 2] * r[2]) + m[3 * i + 1] * r[1]);
+        // The Moon's geometric direction: its aberration (~20 arcsec) is a fiftieth of its
+        // disc's radius, well inside the margin of the crossing test.
+        let moon = self.moon.as_ref().map(|column| {
+            let m = column.at(p);
+            let line_of_sight: [f64; 3] = std::array::from_fn(|i| m[i] - r[i]);
+            let distance_km = norm(&line_of_sight);
+            MoonSight {
+                direction_gcrs: Vector3::from_fn(|i, _| line_of_sight[i] / distance_km),
+                angular_radius_rad: (MOON_RADIUS_KM / distance_km).asin(),
+            }
+        });
         MeasurementData::Horizon {
             edge,
             r_itrs_km,
             gcrs_to_itrs,
+            moon,
         }
     }
 }
@@ -247,6 +278,8 @@ mod tests {
             b_rate_gcrs_nT_s: field_rate,
             gcrs_to_itrs: vec![identity; 5],
             gcrs_to_itrs_rate: vec![[0.0; 9]; 5],
+            moon_gcrs_km: Vec::new(),
+            moon_velocity_gcrs_km_s: Vec::new(),
         };
         StreamEnvironment::new(grid, columns).unwrap()
     }

@@ -64,6 +64,14 @@ pub(super) struct Filter<'a> {
     pub(super) stats: RunStats,
 }
 
+/// What the gate made of a measurement.
+pub(super) struct Assessment {
+    pub(super) used: bool,
+    /// Inside the gate (whether or not it was applied).
+    pub(super) passed: bool,
+    pub(super) chi_square: f64,
+}
+
 /// A measurement's prediction in the common form the update needs.
 pub(super) struct Predicted<const P: usize> {
     observed: SVector<f64, P>,
@@ -119,6 +127,7 @@ impl<'a> Filter<'a> {
                 edge,
                 r_itrs_km,
                 gcrs_to_itrs,
+                ..
             } => {
                 let v_gcrs_km_s = self.dynamics.environment().sample(m.t_s)?.v_gcrs_km_s;
                 let geometry = HorizonGeometry {
@@ -154,14 +163,16 @@ impl<'a> Filter<'a> {
         })
     }
 
-    /// Gates and applies one measurement; appends its residual rows (postfit filled later).
+    /// Gates and (when `apply`, i.e. its sensor is not in a failed span) applies one
+    /// measurement; appends its residual rows (postfit filled later).
     pub(super) fn update<const P: usize>(
         &mut self,
         index: usize,
         m: &Measurement,
         p: &Predicted<P>,
         residuals: &mut Vec<ResidualRecord>,
-    ) -> Result<bool, EstimatorError> {
+        apply: bool,
+    ) -> Result<Assessment, EstimatorError> {
         let mut h = p.jacobian;
         let mut y = p.observed - p.predicted;
         for i in 0..P {
@@ -170,14 +181,17 @@ impl<'a> Filter<'a> {
             y[i] *= w;
         }
         let inn = innovation(&self.r, &self.z, &h, &y)?;
-        let used = inn.chi_square <= self.gate[P];
+        let passed = inn.chi_square <= self.gate[P];
+        let used = passed && apply;
         if used {
             householder::srif_measurement_update_fixed(&mut self.r, &mut self.z, &mut h, &mut y);
             self.stats.measurements_used += 1;
         } else {
             self.stats.measurements_rejected += 1;
         }
-        let status = if used {
+        let status = if !apply {
+            MeasurementStatus::FailedSpan
+        } else if used {
             MeasurementStatus::Used
         } else {
             MeasurementStatus::RejectedGate
@@ -198,7 +212,11 @@ impl<'a> Filter<'a> {
                 horizon_rate_rad_s: p.horizon_rate_rad_s,
             });
         }
-        Ok(used)
+        Ok(Assessment {
+            used,
+            passed,
+            chi_square: inn.chi_square,
+        })
     }
 
     pub(super) fn time_update(&mut self, t0_s: f64, t1_s: f64) -> Result<(), EstimatorError> {

@@ -15,12 +15,15 @@
 //!   the smoother record is reserved for;
 //! * `stream`: the measurement stream and what becomes of each measurement;
 //! * `assemble`: the stream assembled from each sensor's rows and the environment grid;
-//! * `filter`: the filter between epochs and its measurement and time updates.
+//! * `filter`: the filter between epochs and its measurement and time updates;
+//! * `faults`: failed sensor spans, the Moon in the horizon sensor's line of sight, and the
+//!   test of a lost filter, after which the run stops (the caller restarts it).
 //!
 //! The record itself is [`SmootherRecord`] (`estimator::record`). docs/models/estimator.md
 //! ("Driver", "What is stored for the smoother") has the maths.
 
 mod assemble;
+mod faults;
 mod filter;
 mod stream;
 
@@ -29,10 +32,13 @@ mod stream;
 pub use super::propagate::{propagate_from_epochs, propagate_states};
 pub use super::record::SmootherRecord;
 pub use super::state::rate_error_columns;
-pub use assemble::{assemble_stream, SensorRows, StreamColumns, StreamEnvironment};
+pub use assemble::{
+    assemble_stream, SensorRows, StreamColumns, StreamEnvironment, MOON_RADIUS_KM,
+};
+pub use faults::{FailedSpan, LostFilter};
 pub use stream::{
-    HorizonEdge, Measurement, MeasurementData, MeasurementKind, MeasurementStatus, ResidualRecord,
-    UNIT_VECTOR_TOLERANCE,
+    HorizonEdge, Measurement, MeasurementData, MeasurementKind, MeasurementStatus, MoonSight,
+    ResidualRecord, UNIT_VECTOR_TOLERANCE,
 };
 
 use super::config::EstimatorConfig;
@@ -49,6 +55,7 @@ use super::state::{
 };
 use super::EstimatorError;
 use crate::householder::{self, LinalgError};
+use faults::{moon_in_sight, FaultMonitor, Outcome};
 use filter::{postfit, Filter, Lump, NoiseMatrix, Prediction};
 use nalgebra::{Const, DMatrix, DVector, Dyn, Vector3};
 use stream::{check_measurements, component_count, push_refused};
@@ -76,6 +83,10 @@ pub struct FilterRun {
     pub final_x: [f64; STATE_LEN],
     pub final_r: Vec<f64>,
     pub stats: RunStats,
+    /// The failed spans of the sensors, in order of their starts.
+    pub failed_spans: Vec<FailedSpan>,
+    /// Where the filter was lost, if it was: the run stopped there.
+    pub lost: Option<LostFilter>,
 }
 
 impl Default for FilterRun {
@@ -90,6 +101,8 @@ impl Default for FilterRun {
             final_x: [0.0; STATE_LEN],
             final_r: Vec::new(),
             stats: RunStats::default(),
+            failed_spans: Vec::new(),
+            lost: None,
         }
     }
 }
@@ -105,6 +118,10 @@ impl Default for FilterRun {
 ///   inside the environment grid.
 /// * `keep_record`: keep the [`SmootherRecord`] (about 1.7 kB per time update with the
 ///   default six noise inputs and lumps).
+/// * A sensor whose measurements the gate rejects in a run is excluded until its residuals
+///   are consistent again ([`FailedSpan`]); a crossing the Moon would give is dropped; when
+///   every reporting sensor has been failed for `lost_filter_s`, the run stops and says so
+///   ([`FilterRun::lost`]): the outputs and residuals then end there.
 #[allow(clippy::too_many_arguments)]
 pub fn run_filter(
     environment: &FilterEnvironment,
@@ -232,6 +249,7 @@ pub fn run_filter(
             initial_dx_hat: [0.0; ERROR_LEN],
         }
     });
+    let mut monitor = FaultMonitor::new(config)?;
     let mut filter = Filter {
         dynamics,
         config,
@@ -301,6 +319,7 @@ pub fn run_filter(
         });
         let t_s = run_epochs(
             &mut filter,
+            &mut monitor,
             measurements,
             output_t_s,
             t0_s,
@@ -322,6 +341,7 @@ pub fn run_filter(
     run.final_r = filter.r.transpose().iter().copied().collect();
     run.stats = filter.stats;
     run.record = filter.record;
+    run.failed_spans = monitor.finish();
     Ok(run)
 }
 
@@ -335,6 +355,7 @@ const SIGMA_CHUNK: usize = 128;
 #[allow(clippy::too_many_arguments)]
 fn run_epochs(
     filter: &mut Filter<'_>,
+    monitor: &mut FaultMonitor,
     measurements: &[Measurement],
     output_t_s: &[f64],
     t0_s: f64,
@@ -380,18 +401,47 @@ fn run_epochs(
             let first_row = run.residuals.len();
             let mut any_used = false;
             for (index, m) in measurements.iter().enumerate().take(group_end).skip(next) {
-                any_used |= match filter.predict(m)? {
-                    Prediction::Sun(p) => filter.update(index, m, &p, &mut run.residuals)?,
+                let kind = m.kind();
+                if moon_in_sight(filter, m)? {
+                    filter.stats.measurements_rejected += 1;
+                    push_refused(&mut run.residuals, index, m, MeasurementStatus::Moon, 1);
+                    continue;
+                }
+                let apply = !monitor.is_failed(kind);
+                let residuals = &mut run.residuals;
+                let assessed = match filter.predict(m)? {
+                    Prediction::Sun(p) => (filter.update(index, m, &p, residuals, apply)?, 2),
                     Prediction::Magnetometer(p) => {
-                        filter.update(index, m, &p, &mut run.residuals)?
+                        (filter.update(index, m, &p, residuals, apply)?, 3)
                     }
-                    Prediction::Horizon(p) => filter.update(index, m, &p, &mut run.residuals)?,
+                    Prediction::Horizon(p) => (filter.update(index, m, &p, residuals, apply)?, 1),
                     Prediction::Refused(status, components) => {
                         filter.stats.measurements_rejected += 1;
-                        push_refused(&mut run.residuals, index, m, status, components);
-                        false
+                        let wrong_edge = status == MeasurementStatus::RejectedEdge;
+                        // Inside a span, a crossing against the prediction is the span's.
+                        let shown = if wrong_edge && !apply {
+                            MeasurementStatus::FailedSpan
+                        } else {
+                            status
+                        };
+                        push_refused(residuals, index, m, shown, components);
+                        if wrong_edge {
+                            monitor.record(kind, m.t_s, Outcome::WrongEdge);
+                        }
+                        continue;
                     }
                 };
+                let (assessment, dof) = assessed;
+                any_used |= assessment.used;
+                monitor.record(
+                    kind,
+                    m.t_s,
+                    Outcome::Assessed {
+                        chi_square: assessment.chi_square,
+                        dof,
+                        passed: assessment.passed,
+                    },
+                );
             }
             if any_used {
                 let dx_hat =
@@ -413,6 +463,13 @@ fn run_epochs(
                 &mut run.residuals[first_row..],
             )?;
             next = group_end;
+            if let Some(since_s) = monitor.lost(t_s) {
+                run.lost = Some(LostFilter {
+                    since_s,
+                    detected_s: t_s,
+                });
+                return Ok(t_s);
+            }
         }
         while next_output < output_t_s.len() && output_t_s[next_output] <= t_s {
             if to_sigmas

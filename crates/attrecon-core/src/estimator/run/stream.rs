@@ -50,7 +50,19 @@ pub enum MeasurementData {
         edge: HorizonEdge,
         r_itrs_km: Vector3<f64>,
         gcrs_to_itrs: Matrix3<f64>,
+        /// Where the Moon stands, when the stream knows it: a crossing it would give is
+        /// dropped rather than used (docs/models/estimator.md, "Fault handling").
+        moon: Option<MoonSight>,
     },
+}
+
+/// The Moon as the spacecraft sees it at a measurement's time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MoonSight {
+    /// Direction from the spacecraft (GCRS, unit).
+    pub direction_gcrs: Vector3<f64>,
+    /// Angular radius of its disc (rad).
+    pub angular_radius_rad: f64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -84,6 +96,10 @@ pub enum MeasurementStatus {
     RejectedEdge = 3,
     /// Before the filter's start time.
     BeforeStart = 4,
+    /// Inside a failed span of its sensor: assessed against the estimate, not used.
+    FailedSpan = 5,
+    /// A horizon crossing the Moon would give with the estimated attitude.
+    Moon = 6,
 }
 
 /// One component of one measurement.
@@ -163,9 +179,20 @@ pub(super) fn check_measurements(measurements: &[Measurement]) -> Result<(), Est
             MeasurementData::Horizon {
                 r_itrs_km,
                 gcrs_to_itrs,
+                moon,
                 ..
             } => {
                 finite("r_itrs_km", r_itrs_km.as_slice())?;
+                if let Some(moon) = moon {
+                    check_unit(format!("the Moon's direction of measurement {i}"), &moon.direction_gcrs)?;
+                    if !(moon.angular_radius_rad > 0.0 && moon.angular_radius_rad < 0.1) {
+                        return Err(EstimatorError::Input(format!(
+                            "the Moon's angular radius of measurement {i} is {} rad; expected \
+                             0 to 0.1 rad (0.26 deg seen from near the Earth)",
+                            moon.angular_radius_rad
+                        )));
+                    }
+                }
                 if !is_rotation_matrix(gcrs_to_itrs, ROTATION_MATRIX_TOLERANCE) {
                     return Err(EstimatorError::Input(format!(
                         "the GCRS->ITRS matrix of measurement {i} is not a rotation; expected \
