@@ -269,8 +269,13 @@ def test_the_core_stream_carries_the_tables_environment_in_time_and_kind_order(a
     horizon = stream.of_kind(HORIZON)
     m = table.gcrs_to_itrs_at(t_horizon)
     r, _ = table.position_velocity(t_horizon)
-    assert close(stream.env[horizon, 3:], m.reshape(-1, 9))
+    assert close(stream.env[horizon, 3:12], m.reshape(-1, 9))
     assert close(stream.env[horizon, :3], np.einsum("nij,nj->ni", m, r))
+    moon, radius = table.moon_direction_at(t_horizon)
+    assert close(stream.env[horizon, 12:15], moon)
+    assert close(stream.env[horizon, 15], radius)
+    # The Moon's columns are the horizon rows' alone.
+    assert not np.any(stream.env[np.concatenate([sun, mag]), 12:])
     assert np.array_equal(stream.value[horizon, 0], np.where(rows.horizon_earth_in, 1.0, -1.0))
 
 

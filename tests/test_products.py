@@ -314,7 +314,13 @@ def test_report_opens_in_a_browser_with_every_figure_loaded(one_orbit, tmp_path)
     counts = json.loads((one_orbit / "rec" / "summary.json").read_text())["measurements"]
     assert f"{counts['sun']['used']} used" in html
     images = re.findall(r'<img alt="([^"]+)" src="data:image/png;base64,', html)
-    assert set(images) == {"attitude_error", "sigma_max", "availability", "residuals", "parameters"}
+    assert set(images) == {
+        "attitude_error",
+        "sigma_max",
+        "sensor_timeline",
+        "residuals",
+        "parameters",
+    }
     assert (tmp_path / "report_figures" / "sigma_max.svg").is_file()
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
     assert browser, "the report test needs Debian's chromium (make test installs it)"

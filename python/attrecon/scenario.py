@@ -631,7 +631,9 @@ def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledg
             default = knobs[knob["default_same_as"]]
         value = g.number(knob["name"], knob["low"], knob["high"], default=default)
         if knob["whole"] and value != int(value):
-            raise ConfigError(f"{source}: ground.{knob['name']} = {value!r} should be a whole number")
+            raise ConfigError(
+                f"{source}: ground.{knob['name']} = {value!r} should be a whole number"
+            )
         knobs[knob["name"]] = value
     values["knobs"] = knobs
     values["calibration_drift"] = {

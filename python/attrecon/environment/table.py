@@ -27,7 +27,7 @@ from attrecon.environment import magfield
 from attrecon.environment.atmosphere import exponential_density_kg_m3
 from attrecon.environment.earth import itrs_to_geodetic
 from attrecon.environment.eclipse import illuminated_fraction
-from attrecon.environment.moon import moon_gcrs_km
+from attrecon.environment.moon import MOON_RADIUS_KM, moon_gcrs_km
 from attrecon.environment.sun import apparent_direction, sun_state_gcrs
 from attrecon.errors import AttreconError, OrbitError
 from attrecon.times import Time
@@ -366,6 +366,19 @@ class EnvironmentTable:
             self.earth_velocity_bcrs_km_s, self.earth_acceleration_bcrs_km_s2, k, basis
         )
         return apparent_direction(sun_km - r, earth_velocity + v)
+
+    def moon_direction_at(self, t_s) -> tuple[np.ndarray, np.ndarray]:
+        """The Moon's geometric direction from the spacecraft (GCRS unit vectors) and the
+        angular radius of its disc [rad] at ``t_s``, as the measurement stream gives them to
+        the horizon rows."""
+        if self.moon_gcrs_km is None:
+            raise AttreconError("this environment table was built without the Moon")
+        k, basis = self._basis(np.atleast_1d(t_s))
+        r = self._hermite(self.r_gcrs_km, self.v_gcrs_km_s, k, basis)
+        moon = self._hermite(self.moon_gcrs_km, self.moon_velocity_gcrs_km_s, k, basis)
+        line_of_sight = moon - r
+        distance = np.linalg.norm(line_of_sight, axis=1)
+        return line_of_sight / distance[:, None], np.arcsin(MOON_RADIUS_KM / distance)
 
     def field_at(self, t_s) -> np.ndarray:
         """The model field ``b_gcrs_nT`` of :meth:`at` alone."""

@@ -14,6 +14,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 
+import matplotlib.lines
+import matplotlib.patches
 import matplotlib.pyplot as plt
 import numpy as np
 
@@ -100,28 +102,90 @@ def sigma_figure(solution: Solution, filter_solution: Solution | None = None):
     return fig
 
 
-def availability_figure(t_start_s, t_stop_s, sensor_times: dict[str, np.ndarray], gap_s=3.0):
-    """When each sensor delivered data: bars where samples are at most ``gap_s`` apart (the
-    horizon sensor as ticks, one per crossing)."""
-    fig, (ax,) = _figure(1, 2.2)
-    for row, sensor in enumerate(("sun", "mag", "horizon")):
-        t = np.sort(np.asarray(sensor_times.get(sensor, [])))
-        colour = _SENSOR_COLOURS[sensor]
-        if sensor == "horizon":
-            ax.vlines(_minutes(t), row - 0.35, row + 0.35, color=colour, lw=0.5)
-        elif t.size:
-            breaks = np.flatnonzero(np.diff(t) > gap_s)
-            starts = np.concatenate(([t[0]], t[breaks + 1]))
-            stops = np.concatenate((t[breaks], [t[-1]]))
+#: Colours of what became of the measurements in the sensor timeline.
+_REJECTED_COLOUR = "#d62728"
+_MOON_COLOUR = "#9467bd"
+_FAILED_COLOUR = "0.25"
+
+
+def _bars(t: np.ndarray, gap_s: float) -> list[tuple[float, float]]:
+    """(start, length) in minutes of the runs of ``t`` (sorted) at most ``gap_s`` apart."""
+    if not t.size:
+        return []
+    breaks = np.flatnonzero(np.diff(t) > gap_s)
+    starts = np.concatenate(([t[0]], t[breaks + 1]))
+    stops = np.concatenate((t[breaks], [t[-1]]))
+    return [(_minutes(a), _minutes(b - a)) for a, b in zip(starts, stops, strict=True)]
+
+
+def sensor_timeline_figure(
+    t_start_s,
+    t_stop_s,
+    residuals: dict[str, np.ndarray],
+    fault_handling: dict | None = None,
+    gap_s: float = 3.0,
+):
+    """Per sensor, when its measurements were used (bars where used samples are at most
+    ``gap_s`` apart; a horizon crossing as a tick), rejected (red ticks: the gate, the
+    geometry, a crossing against its predicted edge), dropped as the Moon's (purple ticks)
+    and inside failed spans (dark bars beneath); restarts as solid and reinitializations as
+    dashed vertical lines."""
+    fault_handling = fault_handling or {}
+    fig, (ax,) = _figure(1, 2.6)
+    t_all = np.asarray(residuals["t_s"], float)
+    sensor = np.asarray(residuals["sensor"]).astype(str)
+    reason = np.asarray(residuals["reason"]).astype(str)
+    used = np.asarray(residuals["used"]).astype(bool)
+    sensors = ("sun", "mag", "horizon")
+    for row, name in enumerate(sensors):
+        mine = sensor == name
+        colour = _SENSOR_COLOURS[name]
+        spans = [s for s in fault_handling.get("failed_spans", []) if s["sensor"] == name]
+        if spans:
             ax.broken_barh(
-                [(_minutes(a), _minutes(b - a)) for a, b in zip(starts, stops, strict=True)],
-                (row - 0.35, 0.7),
-                color=colour,
+                [
+                    (_minutes(s["start_s"]), max(_minutes(s["end_s"] - s["start_s"]), 0.05))
+                    for s in spans
+                ],
+                (row - 0.45, 0.9),
+                color=_FAILED_COLOUR,
+                alpha=0.35,
+                lw=0,
             )
+        t_used = np.unique(t_all[mine & used])
+        if name == "horizon":
+            ax.vlines(_minutes(t_used), row - 0.3, row + 0.3, color=colour, lw=0.5)
+        else:
+            ax.broken_barh(_bars(t_used, gap_s), (row - 0.3, 0.6), color=colour)
+        rejected = mine & ~used & ~np.isin(reason, ("failed span", "moon", "before start"))
+        moon = mine & (reason == "moon")
+        for rows, tick_colour in ((rejected, _REJECTED_COLOUR), (moon, _MOON_COLOUR)):
+            if rows.any():
+                ax.vlines(
+                    _minutes(np.unique(t_all[rows])),
+                    row + 0.3,
+                    row + 0.45,
+                    color=tick_colour,
+                    lw=0.6,
+                )
+    for event, style in (("restarts", "-"), ("reinitializations", "--")):
+        for entry in fault_handling.get(event, []):
+            ax.axvline(_minutes(entry["t_s"]), color="k", ls=style, lw=0.8)
+    handles = [
+        matplotlib.patches.Patch(color=_FAILED_COLOUR, alpha=0.35, label="failed span"),
+        matplotlib.lines.Line2D([], [], color=_REJECTED_COLOUR, label="rejected"),
+        matplotlib.lines.Line2D([], [], color=_MOON_COLOUR, label="the Moon's crossing"),
+    ]
+    ax.legend(handles=handles, loc="upper right", fontsize=7, ncol=3)
     ax.set_yticks([0, 1, 2], ["sun sensor", "magnetometer", "horizon crossings"])
+    ax.set_ylim(-0.6, 3.3)
     ax.set_xlim(_minutes(t_start_s), _minutes(t_stop_s))
     ax.set_xlabel("time since start [min]")
-    ax.set_title("Sensor data available (sun: sunlit; horizon: each crossing)")
+    ax.set_title(
+        "Measurements per sensor: used (bars, ticks), rejected, the Moon's, failed spans; "
+        "restarts (solid), reinitializations (dashed)",
+        fontsize=9,
+    )
     ax.grid(alpha=0.3, axis="x")
     fig.tight_layout()
     return fig

@@ -81,7 +81,54 @@ def _fmt(value, digits=4, unit: str = "") -> str:
 #: What the figure folder beside a report holds.
 FIGURE_PRODUCTS = ("*.png", "*.svg")
 #: The residual columns the figures read.
-RESIDUAL_COLUMNS = ("t_s", "sensor", "prefit", "innovation_sigma", "used")
+RESIDUAL_COLUMNS = ("t_s", "sensor", "prefit", "innovation_sigma", "used", "reason")
+
+
+def _fault_handling(summary: dict, handling: dict) -> str:
+    """The measurements excluded by reason, the failed spans, restarts and reinitializations."""
+    reasons = []
+    for sensor, counts in summary["measurements"].items():
+        for reason, count in counts.get("by_reason", {}).items():
+            reasons.append((f"{sensor}: {reason}", count))
+    parts = [_rows(reasons) if reasons else "<p>No measurement was excluded.</p>"]
+    spans = handling.get("failed_spans", [])
+    if spans:
+        head = "".join(
+            f"<th>{html.escape(h)}</th>"
+            for h in ("sensor", "start", "end", "reason", "excluded", "recovered")
+        )
+        rows = "".join(
+            "<tr>"
+            + "".join(
+                f"<td>{html.escape(str(v))}</td>"
+                for v in (
+                    s["sensor"],
+                    s["start_utc"],
+                    s["end_utc"],
+                    s["reason"],
+                    s["measurements_excluded"],
+                    "yes" if s["recovered"] else "no",
+                )
+            )
+            + "</tr>"
+            for s in spans
+        )
+        parts.append(f"<h3>Failed spans</h3><table><tr>{head}</tr>{rows}</table>")
+    for title, key in (("Restarts", "restarts"), ("Reinitializations", "reinitializations")):
+        entries = handling.get(key, [])
+        if entries:
+            items = "".join(
+                f"<li>{html.escape(e['time_utc'])}: {html.escape(e['start']['method'])}"
+                + (
+                    f" (lost since {html.escape(e['lost_since_utc'])})"
+                    if "lost_since_utc" in e
+                    else f" (after a gap of {e['gap_s']:.0f} s)"
+                )
+                + "</li>"
+                for e in entries
+            )
+            parts.append(f"<h3>{title}</h3><ul>{items}</ul>")
+    return "".join(parts)
 
 
 def make_report(
@@ -102,6 +149,10 @@ def make_report(
         )
     residuals["used"] = np.asarray(residuals["used"]).astype(bool)
     residuals["sensor"] = np.asarray(residuals["sensor"]).astype(str)
+    # A used measurement's reason is an empty cell (read as null).
+    residuals["reason"] = np.array(
+        ["" if r is None else str(r) for r in residuals["reason"]], dtype=object
+    )
     filter_solution = None
     if (solution.folder / "attitude_filter.csv").is_file():
         filter_solution = Solution.load(solution.folder, "attitude_filter.csv")
@@ -125,6 +176,9 @@ def make_report(
     sigma_max = solution.sigma_att_body_deg.max(axis=1)
     overview.append(("median largest 1σ attitude", _fmt(float(np.median(sigma_max)), 3, "deg")))
     sections.append(("Summary", _rows(overview)))
+    handling = summary.get("fault_handling")
+    if handling is not None:
+        sections.append(("Fault handling", _fault_handling(summary, handling)))
 
     final = summary["final"]
     estimates = [
@@ -185,14 +239,13 @@ def make_report(
         images.append(
             figures.save(figures.sigma_figure(solution, filter_solution), staging, "sigma_max")
         )
-        sensor_times = {
-            s: residuals["t_s"][residuals["sensor"] == s] for s in ("sun", "mag", "horizon")
-        }
         images.append(
             figures.save(
-                figures.availability_figure(solution.t_s[0], solution.t_s[-1], sensor_times),
+                figures.sensor_timeline_figure(
+                    solution.t_s[0], solution.t_s[-1], residuals, handling
+                ),
                 staging,
-                "availability",
+                "sensor_timeline",
             )
         )
         images.append(figures.save(figures.residuals_figure(residuals), staging, "residuals"))
