@@ -6,6 +6,11 @@ same seeds of ``alexis`` without faults give the attitude figures to compare wit
 
 Usage: ``python benchmarks/faults.py [--seeds 1 2 3 4 5] [--orbits 2] [--out DIR]``.
 
+Two more references show what the faults cost beyond the handling: the *twin*, the fault
+scenario with its faults taken out (same epoch, coils and seed), and the *oracle*, the faulty
+telemetry with every faulty row removed before the estimator sees it (what a perfect
+exclusion of whole rows would give).
+
 A row is *faulty* when a fault changed its reading, made it up (a Moon or spurious crossing) or
 moved its time tag, and the reader kept it (a repeated frame's copy and the genuine row a
 moved one displaced are dropped by the reader as duplicates, before the estimator). It is
@@ -18,6 +23,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import shutil
 import tempfile
 from collections import Counter
 from pathlib import Path
@@ -41,9 +47,18 @@ VALUE_TOLERANCE = 1e-9
 TIME_TOLERANCE_S = 1e-7
 
 
-def run(scenario: str, seed: int, orbits: float, folder: Path) -> tuple[dict, dict]:
-    loaded = load_scenario(scenario)
-    simulate(loaded, folder / "sim", duration_s=orbits * loaded.period_s, seed=seed)
+#: The fault scenario without its faults.
+TWIN_SCENARIO = (
+    '[scenario]\nextends = "alexis-faults"\nname = "alexis-faults-twin"\n[truth]\nfaults = []\n'
+)
+
+
+def run(scenario, seed: int, orbits: float, folder: Path, simulated: bool = False):
+    """Figures of the smoothed solution and of the forward filter (``simulated``: the folder's
+    sim/ is there already)."""
+    if not simulated:
+        loaded = load_scenario(scenario)
+        simulate(loaded, folder / "sim", duration_s=orbits * loaded.period_s, seed=seed)
     reconstitute(folder / "sim" / "telemetry.csv", folder / "sim" / "orbit.tle", folder / "rec")
     truth = Truth.load(folder / "sim")
     smoothed = evaluate(Solution.load(folder / "rec"), truth)
@@ -51,6 +66,24 @@ def run(scenario: str, seed: int, orbits: float, folder: Path) -> tuple[dict, di
         Solution.load(folder / "rec", "attitude_filter.csv"), truth, final_key="filter_final"
     )
     return smoothed, filtered
+
+
+def oracle(faulty: Path, folder: Path) -> None:
+    """folder/sim: faulty/sim with the telemetry's faulty rows (by kind and time) removed."""
+    shutil.copytree(faulty / "sim", folder / "sim")
+    lines = _truth_lines(faulty / "sim" / "truth_faults.csv")
+    bad = {
+        (kind, time)
+        for kind, time, action in zip(
+            lines["kind"], lines["time_utc"], lines["action"], strict=True
+        )
+        if action in FAULTY_ACTIONS
+    }
+    with (faulty / "sim" / "telemetry.csv").open(newline="") as f:
+        rows = list(csv.reader(f))
+    kept = [rows[0]] + [row for row in rows[1:] if (row[1], row[0]) not in bad]
+    with (folder / "sim" / "telemetry.csv").open("w", newline="") as f:
+        csv.writer(f).writerows(kept)
 
 
 def _kept_rows(folder: Path) -> dict[str, dict[str, np.ndarray]]:
@@ -126,8 +159,7 @@ def classify(folder: Path) -> dict:
     residuals = read_table(folder / "rec" / "residuals.csv")
     sensor = np.asarray(residuals["sensor"]).astype(str)
     reason = np.asarray(residuals["reason"]).astype(str)
-    reason[reason == "None"] = ""
-    reason[reason == "nan"] = ""
+    reason[np.isin(reason, ("None", "nan"))] = ""
     used = np.asarray(residuals["used"]).astype(bool)
     t_s = residuals["t_s"].astype(float)
     faulty = Counter()
@@ -177,15 +209,21 @@ def main() -> None:
     parser.add_argument("--orbits", type=float, default=2.0)
     parser.add_argument("--out", type=Path)
     parser.add_argument(
-        "--no-reference", action="store_true", help="skip the fault-free alexis runs"
+        "--no-reference",
+        action="store_true",
+        help="skip the reference runs (alexis, the twin, the oracle)",
     )
     args = parser.parse_args()
     base = args.out or Path(tempfile.mkdtemp())
+    twin = base / "twin.toml"
+    base.mkdir(parents=True, exist_ok=True)
+    twin.write_text(TWIN_SCENARIO)
     print(
-        "| seed | faulty rows | excluded | good rows | excluded | att rms | alexis att rms | "
-        "ratio | outside 3σ (smoother) | outside 3σ (filter) | restarts | reinitializations |"
+        "| seed | faulty rows | excluded | good rows | excluded | att rms | alexis | ratio | "
+        "twin | oracle | outside 3σ smoother / filter | twin filter | failed spans | restarts "
+        "| reinitializations |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     by_fault = Counter()
     by_fault_excluded = Counter()
     reasons = {"faulty": Counter(), "good": Counter()}
@@ -198,22 +236,33 @@ def main() -> None:
         by_fault_excluded.update(c["faulty_excluded"])
         for k in reasons:
             reasons[k].update(c["excluded_reasons"][k])
-        reference = None
+        reference = twin_rms = oracle_rms = twin_filter = None
         if not args.no_reference:
             r, _ = run("alexis", seed, args.orbits, base / f"alexis{seed}")
             reference = r["attitude_error_deg"]["rms"]
+            t, tf = run(twin, seed, args.orbits, base / f"twin{seed}")
+            twin_rms = t["attitude_error_deg"]["rms"]
+            twin_filter = tf["fraction_outside_3sigma"]
+            oracle(folder, base / f"oracle{seed}")
+            o, _ = run(None, seed, args.orbits, base / f"oracle{seed}", simulated=True)
+            oracle_rms = o["attitude_error_deg"]["rms"]
         summary = json.loads((folder / "rec" / "summary.json").read_text())
         handling = summary.get("fault_handling", {})
         n_faulty, n_fx = sum(c["faulty"].values()), sum(c["faulty_excluded"].values())
         n_good, n_gx = sum(c["good"].values()), sum(c["good_excluded"].values())
         rms = m["attitude_error_deg"]["rms"]
+
+        def shown(value, form):
+            return "—" if value is None else format(value, form)
+
         print(
             f"| {seed} | {n_faulty} | {n_fx} ({100 * n_fx / max(n_faulty, 1):.1f} %) | {n_good} "
             f"| {n_gx} ({100 * n_gx / max(n_good, 1):.2f} %) | {rms:.3f} | "
-            + ("—" if reference is None else f"{reference:.3f}")
-            + " | "
-            + ("—" if reference is None else f"{rms / reference:.2f}")
-            + f" | {m['fraction_outside_3sigma']:.4f} | {f['fraction_outside_3sigma']:.4f} | "
+            f"{shown(reference, '.3f')} | "
+            f"{shown(None if reference is None else rms / reference, '.2f')} | "
+            f"{shown(twin_rms, '.3f')} | {shown(oracle_rms, '.3f')} | "
+            f"{m['fraction_outside_3sigma']:.4f} / {f['fraction_outside_3sigma']:.4f} | "
+            f"{shown(twin_filter, '.4f')} | {len(handling.get('failed_spans', []))} | "
             f"{len(handling.get('restarts', []))} | "
             f"{len(handling.get('reinitializations', []))} |",
             flush=True,

@@ -334,7 +334,21 @@ def _solution_lines(summary: dict) -> list[str]:
     lines = [f"start     {start['method']} at {start['time_utc']}"]
     for sensor, counts in summary["measurements"].items():
         if counts["available"]:
-            lines.append(f"{sensor:<9} {counts['used']} used, {counts['rejected']} rejected")
+            line = f"{sensor:<9} {counts['used']} used, {counts['rejected']} rejected"
+            reasons = {r: n for r, n in counts.get("by_reason", {}).items() if r != "before start"}
+            if reasons:
+                line += " (" + ", ".join(f"{r} {n}" for r, n in reasons.items()) + ")"
+            lines.append(line)
+    handling = summary.get("fault_handling", {})
+    for span in handling.get("failed_spans", []):
+        lines.append(
+            f"failed    {span['sensor']} {span['start_utc']} .. {span['end_utc']}: "
+            f"{span['measurements_excluded']} excluded"
+        )
+    for entry in handling.get("restarts", []):
+        lines.append(f"restart   at {entry['time_utc']}, lost since {entry['lost_since_utc']}")
+    for entry in handling.get("reinitializations", []):
+        lines.append(f"reinit    at {entry['time_utc']}, after a gap of {entry['gap_s']:.0f} s")
     for reason, count in summary["telemetry_rows_rejected"].items():
         lines.append(f"dropped   {count} telemetry rows: {reason}")
     return lines

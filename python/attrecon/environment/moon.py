@@ -1,4 +1,5 @@
-"""The Moon's geocentric position in GCRS, for the simulator's Moon-in-the-horizon-sensor fault.
+"""The Moon's geocentric position in GCRS: for the simulator's Moon-in-the-horizon-sensor fault,
+and in the environment table for the estimator's prediction of such crossings.
 
 ERFA ``moon98`` (Meeus's series, *Astronomical Algorithms* 2nd ed., ch. 47): within 18 arcsec
 of ELP/MPP02 in direction and 32 km in distance over 1950-2100 (ERFA's notes), a few
