@@ -13,8 +13,7 @@ mod scenario;
 
 use attrecon_core::estimator::dynamics::PropagationStats;
 use attrecon_core::estimator::measurements::{
-    horizon_model, line_of_sight_angle_model, magnetometer_model, sun_sensor_model,
-    HorizonGeometry,
+    horizon_model, line_of_sight_angle_model, magnetometer_model, sun_sensor_model, HorizonGeometry,
 };
 use attrecon_core::estimator::state::*;
 use attrecon_core::estimator::{error_state_transition, FieldErrorModel, FilterDynamics};
@@ -207,7 +206,11 @@ fn line_of_sight_angle_jacobian_matches_finite_differences() {
         let t_sensor = Vector3::z() * off_rad.cos() + across * off_rad.sin();
         let target = a_sensor_gcrs.conjugate().rotate(&t_sensor);
         let analytic = line_of_sight_angle_model(&x, &target, &q_nominal);
-        assert!((analytic.value[0] - off_rad).abs() < 1e-12, "{}", analytic.value[0]);
+        assert!(
+            (analytic.value[0] - off_rad).abs() < 1e-12,
+            "{}",
+            analytic.value[0]
+        );
         let fd = finite_differences(&x, |x| {
             vec![line_of_sight_angle_model(x, &target, &q_nominal).value[0]]
         });

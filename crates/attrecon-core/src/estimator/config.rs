@@ -400,8 +400,18 @@ impl EstimatorConfig {
             );
         }
         let counts = [
-            ("failed_span_rejections", self.failed_span_rejections, 1.0, 50.0),
-            ("recovery_measurements", self.recovery_measurements, 1.0, 3.0),
+            (
+                "failed_span_rejections",
+                self.failed_span_rejections,
+                1.0,
+                50.0,
+            ),
+            (
+                "recovery_measurements",
+                self.recovery_measurements,
+                1.0,
+                3.0,
+            ),
         ];
         for (name, value, low, high) in counts {
             if !(value >= low && value <= high && value.fract() == 0.0) {

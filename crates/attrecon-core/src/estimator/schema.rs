@@ -280,7 +280,11 @@ pub fn resolve(
     for knob in &KNOBS {
         let value = value_of(knob, &given)?;
         if !(value >= knob.low && value <= knob.high) || (knob.whole && value.fract() != 0.0) {
-            let kind = if knob.whole { "a whole number from " } else { "" };
+            let kind = if knob.whole {
+                "a whole number from "
+            } else {
+                ""
+            };
             return Err(EstimatorError::Config {
                 name: knob.name,
                 message: format!(

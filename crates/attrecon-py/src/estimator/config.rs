@@ -79,8 +79,7 @@ pub(crate) fn estimator_config(config: &Bound<'_, PyDict>) -> PyResult<Estimator
         })?;
         if schema::knob(&key).is_some() {
             knob_values.push((key.clone(), config_float(config, &key)?.unwrap_or(f64::NAN)));
-        } else if !REQUIRED_KEYS.contains(&key.as_str()) && !OPTIONAL_KEYS.contains(&key.as_str())
-        {
+        } else if !REQUIRED_KEYS.contains(&key.as_str()) && !OPTIONAL_KEYS.contains(&key.as_str()) {
             return Err(value_error(format!(
                 "config has the unknown key '{key}'; expected {}",
                 known_keys()

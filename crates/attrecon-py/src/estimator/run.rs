@@ -8,8 +8,8 @@ use crate::convert::*;
 use crate::errors::{estimator_error, EstimatorError};
 use attrecon_core::estimator::state::{SqrtInfo, ERROR_LEN};
 use attrecon_core::estimator::{
-    run_filter, smooth_record, FailedSpan, FilterRun as CoreFilterRun, LostFilter,
-    ResidualRecord, SmoothedRun, SmootherRecord,
+    run_filter, smooth_record, FailedSpan, FilterRun as CoreFilterRun, LostFilter, ResidualRecord,
+    SmoothedRun, SmootherRecord,
 };
 use numpy::ndarray::{Array, Array1, Array2, Dimension};
 use numpy::{Element, PyArray};
@@ -213,15 +213,27 @@ impl FilterRun {
     fn failed_spans<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let spans = &self.failed_spans;
         let out = PyDict::new(py);
-        out.set_item("kind", spans.iter().map(|s| s.kind as i64).collect::<Vec<_>>())?;
-        out.set_item("start_s", spans.iter().map(|s| s.start_s).collect::<Vec<_>>())?;
+        out.set_item(
+            "kind",
+            spans.iter().map(|s| s.kind as i64).collect::<Vec<_>>(),
+        )?;
+        out.set_item(
+            "start_s",
+            spans.iter().map(|s| s.start_s).collect::<Vec<_>>(),
+        )?;
         out.set_item("end_s", spans.iter().map(|s| s.end_s).collect::<Vec<_>>())?;
-        out.set_item("reason", spans.iter().map(|s| s.reason as i64).collect::<Vec<_>>())?;
+        out.set_item(
+            "reason",
+            spans.iter().map(|s| s.reason as i64).collect::<Vec<_>>(),
+        )?;
         out.set_item(
             "measurements",
             spans.iter().map(|s| s.measurements).collect::<Vec<_>>(),
         )?;
-        out.set_item("recovered", spans.iter().map(|s| s.recovered).collect::<Vec<_>>())?;
+        out.set_item(
+            "recovered",
+            spans.iter().map(|s| s.recovered).collect::<Vec<_>>(),
+        )?;
         Ok(out)
     }
 

@@ -149,7 +149,10 @@ pub(crate) fn measurement_stream<'py>(
     for (i, m) in stream.iter().enumerate() {
         t.push(m.t_s);
         kind.push(m.kind() as i64);
-        let (value_row, env_row) = (&mut value[3 * i..3 * i + 3], &mut env[WIDTH * i..WIDTH * (i + 1)]);
+        let (value_row, env_row) = (
+            &mut value[3 * i..3 * i + 3],
+            &mut env[WIDTH * i..WIDTH * (i + 1)],
+        );
         match m.data {
             MeasurementData::Sun {
                 alpha_rad,

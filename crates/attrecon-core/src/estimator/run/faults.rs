@@ -251,8 +251,11 @@ impl FaultMonitor {
                 });
             }
         }
-        self.spans
-            .sort_by(|a, b| a.start_s.total_cmp(&b.start_s).then((a.kind as u8).cmp(&(b.kind as u8))));
+        self.spans.sort_by(|a, b| {
+            a.start_s
+                .total_cmp(&b.start_s)
+                .then((a.kind as u8).cmp(&(b.kind as u8)))
+        });
         self.spans
     }
 }
@@ -287,7 +290,12 @@ pub(super) fn moon_in_sight(filter: &Filter<'_>, m: &Measurement) -> Result<bool
     }
     let p = line_of_sight_angle_model(&filter.x, &moon.direction_gcrs, &filter.q_hor);
     let h = p.jacobian / LINE_OF_SIGHT_REFERENCE_RAD;
-    let inn = innovation(&filter.r, &ErrorVector::zeros(), &h, &SVector::<f64, 1>::zeros())?;
+    let inn = innovation(
+        &filter.r,
+        &ErrorVector::zeros(),
+        &h,
+        &SVector::<f64, 1>::zeros(),
+    )?;
     let sigma_rad = LINE_OF_SIGHT_REFERENCE_RAD * (inn.variance[0] - 1.0).max(0.0).sqrt();
     let margin_rad = moon.angular_radius_rad
         + filter.config.horizon_field_of_view_half_rad
@@ -429,7 +437,11 @@ mod tests {
         while t < 100.0 {
             m.record(MAG, t, REJECTED);
             m.record(SUN, t, good(1.0));
-            assert_eq!(m.lost(t), None, "one failed sensor of two is not a lost filter");
+            assert_eq!(
+                m.lost(t),
+                None,
+                "one failed sensor of two is not a lost filter"
+            );
             t += 1.0;
         }
         while t < 100.0 + lost_after_s {

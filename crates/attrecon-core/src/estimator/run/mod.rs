@@ -32,9 +32,7 @@ mod stream;
 pub use super::propagate::{propagate_from_epochs, propagate_states};
 pub use super::record::SmootherRecord;
 pub use super::state::rate_error_columns;
-pub use assemble::{
-    assemble_stream, SensorRows, StreamColumns, StreamEnvironment, MOON_RADIUS_KM,
-};
+pub use assemble::{assemble_stream, SensorRows, StreamColumns, StreamEnvironment, MOON_RADIUS_KM};
 pub use faults::{FailedSpan, LostFilter};
 pub use stream::{
     HorizonEdge, Measurement, MeasurementData, MeasurementKind, MeasurementStatus, MoonSight,

@@ -184,7 +184,10 @@ pub(super) fn check_measurements(measurements: &[Measurement]) -> Result<(), Est
             } => {
                 finite("r_itrs_km", r_itrs_km.as_slice())?;
                 if let Some(moon) = moon {
-                    check_unit(format!("the Moon's direction of measurement {i}"), &moon.direction_gcrs)?;
+                    check_unit(
+                        format!("the Moon's direction of measurement {i}"),
+                        &moon.direction_gcrs,
+                    )?;
                     if !(moon.angular_radius_rad > 0.0 && moon.angular_radius_rad < 0.1) {
                         return Err(EstimatorError::Input(format!(
                             "the Moon's angular radius of measurement {i} is {} rad; expected \
