@@ -149,19 +149,21 @@ impl FaultMonitor {
                 if sensor.recent.len() > self.window {
                     sensor.recent.pop_front();
                 }
-                let rejected: Vec<(f64, MeasurementStatus)> = sensor
-                    .recent
-                    .iter()
-                    .filter_map(|(t, r)| r.map(|r| (*t, r)))
-                    .collect();
-                if rejected.len() >= self.rejections {
-                    let edges = rejected
-                        .iter()
-                        .filter(|(_, r)| *r == MeasurementStatus::RejectedEdge)
-                        .count();
+                // Counted in place: this runs for every measurement.
+                let (mut rejected, mut edges, mut first_s) = (0, 0, f64::NAN);
+                for (t, rejection) in &sensor.recent {
+                    if let Some(status) = rejection {
+                        if rejected == 0 {
+                            first_s = *t;
+                        }
+                        rejected += 1;
+                        edges += usize::from(*status == MeasurementStatus::RejectedEdge);
+                    }
+                }
+                if rejected >= self.rejections {
                     sensor.open = Some(OpenSpan {
-                        start_s: rejected[0].0,
-                        reason: if 2 * edges > rejected.len() {
+                        start_s: first_s,
+                        reason: if 2 * edges > rejected {
                             MeasurementStatus::RejectedEdge
                         } else {
                             MeasurementStatus::RejectedGate
