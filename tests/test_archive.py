@@ -287,6 +287,13 @@ def test_run_on_two_local_workers_then_only_what_changed(data, tmp_path, schedul
         assert arc["measurements_used"] > 0 and 0 < arc["sigma_spin_phase_deg"] < 1
         assert all(0.5 < arc["whitened_rms"][s] < 2 for s in ("sun", "mag", "horizon"))
         assert arc["peak_rss_mb"] < 1024
+        # Each arc's summary: no fault on a clean simulated hour, the body phase's sigma.
+        summary = json.loads((Path(arc["products"]) / "summary.json").read_text())
+        assert arc["fault_handling"] == {
+            name: len(events) for name, events in summary["fault_handling"].items()
+        }
+        assert arc["fault_handling"]["restarts"] == 0
+        assert arc["body_phase_sigma_deg"] == summary["body_phase"]["sigma_deg"]
 
     # Each arc's products are reconstitute's, with the forward pass's calibration for the
     # next arc and the leave-one-out prior for the products.

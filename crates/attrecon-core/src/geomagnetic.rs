@@ -234,7 +234,7 @@ fn for_each_degree(
     }
     p[0][0] = 1.0;
     for n in 1..size {
-        let (now, one, two) = (n % 3, (n - 1) % 3, (n - 2 + 3) % 3);
+        let (now, one, two) = (n % 3, (n - 1) % 3, (n + 1) % 3); // two: (n - 2) mod 3
         let row = packed_offset(n);
         for m in 0..n {
             let (an, bn) = (recursion.a[row + m], recursion.b[row + m]);

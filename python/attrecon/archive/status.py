@@ -1,6 +1,8 @@
 """``archive status``: per satellite, what the archive holds; per arc, its span, rows, the
-measurements used and rejected, the spin phase's sigma, the residuals' statistics and its
-state. Read from the catalog alone (no lock: a run may be going on)."""
+measurements used and rejected, the spin phase's sigma (the median about body z and the body
+phase's at the arc's end), the residuals' statistics, what the fault handling did (failed
+sensor spans, restarts, reinitializations) and its state. Read from the catalog alone (no
+lock: a run may be going on)."""
 
 from __future__ import annotations
 
@@ -64,6 +66,8 @@ def status(root, satellite: str | None = None) -> dict:
                             2
                         ],
                         "whitened_rms": r.get("whitened_rms"),
+                        "fault_handling": r.get("fault_handling"),
+                        "body_phase_sigma_deg": r.get("body_phase_sigma_deg"),
                         "peak_rss_mb": r.get("peak_rss_mb"),
                         "state": a.state,
                         "reason": a.reason,
@@ -78,6 +82,14 @@ def status(root, satellite: str | None = None) -> dict:
 
 def _number(value, digits: str) -> str:
     return "-" if value is None else format(value, digits)
+
+
+def _fault_counts(handling: dict | None) -> str:
+    if not handling:
+        return "-"
+    return " / ".join(
+        str(handling.get(name, 0)) for name in ("failed_spans", "restarts", "reinitializations")
+    )
 
 
 def render(report: dict, console=None) -> None:
@@ -107,6 +119,7 @@ def render(report: dict, console=None) -> None:
             ("rms sun", "right"),
             ("rms mag", "right"),
             ("rms hor", "right"),
+            ("spans / restarts / reinit.", "right"),
             ("state", "left"),
         ):
             table.add_column(column, justify=justify)
@@ -125,6 +138,7 @@ def render(report: dict, console=None) -> None:
                 _number(rms.get("sun"), ".2f"),
                 _number(rms.get("mag"), ".2f"),
                 _number(rms.get("horizon"), ".2f"),
+                _fault_counts(a["fault_handling"]),
                 a["state"] + (f": {a['reason']}" if a["reason"] else ""),
             )
         console.print(table)
