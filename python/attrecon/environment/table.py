@@ -79,27 +79,34 @@ def _derivative(values: np.ndarray, step_s: float) -> np.ndarray:
     return d
 
 
-# The Sun is evaluated every this many grid steps and Hermite-interpolated between with its
-# exact velocity: the geocentric Sun's fastest wobble (the Moon's pull on the Earth, 27 days)
-# makes the interpolation error below 1e-6 km at 600 s, and ERFA's epv00 is the table's most
-# expensive call.
+# The Sun and the Moon are evaluated every this many grid steps and Hermite-interpolated
+# between with their exact velocities: the geocentric Sun's fastest wobble (the Moon's pull on
+# the Earth, 27 days) makes the interpolation error below 1e-6 km at 600 s, the Moon's is
+# below 1 km (1e-4 deg seen from the Earth), and ERFA's epv00 and moon98 are the table's most
+# expensive calls.
 _SUN_STRIDE = 60
 
 
-def _sun_on_grid(start: Time, t0_s: float, step_s: float, count: int):
-    """Sun position and velocity, Earth barycentric velocity and acceleration on the grid."""
+def _sun_and_moon_on_grid(start: Time, t0_s: float, step_s: float, count: int):
+    """Sun position and velocity, Earth barycentric velocity and acceleration, and the
+    geocentric Moon's position and velocity on the grid."""
     # At least five nodes: the difference stencil of the Earth's acceleration needs them.
     coarse_count = max((count - 1) // _SUN_STRIDE + 2, 5)
     coarse_step = _SUN_STRIDE * step_s
     coarse = start + (t0_s + coarse_step * np.arange(coarse_count))
     sun_km, sun_velocity, earth_velocity = sun_state_gcrs(coarse)
     earth_acceleration = _derivative(earth_velocity, coarse_step)
+    moon_km, moon_velocity = moon_gcrs_km(coarse)
     x = np.arange(count) / _SUN_STRIDE
     k = np.minimum(np.floor(x).astype(np.int64), coarse_count - 2)
     s = x - k
     h00, h10, h01, h11 = _hermite_basis(s, coarse_step)
     fine = []
-    for values, rates in ((sun_km, sun_velocity), (earth_velocity, earth_acceleration)):
+    for values, rates in (
+        (sun_km, sun_velocity),
+        (earth_velocity, earth_acceleration),
+        (moon_km, moon_velocity),
+    ):
         fine.append(
             h00[:, None] * values[k]
             + h10[:, None] * rates[k]
@@ -114,7 +121,7 @@ def _sun_on_grid(start: Time, t0_s: float, step_s: float, count: int):
             + d01[:, None] * values[k + 1]
             + d11[:, None] * rates[k + 1]
         )
-    return fine[0], fine[1], fine[2], fine[3]
+    return tuple(fine)
 
 
 def _hermite_basis(s: np.ndarray, step_s: float):
@@ -279,14 +286,18 @@ class EnvironmentTable:
             raise OrbitError(
                 f"the orbit must cover {start.utc_iso(3)} .. {stop.utc_iso(3)} without a gap: {exc}"
             ) from exc
-        sun_km, sun_velocity, earth_velocity, earth_acceleration = _sun_on_grid(
-            start, t0_s, step_s, count
-        )
+        (
+            sun_km,
+            sun_velocity,
+            earth_velocity,
+            earth_acceleration,
+            moon_km,
+            moon_velocity,
+        ) = _sun_and_moon_on_grid(start, t0_s, step_s, count)
         m = frames.gcrs_to_itrs_matrix(grid)
         r_itrs = np.einsum("nij,nj->ni", m, r)
         b_itrs = magfield.field_itrs_nT(r_itrs, grid.decimal_year(), model=field_model)
         b_gcrs = np.einsum("nji,nj->ni", m, b_itrs)
-        moon_km, moon_velocity = moon_gcrs_km(grid)
         return cls(
             epoch=start,
             t0_s=t0_s,
