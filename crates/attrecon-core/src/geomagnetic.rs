@@ -112,47 +112,54 @@ impl Recursion {
     }
 }
 
+/// The first of `arrays` (name, length) whose length is not `expected`, as an error.
+fn same_length(
+    arrays: &[(&'static str, usize)],
+    expected: usize,
+    what: impl Fn() -> String,
+) -> Result<(), SynthesisError> {
+    match arrays.iter().find(|(_, len)| *len != expected) {
+        Some(&(name, len)) => Err(SynthesisError::Length {
+            name,
+            len,
+            expected: what(),
+        }),
+        None => Ok(()),
+    }
+}
+
 fn check(coefficients: &Coefficients<'_>, points: &Points<'_>) -> Result<usize, SynthesisError> {
     let nmax = coefficients.nmax;
     if !(1..=MAX_DEGREE).contains(&nmax) {
         return Err(SynthesisError::Degree(nmax));
     }
     let packed = packed_offset(nmax + 1);
-    for (name, len) in [
-        ("g_start_nT", coefficients.g_start_nT.len()),
-        ("g_slope_nT_yr", coefficients.g_slope_nT_yr.len()),
-        ("h_start_nT", coefficients.h_start_nT.len()),
-        ("h_slope_nT_yr", coefficients.h_slope_nT_yr.len()),
-    ] {
-        if len != packed {
-            return Err(SynthesisError::Length {
-                name,
-                len,
-                expected: format!("{packed}, the packed (n, m) of degrees 0 ..= {nmax}"),
-            });
-        }
-    }
+    let c = coefficients;
+    same_length(
+        &[
+            ("g_start_nT", c.g_start_nT.len()),
+            ("g_slope_nT_yr", c.g_slope_nT_yr.len()),
+            ("h_start_nT", c.h_start_nT.len()),
+            ("h_slope_nT_yr", c.h_slope_nT_yr.len()),
+        ],
+        packed,
+        || format!("{packed}, the packed (n, m) of degrees 0 ..= {nmax}"),
+    )?;
     let count = points.radius_km.len();
-    for (name, len) in [
-        ("cos_colatitude", points.cos_colatitude.len()),
-        ("sin_colatitude", points.sin_colatitude.len()),
-        ("cos_longitude", points.cos_longitude.len()),
-        ("sin_longitude", points.sin_longitude.len()),
-    ] {
-        if len != count {
-            return Err(SynthesisError::Length {
-                name,
-                len,
-                expected: format!("{count}, one per radius"),
-            });
-        }
-    }
-    if points.dt_yr.len() != count && points.dt_yr.len() != 1 {
-        return Err(SynthesisError::Length {
-            name: "dt_yr",
-            len: points.dt_yr.len(),
-            expected: format!("{count}, one per radius, or 1 for all"),
-        });
+    same_length(
+        &[
+            ("cos_colatitude", points.cos_colatitude.len()),
+            ("sin_colatitude", points.sin_colatitude.len()),
+            ("cos_longitude", points.cos_longitude.len()),
+            ("sin_longitude", points.sin_longitude.len()),
+        ],
+        count,
+        || format!("{count}, one per radius"),
+    )?;
+    if points.dt_yr.len() != 1 {
+        same_length(&[("dt_yr", points.dt_yr.len())], count, || {
+            format!("{count}, one per radius, or 1 for all")
+        })?;
     }
     Ok(count)
 }
