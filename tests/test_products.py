@@ -533,6 +533,30 @@ def test_evaluate_warns_of_a_truth_from_another_spacecraft_file(one_orbit, tmp_p
         evaluate(Solution.load(one_orbit / "rec"), Truth.load(other))
 
 
+def test_the_truth_is_read_by_the_columns_the_evaluation_uses(one_orbit, tmp_path):
+    """Only time, attitude and rate are read of truth.csv (a month's file holds 2.6 million
+    rows of about 70 columns): a column the evaluation does not use, damaged past the
+    reader's first block, changes nothing, and a missing column it uses is named."""
+    other = tmp_path / "sim"
+    shutil.copytree(one_orbit / "sim", other)
+    lines = (other / "truth.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    torque = header.index("torque_gravity_gradient_x_body_N_m")
+    last = lines[-1].split(",")
+    last[torque] = "damaged"
+    (other / "truth.csv").write_text("\n".join([*lines[:-1], ",".join(last)]) + "\n")
+    solution = Solution.load(one_orbit / "rec")
+    expected = evaluate(solution, Truth.load(one_orbit / "sim"))
+    assert evaluate(solution, Truth.load(other)) == expected
+
+    kept = [i for i, name in enumerate(header) if name != "omega_y_body_rad_s"]
+    (other / "truth.csv").write_text(
+        "\n".join(",".join(line.split(",")[i] for i in kept) for line in lines) + "\n"
+    )
+    with pytest.raises(AttreconError, match="has no column omega_y_body_rad_s"):
+        Truth.load(other)
+
+
 def test_every_sensor_disabled_is_named_and_a_bad_orbit_count_refused(one_orbit, tmp_path):
     from attrecon.errors import TelemetryError
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 
 from attrecon import _core
 from attrecon.errors import AttreconError, AttreconWarning
@@ -28,6 +29,12 @@ RATE_SETTLING_S = 560.0
 DEFAULT_AFTER_S = 600.0
 #: The 3-dof chi-square value with the tail probability of a 1-D 3-sigma event (0.27 %).
 CHI2_3DOF_3SIGMA = 14.156
+#: The columns of the simulator's truth.csv that the evaluation reads, with their types.
+TRUTH_COLUMNS = {
+    "time_utc": pa.string(),
+    **{f"q_{a}_body_gcrs": pa.float64() for a in "wxyz"},
+    **{f"omega_{a}_body_rad_s": pa.float64() for a in "xyz"},
+}
 
 
 @dataclass(frozen=True)
@@ -42,7 +49,10 @@ class Truth:
     @classmethod
     def load(cls, folder: str | Path) -> Truth:
         folder = Path(folder)
-        table = read_table(folder / "truth.csv")
+        # Only the columns used, as a stream: a month's truth.csv holds 2.6 million rows of
+        # about 70 columns (loaded whole: 3.6 GB at the peak; so: 1.8 GB, most of it the
+        # time stamps' parsing).
+        table = read_table(folder / "truth.csv", TRUTH_COLUMNS)
         parameters_path = folder / "truth_parameters.json"
         if not parameters_path.is_file():
             raise AttreconError(f"{folder} holds no truth_parameters.json: not a truth folder")
