@@ -206,6 +206,23 @@ def test_a_second_satellite_is_told_apart_by_its_telemetry(data, tmp_path, capsy
     assert names == ["alexis", "dawn"]
 
 
+def test_a_file_within_several_bounds_goes_to_the_orbit_it_fits_clearly_best(data, tmp_path):
+    """A pass can fit another orbit's field within the bound (a wide bound here); the orbit
+    it fits several times better takes it, and two orbits it fits alike leave it refused."""
+    root = tmp_path / "archive"
+    wide = {"arc_hours": 1, "field_check_fraction": 0.5}
+    init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], **wide)
+    init(root, data["b"] / "spacecraft.toml", [data["b"] / "orbit.tle"], "dawn", **wide)
+    [report] = ingest(root, [data["p1"]])
+    assert report.satellite == "alexis"
+    assert "dawn's orbit" in report.identity
+    [report] = ingest(root, [data["dawn"]])
+    assert report.satellite == "dawn"
+    init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], "twin", **wide)
+    with pytest.raises(ArchiveError, match="fits several satellites"):
+        ingest(root, [data["p2"]])
+
+
 def test_bad_input_is_refused_and_leaves_the_archive_as_it_was(data, tmp_path, capsys, monkeypatch):
     root = tmp_path / "archive"
     init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], arc_hours=1)

@@ -9,11 +9,13 @@ archive knows of each satellite (docs/archive.md, "Which satellite a file is of"
    IGRF-14 along that orbit: the rms of ``|B|_measured / |B|_IGRF - 1`` over up to
    ``FIELD_CHECK_READINGS`` readings must stay below the satellite's bound (3 % by default;
    a satellite's own readings agree to about 0.5 %, another orbit's differ by tens of
-   percent). A file without magnetometer readings is identified by its span alone.
+   percent over hours, by as little as 2 % over some passes). A file without magnetometer
+   readings is identified by its span alone.
 
 A named satellite the file fails is an error naming the reason (and the satellite it does fit,
-if any); with no name, the one satellite the file fits is taken. Every file of one command is
-checked before any is written: a refused file leaves the archive as it was.
+if any); with no name, the one satellite the file fits is taken, and of several that fit, the
+one whose orbit it fits ``CLEARLY_BEST_FACTOR`` times better than every other's. Every file of
+one command is checked before any is written: a refused file leaves the archive as it was.
 """
 
 from __future__ import annotations
@@ -41,6 +43,13 @@ from .storage import NewFiles, sha256_file
 FIELD_CHECK_READINGS = 300
 #: Fewer magnetometer readings than this tell nothing about the orbit.
 MIN_FIELD_CHECK_READINGS = 10
+#: When a file fits several satellites' bounds, the one whose orbit it fits best is taken if
+#: every other's rms is at least this many times its own. Along the right orbit the rms is the
+#: readings' own error (noise, an uncalibrated bias, the field model's error: 0.3 - 1.1 % for
+#: the default spacecraft's 15-minute passes); a wrong orbit adds the difference of its field,
+#: which can stay within a few percent over a pass (2.2 % for one pass of two orbits 190 km and
+#: 28 deg of inclination apart, 5 - 6 times the right orbit's rms).
+CLEARLY_BEST_FACTOR = 2.0
 
 
 @dataclass
@@ -167,7 +176,14 @@ def _identify(archive: Archive, path: Path, named: str | None) -> _Candidate:
         reasons = "; ".join(f"{c.satellite}: {c.problem}" for c in candidates)
         raise ArchiveError(f"{path} fits no satellite of the archive ({reasons})")
     # Several fit: the field check may still tell them apart.
-    measured = [c for c in fitting if c.agreement is not None]
+    measured = sorted((c for c in fitting if c.agreement is not None), key=lambda c: c.agreement)
+    if len(measured) == len(fitting):
+        best, *others = measured
+        if all(c.agreement >= CLEARLY_BEST_FACTOR * best.agreement for c in others):
+            best.identity += "; " + ", ".join(
+                f"{c.satellite}'s orbit {100 * c.agreement:.2f} %" for c in others
+            )
+            return best
     names = ", ".join(c.satellite for c in fitting)
     raise ArchiveError(
         f"{path} fits several satellites of the archive ({names})"
