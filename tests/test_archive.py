@@ -23,12 +23,14 @@ from attrecon.archive import rows as archive_rows
 from attrecon.cli import main
 from attrecon.errors import ArchiveError
 from attrecon.estimation.calibration import leave_one_out, read_calibration
+from attrecon.orbit import load_orbit
 from attrecon.pipeline import reconstitute
 from attrecon.products.aem import read_aem
 from attrecon.scenario import load_knowledge, load_scenario
 from attrecon.simulation.run import simulate
 from attrecon.telemetry import read_telemetry
 from attrecon.times import Time
+from support.orbits import write_oem
 
 pytestmark = pytest.mark.slow
 
@@ -457,6 +459,26 @@ def test_a_new_element_set_changes_only_the_arcs_it_serves(data, tmp_path, capsy
     assert code == 0 and out.count("element sets") == 1 and "already in the archive" in out
     after = keys()
     assert after[0] == before[0] and after[1] != before[1] and after[2] != before[2]
+
+
+def test_an_oem_serves_the_arcs_it_covers(data, tmp_path, scheduler):
+    """An OEM as a satellite's orbit source: indexed by its segments, chosen for the arcs
+    inside them, and passed to the arc's reconstitution."""
+    root = tmp_path / "archive"
+    first, last = read_telemetry(data["p1"]).span()
+    oem = tmp_path / "alexis.oem"
+    write_oem(
+        oem, load_orbit(data["a"] / "orbit.tle"), first - 600.0, last + 600.0, "ALEXIS", "1993-026A"
+    )
+    init(root, data["a"] / "spacecraft.toml", [oem], arc_hours=1)
+    [report] = ingest(root, [data["p1"]])
+    assert report.satellite == "alexis" and "IGRF-14" in report.identity
+    assert status(root)["satellites"][0]["orbit_sources"] == [f"oem: {oem}"]
+    run(root, scheduler=scheduler)
+    arcs = _arcs(root)
+    assert [a["state"] for a in arcs.values()] == ["done", "done"]
+    for arc in arcs.values():
+        assert (Path(arc["products"]) / "input_orbit.oem").read_bytes() == oem.read_bytes()
 
 
 def test_a_run_limited_in_time_processes_only_its_arcs(data, tmp_path, scheduler):

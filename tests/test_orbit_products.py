@@ -3,7 +3,6 @@ orbit names carried into the products."""
 
 import json
 
-import numpy as np
 import pytest
 
 from attrecon.cli import main
@@ -12,36 +11,9 @@ from attrecon.products.aem import read_aem
 from attrecon.scenario import load_scenario
 from attrecon.simulation.run import simulate
 from attrecon.telemetry import read_telemetry
-from attrecon.times import Time
+from support.orbits import write_oem
 
 EXIT_USAGE = 2
-OEM_STEP_S = 60.0
-
-
-def _write_oem(path, orbit, first: Time, last: Time, name: str, object_id: str) -> None:
-    """``orbit`` sampled every minute from ``first`` to ``last``, both included, as an OEM."""
-    times = Time(np.unique(np.append(Time.grid(first, last, OEM_STEP_S).tai_ns, last.tai_ns)))
-    r, v = orbit.state_gcrs(times)
-    stamps = [s.rstrip("Z") for s in times.utc_iso(6)]
-    lines = [
-        "CCSDS_OEM_VERS = 2.0",
-        "CREATION_DATE = 2024-01-01T00:00:00",
-        "ORIGINATOR = attrecon tests",
-        "META_START",
-        f"OBJECT_NAME = {name}",
-        f"OBJECT_ID = {object_id}",
-        "CENTER_NAME = EARTH",
-        "REF_FRAME = EME2000",
-        "TIME_SYSTEM = UTC",
-        f"START_TIME = {stamps[0]}",
-        f"STOP_TIME = {stamps[-1]}",
-        "META_STOP",
-        *(
-            f"{s} {' '.join(f'{x:.9f}' for x in rr)} {' '.join(f'{x:.12f}' for x in vv)}"
-            for s, rr, vv in zip(stamps, r, v, strict=True)
-        ),
-    ]
-    path.write_text("\n".join(lines) + "\n")
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +35,7 @@ def _reconstitute(folder, orbit_path, out, capsys):
 def test_an_oem_that_covers_the_telemetry_exactly_is_used(arc, capsys):
     folder, tle_orbit, first, last = arc
     oem = folder / "exact.oem"
-    _write_oem(oem, tle_orbit, first, last, "ALEXIS", "1993-026A")
+    write_oem(oem, tle_orbit, first, last, "ALEXIS", "1993-026A")
     code, err = _reconstitute(folder, oem, folder / "solution", capsys)
     assert code == 0, err
     (segment,) = read_aem(folder / "solution" / "attitude.aem")
@@ -79,7 +51,7 @@ def test_an_oem_that_covers_the_telemetry_exactly_is_used(arc, capsys):
 def test_an_oem_short_of_the_telemetry_is_refused_saying_what_it_must_cover(arc, capsys):
     folder, tle_orbit, first, last = arc
     oem = folder / "short.oem"
-    _write_oem(oem, tle_orbit, first, last - 2.0, "ALEXIS", "1993-026A")
+    write_oem(oem, tle_orbit, first, last - 2.0, "ALEXIS", "1993-026A")
     code, err = _reconstitute(folder, oem, folder / "refused", capsys)
     assert code == EXIT_USAGE
     # Progress lines come first; the error is one line.

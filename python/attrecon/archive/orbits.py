@@ -69,7 +69,7 @@ def index_orbit(path: Path) -> OrbitIndex:
     except AttreconError as exc:
         raise ArchiveError(f"the orbit file {path} cannot be used: {exc}") from exc
     if isinstance(orbit, OemOrbit):
-        segments = tuple((int(a.tai_ns), int(b.tai_ns)) for a, b in orbit.segment_spans())
+        segments = tuple((int(a.tai_ns), int(b.tai_ns)) for a, b in orbit.segment_spans)
         return OrbitIndex("oem", None, np.zeros(0, np.int64), (), segments)
     sets = orbit.element_sets
     return OrbitIndex(
