@@ -8,6 +8,7 @@ hour; a second satellite in another orbit plane (the dawn-dusk scenario)."""
 from __future__ import annotations
 
 import errno
+import importlib
 import json
 import sqlite3
 from pathlib import Path
@@ -206,6 +207,25 @@ def test_a_second_satellite_is_told_apart_by_its_telemetry(data, tmp_path, capsy
     assert _snapshot(root) == before
     names = [s["name"] for s in status(root)["satellites"]]
     assert names == ["alexis", "dawn"]
+
+
+def test_one_ingest_reads_each_orbit_source_once(data, tmp_path, monkeypatch):
+    """The field check of every file needs the satellite's orbit: a command reads each stored
+    source once, however many files it takes (a month's OEM takes a second to read)."""
+    archive_ingest = importlib.import_module("attrecon.archive.ingest")
+    root = tmp_path / "archive"
+    init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], arc_hours=1)
+    init(root, data["b"] / "spacecraft.toml", [data["b"] / "orbit.tle"], "dawn", arc_hours=1)
+    read = []
+
+    def counted(path, **kwargs):
+        read.append(Path(path).name)
+        return load_orbit(path, **kwargs)
+
+    monkeypatch.setattr(archive_ingest, "load_orbit", counted)
+    reports = ingest(root, [data["p1"], data["p2"], data["p3"], data["dawn"]])
+    assert [r.satellite for r in reports] == ["alexis", "alexis", "alexis", "dawn"]
+    assert len(read) == len(set(read)) == 2
 
 
 def test_a_file_within_several_bounds_goes_to_the_orbit_it_fits_clearly_best(data, tmp_path):

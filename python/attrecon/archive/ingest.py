@@ -104,8 +104,10 @@ def _field_agreement(telemetry, knowledge, orbit) -> float | None:
     return float(np.sqrt(np.mean(ratio**2)))
 
 
-def _examine(archive: Archive, path: Path, satellite) -> _Candidate:
-    """Read ``path`` as ``satellite``'s telemetry and check that it is."""
+def _examine(archive: Archive, path: Path, satellite, orbits_read: dict) -> _Candidate:
+    """Read ``path`` as ``satellite``'s telemetry and check that it is. ``orbits_read`` holds
+    the orbit sources read so far by their stored path (content-named: a stored source never
+    changes), so that each is parsed once per command: a month's OEM takes a second."""
     name = satellite["name"]
     candidate = _Candidate(name)
     knowledge = archive.knowledge(satellite)
@@ -135,7 +137,9 @@ def _examine(archive: Archive, path: Path, satellite) -> _Candidate:
         candidate.identity = "span only (field check off)"
         return candidate
     source, _ = orbits.choose(sources, int(t[0]), int(t[-1]))
-    agreement = _field_agreement(telemetry, knowledge, load_orbit(archive.path(source.path)))
+    if source.path not in orbits_read:
+        orbits_read[source.path] = load_orbit(archive.path(source.path))
+    agreement = _field_agreement(telemetry, knowledge, orbits_read[source.path])
     candidate.agreement = agreement
     if agreement is None:
         candidate.identity = "span only (no magnetometer readings)"
@@ -149,23 +153,25 @@ def _examine(archive: Archive, path: Path, satellite) -> _Candidate:
     return candidate
 
 
-def _identify(archive: Archive, path: Path, named: str | None) -> _Candidate:
+def _identify(archive: Archive, path: Path, named: str | None, orbits_read: dict) -> _Candidate:
     satellites = archive.catalog.satellites()
     if not satellites:
         raise ArchiveError(f"the archive {archive.root} has no satellite yet")
     if named is not None:
         satellite = archive.catalog.satellite(named)
-        candidate = _examine(archive, path, satellite)
+        candidate = _examine(archive, path, satellite, orbits_read)
         if candidate.problem is None:
             return candidate
         others = [
             c.satellite
-            for c in (_examine(archive, path, s) for s in satellites if s["name"] != named)
+            for c in (
+                _examine(archive, path, s, orbits_read) for s in satellites if s["name"] != named
+            )
             if c.problem is None
         ]
         fits = f"; it fits {', '.join(others)}" if others else ""
         raise ArchiveError(f"{path} is not {named}'s telemetry: {candidate.problem}{fits}")
-    candidates = [_examine(archive, path, s) for s in satellites]
+    candidates = [_examine(archive, path, s, orbits_read) for s in satellites]
     fitting = [c for c in candidates if c.problem is None]
     if len(fitting) == 1:
         return fitting[0]
@@ -200,6 +206,7 @@ def ingest(root, files: list[Path], satellite: str | None = None) -> list[FileRe
     with Archive(root, changing=True) as archive:
         catalog = archive.catalog
         seen: dict[str, FileReport] = {}
+        orbits_read: dict = {}
         accepted: list[tuple[FileReport, Rows, str]] = []
         for path in map(Path, files):
             report = FileReport(path)
@@ -222,7 +229,7 @@ def ingest(root, files: list[Path], satellite: str | None = None) -> list[FileRe
             if sha in seen:
                 report.skipped = f"the same content as {seen[sha].path}: skipped"
                 continue
-            candidate = _identify(archive, path, satellite)
+            candidate = _identify(archive, path, satellite, orbits_read)
             report.satellite = candidate.satellite
             report.rows_kept = len(candidate.rows)
             report.rejected = candidate.rejected
