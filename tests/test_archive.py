@@ -11,6 +11,8 @@ import errno
 import importlib
 import json
 import sqlite3
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -523,6 +525,17 @@ def test_a_run_limited_in_time_processes_only_its_arcs(data, tmp_path, scheduler
     report = run(root, scheduler=scheduler, loo_tolerance=0.0)
     assert (report.forward_computed, report.smoothed, report.smooth_kept) == (0, 1, 1)
     assert [a["state"] for a in _arcs(root).values()] == ["done", "done", "failed"]
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="Linux's /proc")
+def test_a_workers_peak_memory_is_its_own_not_its_parents():
+    """The peak memory a task reports is its worker process's: a worker started by a command
+    that holds a lot (here 400 MB) reports what it used itself."""
+    held = np.ones(50_000_000)
+    code = "from attrecon.archive.tasks import _peak_rss_mb; print(_peak_rss_mb())"
+    child = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert held.sum() == 50_000_000
+    assert float(child.stdout) < 300.0
 
 
 def test_files_get_the_users_umask(data, tmp_path):

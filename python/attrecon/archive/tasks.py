@@ -42,6 +42,17 @@ SPACECRAFT_PRIORS = "spacecraft priors"
 
 
 def _peak_rss_mb() -> float:
+    """The worker process's own peak resident memory [MB]. On Linux ``ru_maxrss`` keeps the
+    peak of the process that started it (a local worker is started from the command's own
+    process, which may hold much more), so the peak of this process's memory since it began,
+    ``VmHWM``, is read instead where there is one."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
