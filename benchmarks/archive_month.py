@@ -66,7 +66,7 @@ from attrecon.errors import ArchiveError, AttreconError
 from attrecon.estimation.run import ELEMENT_SET_WARN_DAYS
 from attrecon.orbit import load_orbit
 from attrecon.products.evaluate import Truth, evaluate
-from attrecon.products.solution import Solution
+from attrecon.products.solution import Solution, read_table
 from attrecon.scenario import load_knowledge
 from attrecon.telemetry import read_telemetry, write_telemetry
 from attrecon.times import Time
@@ -459,6 +459,27 @@ def build_archive(root: Path, satellites: list[dict], batch: int, rng, workers) 
     }
 
 
+def carried_phase(products: str | None) -> list[dict]:
+    """The forward pass's calibration at each arc's end (the merged ``calibration.csv``): the
+    sun sensor's and the magnetometer's misalignments about their +z, which both mountings put
+    along body +z, with their sigmas [deg]. A rotation of the body and every sensor together
+    about the spin axis changes no reading: their common part is the body phase the arcs
+    carry."""
+    if products is None or not (Path(products) / "calibration.csv").is_file():
+        return []
+    table = read_table(Path(products) / "calibration.csv")
+    out = []
+    for i, arc in enumerate(table["arc_id"].astype(str)):
+        row = {"arc_id": str(arc)}
+        for sensor in ("sun", "mag"):
+            row[f"theta_z_{sensor}_deg"] = float(np.degrees(table[f"theta_z_{sensor}_rad"][i]))
+            row[f"sigma_theta_z_{sensor}_deg"] = float(
+                np.degrees(table[f"sigma_theta_z_{sensor}_rad"][i])
+            )
+        out.append(row)
+    return out
+
+
 def scored(root: Path, sims: dict[str, Path]) -> list[dict]:
     """The status of every satellite, each done arc scored against its truth."""
     out = []
@@ -494,7 +515,13 @@ def scored(root: Path, sims: dict[str, Path]) -> list[dict]:
                     "epochs": figures["epochs"],
                 }
             arcs.append(row)
-        out.append({**{k: s[k] for k in s if k != "arcs"}, "arcs": arcs})
+        out.append(
+            {
+                **{k: s[k] for k in s if k != "arcs"},
+                "arcs": arcs,
+                "carried": carried_phase(s["products"]),
+            }
+        )
     return out
 
 
@@ -589,6 +616,21 @@ def arcs_table(satellites: list[dict], reference: dict | None = None) -> list[st
     return out
 
 
+def carried_table(satellites: list[dict]) -> list[str]:
+    out = [
+        "| satellite | arc | θz sun deg | σ | θz mag deg | σ |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s in satellites:
+        for c in s["carried"]:
+            out.append(
+                f"| {s['name']} | {c['arc_id'][:8]} | {c['theta_z_sun_deg']:+.3f} | "
+                f"{c['sigma_theta_z_sun_deg']:.3f} | {c['theta_z_mag_deg']:+.3f} | "
+                f"{c['sigma_theta_z_mag_deg']:.3f} |"
+            )
+    return out
+
+
 # ---- the two parts ---------------------------------------------------------------------------
 
 
@@ -673,7 +715,8 @@ def main() -> None:
         (args.out / "archive.json").write_text(json.dumps(result, indent=1, default=str))
         sats = result["satellites"]
         print("\n".join(["", *ingest_table(result, sats), "", *run_table(result, sats)]))
-        print("\n".join(["", *arcs_table(sats)]), flush=True)
+        print("\n".join(["", *arcs_table(sats)]))
+        print("\n".join(["", *carried_table(sats)]), flush=True)
     if "faults" in runs:
         result = faults_part(args, args.out)
         reference = None
@@ -698,6 +741,7 @@ def main() -> None:
         )
         print("\n".join(["", *ingest_table(result, sats), "", *run_table(result, sats)]))
         print("\n".join(["", *arcs_table(sats, reference or {})]))
+        print("\n".join(["", *carried_table(sats)]))
         if reference:
             ratios = [
                 a["evaluation"]["rms_deg"] / reference[a["day"]]
