@@ -5,7 +5,7 @@ month").
 Usage::
 
     python benchmarks/archive_month.py [--runs archive faults] [--days 30] [--second-days 7]
-        [--seeds 1 2] [--out DIR] [--workers N] [--batch 40] [--gap-days 2.5 4.75 7.0]
+        [--seeds 1 2] [--out DIR] [--workers N] [--batch 40] [--gap-days 2.25 4.75 7.0]
 
 ``archive``: ``--days`` days of the default scenario ``alexis`` (the first seed) and
 ``--second-days`` days of a second satellite (the second seed, another orbit: the variant
@@ -23,8 +23,11 @@ done arc's smoothed products are scored against the simulator's truth with
 change the other draws) with faults: the fault list of ``alexis-faults`` laid into every day
 (its spans shifted by whole days; the Moon's crossings over the whole arc), less the
 magnetometer's coil offset, whose coil pulse would change the truth, and ``--gap-days``: gaps
-of 12 hours from those days. The faulty telemetry goes through the same cutting, ingest and
-run in an archive of its own; each day's smoothed rms is compared with the same day's of the
+of 12 hours from those days (by default one inside a UTC day, which the arc's filter must
+cross, one across a midnight and one from a midnight). The faulty telemetry goes through the
+same cutting, ingest and run in an archive of its own (its one satellite known by the span of
+its files alone, so that every faulty pass reaches the estimator; how many the default field
+check would refuse is counted); each day's smoothed rms is compared with the same day's of the
 ``archive`` run.
 
 Each part prints Markdown tables (the ingest's counts against those the files must give, the
@@ -480,11 +483,36 @@ def carried_phase(products: str | None) -> list[dict]:
     return out
 
 
-def scored(root: Path, sims: dict[str, Path]) -> list[dict]:
-    """The status of every satellite, each done arc scored against its truth."""
+def _figures(solution: Solution, truth: Truth, keep: np.ndarray) -> dict:
+    """``evaluate``'s figures of a solution against the truth's epochs ``keep``."""
+    chosen = Truth(
+        truth.times[keep], truth.q_body_gcrs[keep], truth.omega_body_rad_s[keep], truth.parameters
+    )
+    try:
+        figures = evaluate(solution, chosen)
+    except AttreconError as exc:
+        return {"error": str(exc)}
+    return {
+        "rms_deg": figures["attitude_error_deg"]["rms"],
+        "p99_deg": figures["attitude_error_deg"]["p99"],
+        "outside_3sigma": figures["fraction_outside_3sigma"],
+        "nees_mean": figures["nees_mean"],
+        "phase_error_deg": (figures["body_phase"] or {}).get("constant_error_deg"),
+        "epochs": figures["epochs"],
+    }
+
+
+def scored(root: Path, sims: dict[str, Path], gaps_ns: list[tuple[int, int]]) -> list[dict]:
+    """The status of every satellite, each done arc scored against its truth; an arc that
+    holds one of ``gaps_ns`` (TAI ns) also without the epochs inside it, where the products
+    hold the propagation from before the gap (with its sigma), not an estimate from data."""
     out = []
     for s in status(root)["satellites"]:
         truth = Truth.load(sims[s["name"]])
+        t = truth.times.tai_ns
+        in_gap = np.zeros(len(t), dtype=bool)
+        for first, last in gaps_ns:
+            in_gap |= (t > first) & (t < last)
         arcs = []
         for a in s["arcs"]:
             row = {k: a[k] for k in a if k not in ("products",)}
@@ -493,27 +521,10 @@ def scored(root: Path, sims: dict[str, Path]) -> list[dict]:
                 solution = Solution.load(a["products"])
                 first = Time.from_utc(a["first_utc"]).tai_ns - 10**9
                 last = Time.from_utc(a["last_utc"]).tai_ns + 10**9
-                inside = (truth.times.tai_ns >= first) & (truth.times.tai_ns <= last)
-                day_truth = Truth(
-                    truth.times[inside],
-                    truth.q_body_gcrs[inside],
-                    truth.omega_body_rad_s[inside],
-                    truth.parameters,
-                )
-                try:
-                    figures = evaluate(solution, day_truth)
-                except AttreconError as exc:
-                    row["evaluation"] = {"error": str(exc)}
-                    arcs.append(row)
-                    continue
-                row["evaluation"] = {
-                    "rms_deg": figures["attitude_error_deg"]["rms"],
-                    "p99_deg": figures["attitude_error_deg"]["p99"],
-                    "outside_3sigma": figures["fraction_outside_3sigma"],
-                    "nees_mean": figures["nees_mean"],
-                    "phase_error_deg": (figures["body_phase"] or {}).get("constant_error_deg"),
-                    "epochs": figures["epochs"],
-                }
+                inside = (t >= first) & (t <= last)
+                row["evaluation"] = _figures(solution, truth, inside)
+                if (inside & in_gap).any():
+                    row["evaluation_outside_gaps"] = _figures(solution, truth, inside & ~in_gap)
             arcs.append(row)
         out.append(
             {
@@ -578,6 +589,13 @@ def run_table(result: dict, satellites: list[dict]) -> list[str]:
     return out
 
 
+def compared_rms(arc: dict) -> float | None:
+    """The figure a faulty day is compared with the fault-free day by: its rms outside the
+    12-hour gaps when it holds one, else its rms."""
+    figures = arc.get("evaluation_outside_gaps") or arc.get("evaluation") or {}
+    return figures.get("rms_deg")
+
+
 def arcs_table(satellites: list[dict], reference: dict | None = None) -> list[str]:
     head = (
         "| satellite | day | rows | used | rejected | rms deg | p99 | outside 3σ | "
@@ -585,8 +603,8 @@ def arcs_table(satellites: list[dict], reference: dict | None = None) -> list[st
     )
     rule = "|---" * 14 + "|"
     if reference is not None:
-        head = head.replace("| rms deg |", "| rms deg | fault-free | ratio |")
-        rule += "---|---|"
+        head = head.replace("| rms deg |", "| rms deg | outside the gaps | fault-free | ratio |")
+        rule += "---|---|---|"
     out = [head, rule]
     for s in satellites:
         for a in s["arcs"]:
@@ -601,10 +619,10 @@ def arcs_table(satellites: list[dict], reference: dict | None = None) -> list[st
             rms = _f(e.get("rms_deg"))
             if reference is not None:
                 base = reference.get(a["day"])
-                ratio = None
-                if base is not None and e.get("rms_deg") is not None:
-                    ratio = e["rms_deg"] / base
-                rms += f" | {_f(base)} | {_f(ratio, '.2f')}"
+                mine = compared_rms(a)
+                ratio = None if base is None or mine is None else mine / base
+                outside = (a.get("evaluation_outside_gaps") or {}).get("rms_deg")
+                rms += f" | {_f(outside)} | {_f(base)} | {_f(ratio, '.2f')}"
             state = a["state"] + (f": {a['reason']}" if a["reason"] else "")
             out.append(
                 f"| {s['name']} | {a['day']} | {a['rows']} | {_f(a['measurements_used'], 'd')} "
@@ -676,12 +694,22 @@ def faults_part(args, out: Path) -> dict:
     )
     result["same_truth_as_fault_free"] = same_truth
     result["same_spacecraft_file"] = same_knowledge
-    return _finish(result, satellites, out / "archive-faults")
+    epoch = Time.from_utc(
+        tomllib.loads((sim / "scenario.toml").read_text())["scenario"]["epoch_utc"]
+    )
+    gaps_ns = [
+        (
+            int((epoch + day * DAY_S).tai_ns),
+            int((epoch + min((day + GAP_HOURS / 24.0) * DAY_S, arc_s(args.days))).tai_ns),
+        )
+        for day in args.gap_days
+    ]
+    return _finish(result, satellites, out / "archive-faults", gaps_ns)
 
 
-def _finish(result: dict, satellites: list[dict], root: Path) -> dict:
+def _finish(result: dict, satellites: list[dict], root: Path, gaps_ns=()) -> dict:
     sims = {s["name"]: s["sim"] for s in satellites}
-    scores = scored(root, sims)
+    scores = scored(root, sims, list(gaps_ns))
     for entry in scores:
         spec = next(s for s in satellites if s["name"] == entry["name"])
         entry.update(days=spec["days"], seed=spec["seed"], sim=str(spec["sim"]))
@@ -699,7 +727,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=None, help="default: one per core")
     parser.add_argument("--batch", type=int, default=40, help="files per archive ingest")
     parser.add_argument(
-        "--gap-days", type=float, nargs="*", default=[2.5, 4.75, 7.0], help="12-hour gaps"
+        "--gap-days", type=float, nargs="*", default=[2.25, 4.75, 7.0], help="12-hour gaps"
     )
     parser.add_argument("--orbit-form", choices=("auto", "tle", "oem"), default="auto")
     args = parser.parse_args()
@@ -744,9 +772,9 @@ def main() -> None:
         print("\n".join(["", *carried_table(sats)]))
         if reference:
             ratios = [
-                a["evaluation"]["rms_deg"] / reference[a["day"]]
+                compared_rms(a) / reference[a["day"]]
                 for a in sats[0]["arcs"]
-                if a.get("evaluation") and reference.get(a["day"])
+                if compared_rms(a) is not None and reference.get(a["day"])
             ]
             within = sum(r <= FAULT_RATIO_TARGET for r in ratios)
             print(
