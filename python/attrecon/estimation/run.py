@@ -220,8 +220,11 @@ def run_filter(
         },
     }
     # The budget of the last segment: its prior is the one its final information grew from.
-    final_prior_r = result.final_prior_r if isinstance(result, SegmentedRun) else r0
-    summary["body_phase"] = phase_budget(result.final_x, result.final_r, final_prior_r)
+    if isinstance(result, SegmentedRun):
+        final_prior = (result.final_prior_x, result.final_prior_r)
+    else:
+        final_prior = (x0, r0)
+    summary["body_phase"] = phase_budget(result.final_x, result.final_r, *final_prior)
     # The measurement stream (about 25 MB a day) is not kept: only its counts are needed.
     if calibration is not None:
         summary["calibration_in"] = {

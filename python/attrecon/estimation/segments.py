@@ -64,7 +64,8 @@ class Piece:
     end_s: float
     residuals: object = None
     outputs: slice = field(default_factory=lambda: slice(None))
-    #: The square-root information the segment's filter started from.
+    #: The reference state and square-root information the segment's filter started from.
+    prior_x: np.ndarray | None = None
     prior_r: np.ndarray | None = None
 
 
@@ -115,6 +116,7 @@ class SegmentedRun:
         self.final_t_s = last.final_t_s
         self.final_x = last.final_x
         self.final_r = last.final_r
+        self.final_prior_x = pieces[-1].prior_x
         self.final_prior_r = pieces[-1].prior_r
         counts: dict[str, int] = {}
         for p in pieces:
@@ -306,7 +308,7 @@ def run_segments(
         if restart is not None:
             end_s = restart.t_s
         residuals = run.take_residuals()
-        piece = Piece(run, start, first_row, end_s, residuals, prior_r=r0)
+        piece = Piece(run, start, first_row, end_s, residuals, prior_x=x0, prior_r=r0)
         piece.outputs = slice(0, int(np.searchsorted(np.asarray(run.t_s), end_s, side="left")))
         pieces.append(piece)
         handling.failed_spans += _spans(run, epoch, end_s)

@@ -234,11 +234,46 @@ def _prior_errors(solution: Solution, truth: Truth) -> dict[str, float] | None:
     return errors
 
 
-def body_phase_figures(solution: Solution, truth: Truth, dtheta: np.ndarray, late) -> dict | None:
-    """The constant error of the body's phase about the spin axis (the rotation common to
-    the body and the sensor frames, which no reading sees) beside what the solution's
-    ``body_phase`` budget predicts from the truth's constants: ``gᵀPΛ₀(x₀ ⊖ x)``, in total and
-    per prior; and the attitude error of each sensor frame, which the data determine."""
+def sensor_frame_errors_deg(solution: Solution, truth: Truth, ia, ib, late) -> dict | None:
+    """The rms attitude error (deg) of each sensor's frame, ``q_mis ⊗ q_nominal ⊗ q_body_gcrs``
+    with the solution's final misalignments against the truth's, whatever rotation the body
+    frame shares with every sensor frame: of its boresight (+z: the sun sensor's view of the
+    Sun, the horizon sensor's line of sight), which its own data determine, and about it,
+    which a two-axis sun sensor and a one-angle horizon sensor do not see. None without the
+    spacecraft file the solution was made with."""
+    from attrecon.estimation.config import filter_config
+    from attrecon.products.solution import SPACECRAFT_COPY
+    from attrecon.rotations import compose, error_rotation_vector
+    from attrecon.scenario import load_knowledge
+
+    path = solution.folder / SPACECRAFT_COPY
+    final = solution.summary.get("final", {})
+    if not path.is_file() or "misalignment" not in truth.parameters or "dq_sun" not in final:
+        return None
+    config = filter_config(load_knowledge(path))
+    q_body_est = solution.q_body_gcrs[ia][late]
+    q_body_true = truth.q_body_gcrs[ib][late]
+    out = {}
+    for sensor in ("sun", "mag", "hor"):
+        nominal = np.asarray(config[f"q_{sensor}_body_nominal"], float)
+        q_est = compose(np.array(final[f"dq_{sensor}"]["value"]), nominal)
+        q_true = compose(np.array(truth.parameters["misalignment"][f"dq_{sensor}"]), nominal)
+        error = error_rotation_vector(compose(q_est, q_body_est), compose(q_true, q_body_true))
+        out[sensor] = {
+            "boresight_deg": float(np.degrees(np.sqrt(np.mean(np.sum(error[:, :2] ** 2, axis=1))))),
+            "about_boresight_deg": float(np.degrees(np.sqrt(np.mean(error[:, 2] ** 2)))),
+        }
+    return out
+
+
+def body_phase_figures(
+    solution: Solution, truth: Truth, dtheta: np.ndarray, late, ia, ib
+) -> dict | None:
+    """The body's attitude error split into the rotation common to the body and every sensor
+    frame about the spin axis (its constant phase error, which no reading sees) and what is
+    left without it, beside the attitude error of each sensor frame (which the data
+    determine) and what the solution's ``body_phase`` budget predicts from the truth's
+    constants: ``gᵀPΛ₀(x₀ ⊖ x)``, in total and per prior."""
     budget = solution.summary.get("body_phase")
     errors = _prior_errors(solution, truth)
     if budget is None or errors is None or not late.any():
@@ -247,7 +282,9 @@ def body_phase_figures(solution: Solution, truth: Truth, dtheta: np.ndarray, lat
     from attrecon.estimation.phase import PRIOR_BLOCKS
 
     spin_axis = np.array(budget["spin_axis_body"])
-    measured = float(np.degrees(np.mean(dtheta[late] @ spin_axis)))
+    common_rad = float(np.mean(dtheta[late] @ spin_axis))
+    measured = float(np.degrees(common_rad))
+    without = dtheta[late] - common_rad * spin_axis
     gain = budget["prior_error_gain_deg"]
     by_prior = {
         name: float(sum(gain[n] * errors[n] for n in ERROR_NAMES[block] if n in errors))
@@ -255,6 +292,10 @@ def body_phase_figures(solution: Solution, truth: Truth, dtheta: np.ndarray, lat
     }
     return {
         "constant_error_deg": measured,
+        "error_without_common_rotation_deg": float(
+            np.degrees(np.sqrt(np.mean(np.sum(without**2, axis=1))))
+        ),
+        "sensor_frame_error_deg": sensor_frame_errors_deg(solution, truth, ia, ib, late),
         "sigma_deg": budget["sigma_deg"],
         "predicted_from_priors_deg": float(sum(by_prior.values())),
         "predicted_by_prior_deg": by_prior,
@@ -362,7 +403,7 @@ def evaluate(
         "co2_height_error_sigmas": co2_sigmas,
         "misalignment_error_deg": misalignment,
         "common_misalignment_deg": common_misalignment_deg(solution, truth),
-        "body_phase": body_phase_figures(solution, truth, dtheta, late),
+        "body_phase": body_phase_figures(solution, truth, dtheta, late, ia, ib),
         "attitude_error_body_mean_deg": np.degrees(dtheta[late].mean(axis=0)).tolist()
         if late.any()
         else None,
