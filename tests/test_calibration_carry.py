@@ -162,6 +162,12 @@ def test_the_second_arc_starts_from_the_first_and_knows_more(two_arcs):
     assert summary["calibration_in"]["span_utc"] == list(a.span_utc)
     readable = json.loads((two_arcs / "b.json").read_text())["summary"]
     assert readable["b_mag_x_nT"]["sigma"] == pytest.approx(sigma_b[names.index("b_mag_x_nT")])
+    # Each file names the body phase's sigma its run ended with; the carried knowledge narrows
+    # it.
+    for arc, calibration in (("a", a), ("b", b)):
+        phase = json.loads((two_arcs / arc / "summary.json").read_text())["body_phase"]
+        assert calibration.body_phase_sigma_deg == phase["sigma_deg"]
+    assert b.body_phase_sigma_deg < a.body_phase_sigma_deg
 
 
 def test_a_calibration_of_another_spacecraft_or_layout_is_refused(two_arcs, tmp_path, capsys):
@@ -212,3 +218,4 @@ def test_the_file_reads_back_as_written(two_arcs, tmp_path):
     np.testing.assert_array_equal(b.posterior.mean, a.posterior.mean)
     np.testing.assert_array_equal(b.posterior.sqrt_information, a.posterior.sqrt_information)
     assert b.span_utc == a.span_utc and b.fingerprint == a.fingerprint
+    assert b.body_phase_sigma_deg == a.body_phase_sigma_deg

@@ -10,6 +10,7 @@ simulator's truth.
 
 from __future__ import annotations
 
+import dataclasses
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -112,6 +113,9 @@ def reconstitute(
                 "spacecraft_file": str(spacecraft_path),
                 "calibration_in": None if calibration_in is None else str(calibration_in),
             },
+        )
+        carried = dataclasses.replace(
+            carried, body_phase_sigma_deg=run.summary["body_phase"]["sigma_deg"]
         )
         write_calibration(calibration_out, carried)
         progress.stage(f"calibration written to {calibration_out}")

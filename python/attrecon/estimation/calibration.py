@@ -218,6 +218,10 @@ class Calibration:
     posterior: Gaussian
     prior: Gaussian
     provenance: dict = field(default_factory=dict)
+    #: The body's phase sigma about the spin axis at the arc's end in the run that wrote it
+    #: (its ``summary.json: body_phase.sigma_deg``): what the carried knowledge gives the
+    #: attitude the data cannot see. None when not known.
+    body_phase_sigma_deg: float | None = None
 
     @property
     def end(self) -> Time:
@@ -374,6 +378,7 @@ def write_calibration(path: str | Path, calibration: Calibration) -> None:
         "posterior": gaussian(calibration.posterior),
         "prior": gaussian(calibration.prior),
         "provenance": calibration.provenance,
+        "body_phase_sigma_deg": calibration.body_phase_sigma_deg,
     }
     with atomic_path(Path(path)) as temporary:
         temporary.write_text(json.dumps(document, indent=1) + "\n")
@@ -423,6 +428,11 @@ def read_calibration(path: str | Path) -> Calibration:
         raise AttreconError(f"{path}: the spacecraft or span is missing or malformed") from exc
     if len(span) != 2:
         raise AttreconError(f"{path}: span_utc must be [start, end]")
+    phase_sigma = document.get("body_phase_sigma_deg")
+    if phase_sigma is not None and not (
+        isinstance(phase_sigma, (int, float)) and np.isfinite(phase_sigma) and phase_sigma >= 0
+    ):
+        raise AttreconError(f"{path}: body_phase_sigma_deg must be a sigma in degrees or null")
     return Calibration(
         spacecraft,
         fingerprint,
@@ -430,4 +440,5 @@ def read_calibration(path: str | Path) -> Calibration:
         gaussian("posterior"),
         gaussian("prior"),
         dict(document.get("provenance", {})),
+        None if phase_sigma is None else float(phase_sigma),
     )
