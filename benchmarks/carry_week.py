@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from attrecon import archive
+from attrecon.archive import ingest, init, run, status
 from attrecon.archive.layout import Archive
 from attrecon.errors import AttreconWarning
 from attrecon.estimation.calibration import PARAMETER_NAMES, parameters_of, read_calibration
@@ -73,14 +73,14 @@ def one_seed(scenario_name: str, seed: int, days: int, folder: Path, workers) ->
     sim = folder / "sim"
     simulate(load_scenario(scenario_name), sim, duration_s=days * DAY_S, seed=seed)
     root = folder / "archive"
-    name = archive.init(root, sim / "spacecraft.toml", [sim / "orbit.tle"], satellite="sat")
-    archive.ingest(root, [sim / "telemetry.csv"], satellite=name)
-    archive.run(root, workers=workers)
+    name = init(root, sim / "spacecraft.toml", [sim / "orbit.tle"], satellite="sat")
+    ingest(root, [sim / "telemetry.csv"], satellite=name)
+    run(root, workers=workers)
     truth = Truth.load(sim)
     p_true = true_parameters(truth, sim / "spacecraft.toml")
     # The simulation's last sample, at exactly the end of the last day, is an arc of its own
     # that is too short to run: only the days count.
-    arcs = archive.status(root)["satellites"][0]["arcs"][:days]
+    arcs = status(root)["satellites"][0]["arcs"][:days]
     with Archive(root) as opened:
         rows = opened.catalog.query(
             "SELECT arc_id, forward_calibration_path FROM arcs WHERE satellite = ?", (name,)
