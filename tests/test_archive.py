@@ -498,3 +498,17 @@ def test_files_get_the_users_umask(data, tmp_path):
         if path.is_symlink():
             continue
         assert mode == (0o750 if path.is_dir() else 0o640), (path, oct(mode))
+
+
+def test_the_packages_functions_are_not_shadowed_by_its_modules():
+    """``attrecon.archive.ingest`` and ``.status`` stay the functions once the modules behind
+    them are loaded (a module named like a function of its package replaces it on loading)."""
+    import importlib
+
+    import attrecon.archive as archive_package
+
+    for module in ("ingestion", "status_table", "runner"):
+        importlib.import_module(f"attrecon.archive.{module}")
+    for name in ("init", "add_orbit", "ingest", "run", "status"):
+        function = getattr(archive_package, name)
+        assert callable(function) and function.__module__ == "attrecon.archive", name

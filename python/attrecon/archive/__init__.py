@@ -31,7 +31,7 @@ def add_orbit(root, satellite, files) -> list[str]:
 
 
 def ingest(root, files, satellite=None):
-    from .ingest import ingest as _ingest
+    from .ingestion import ingest as _ingest
 
     return _ingest(root, list(files), satellite)
 
@@ -43,6 +43,6 @@ def run(root, **options):
 
 
 def status(root, satellite=None) -> dict:
-    from .status import status as _status
+    from .status_table import status as _status
 
     return _status(root, satellite)

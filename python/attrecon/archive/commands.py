@@ -180,7 +180,7 @@ def _add_orbit(args) -> None:
 
 
 def _ingest(args) -> None:
-    from .ingest import ingest
+    from .ingestion import ingest
 
     for report in ingest(args.dir, args.files, args.satellite):
         print(report.line())
@@ -205,7 +205,7 @@ def _run(args) -> None:
 
 
 def _status(args) -> None:
-    from .status import render, status
+    from .status_table import render, status
 
     report = status(args.dir, args.satellite)
     if args.json:
