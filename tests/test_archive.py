@@ -8,8 +8,11 @@ hour; a second satellite in another orbit plane (the dawn-dusk scenario)."""
 from __future__ import annotations
 
 import errno
+import importlib
 import json
 import sqlite3
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,12 +26,14 @@ from attrecon.archive import rows as archive_rows
 from attrecon.cli import main
 from attrecon.errors import ArchiveError
 from attrecon.estimation.calibration import leave_one_out, read_calibration
+from attrecon.orbit import load_orbit
 from attrecon.pipeline import reconstitute
 from attrecon.products.aem import read_aem
 from attrecon.scenario import load_knowledge, load_scenario
 from attrecon.simulation.run import simulate
 from attrecon.telemetry import read_telemetry
 from attrecon.times import Time
+from support.orbits import write_oem
 
 pytestmark = pytest.mark.slow
 
@@ -204,6 +209,42 @@ def test_a_second_satellite_is_told_apart_by_its_telemetry(data, tmp_path, capsy
     assert _snapshot(root) == before
     names = [s["name"] for s in status(root)["satellites"]]
     assert names == ["alexis", "dawn"]
+
+
+def test_one_ingest_reads_each_orbit_source_once(data, tmp_path, monkeypatch):
+    """The field check of every file needs the satellite's orbit: a command reads each stored
+    source once, however many files it takes (a month's OEM takes a second to read)."""
+    archive_ingest = importlib.import_module("attrecon.archive.ingest")
+    root = tmp_path / "archive"
+    init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], arc_hours=1)
+    init(root, data["b"] / "spacecraft.toml", [data["b"] / "orbit.tle"], "dawn", arc_hours=1)
+    read = []
+
+    def counted(path, **kwargs):
+        read.append(Path(path).name)
+        return load_orbit(path, **kwargs)
+
+    monkeypatch.setattr(archive_ingest, "load_orbit", counted)
+    reports = ingest(root, [data["p1"], data["p2"], data["p3"], data["dawn"]])
+    assert [r.satellite for r in reports] == ["alexis", "alexis", "alexis", "dawn"]
+    assert len(read) == len(set(read)) == 2
+
+
+def test_a_file_within_several_bounds_goes_to_the_orbit_it_fits_clearly_best(data, tmp_path):
+    """A pass can fit another orbit's field within the bound (a wide bound here); the orbit
+    it fits several times better takes it, and two orbits it fits alike leave it refused."""
+    root = tmp_path / "archive"
+    wide = {"arc_hours": 1, "field_check_fraction": 0.5}
+    init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], **wide)
+    init(root, data["b"] / "spacecraft.toml", [data["b"] / "orbit.tle"], "dawn", **wide)
+    [report] = ingest(root, [data["p1"]])
+    assert report.satellite == "alexis"
+    assert "dawn's orbit" in report.identity
+    [report] = ingest(root, [data["dawn"]])
+    assert report.satellite == "dawn"
+    init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], "twin", **wide)
+    with pytest.raises(ArchiveError, match="fits several satellites"):
+        ingest(root, [data["p2"]])
 
 
 def test_bad_input_is_refused_and_leaves_the_archive_as_it_was(data, tmp_path, capsys, monkeypatch):
@@ -442,6 +483,26 @@ def test_a_new_element_set_changes_only_the_arcs_it_serves(data, tmp_path, capsy
     assert after[0] == before[0] and after[1] != before[1] and after[2] != before[2]
 
 
+def test_an_oem_serves_the_arcs_it_covers(data, tmp_path, scheduler):
+    """An OEM as a satellite's orbit source: indexed by its segments, chosen for the arcs
+    inside them, and passed to the arc's reconstitution."""
+    root = tmp_path / "archive"
+    first, last = read_telemetry(data["p1"]).span()
+    oem = tmp_path / "alexis.oem"
+    write_oem(
+        oem, load_orbit(data["a"] / "orbit.tle"), first - 600.0, last + 600.0, "ALEXIS", "1993-026A"
+    )
+    init(root, data["a"] / "spacecraft.toml", [oem], arc_hours=1)
+    [report] = ingest(root, [data["p1"]])
+    assert report.satellite == "alexis" and "IGRF-14" in report.identity
+    assert status(root)["satellites"][0]["orbit_sources"] == [f"oem: {oem}"]
+    run(root, scheduler=scheduler)
+    arcs = _arcs(root)
+    assert [a["state"] for a in arcs.values()] == ["done", "done"]
+    for arc in arcs.values():
+        assert (Path(arc["products"]) / "input_orbit.oem").read_bytes() == oem.read_bytes()
+
+
 def test_a_run_limited_in_time_processes_only_its_arcs(data, tmp_path, scheduler):
     root = tmp_path / "archive"
     init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], arc_hours=1)
@@ -464,6 +525,17 @@ def test_a_run_limited_in_time_processes_only_its_arcs(data, tmp_path, scheduler
     report = run(root, scheduler=scheduler, loo_tolerance=0.0)
     assert (report.forward_computed, report.smoothed, report.smooth_kept) == (0, 1, 1)
     assert [a["state"] for a in _arcs(root).values()] == ["done", "done", "failed"]
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="Linux's /proc")
+def test_a_workers_peak_memory_is_its_own_not_its_parents():
+    """The peak memory a task reports is its worker process's: a worker started by a command
+    that holds a lot (here 400 MB) reports what it used itself."""
+    held = np.ones(50_000_000)
+    code = "from attrecon.archive.tasks import _peak_rss_mb; print(_peak_rss_mb())"
+    child = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert held.sum() == 50_000_000
+    assert float(child.stdout) < 300.0
 
 
 def test_files_get_the_users_umask(data, tmp_path):

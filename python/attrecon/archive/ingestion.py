@@ -9,11 +9,13 @@ archive knows of each satellite (docs/archive.md, "Which satellite a file is of"
    IGRF-14 along that orbit: the rms of ``|B|_measured / |B|_IGRF - 1`` over up to
    ``FIELD_CHECK_READINGS`` readings must stay below the satellite's bound (3 % by default;
    a satellite's own readings agree to about 0.5 %, another orbit's differ by tens of
-   percent). A file without magnetometer readings is identified by its span alone.
+   percent over hours, by as little as 2 % over some passes). A file without magnetometer
+   readings is identified by its span alone.
 
 A named satellite the file fails is an error naming the reason (and the satellite it does fit,
-if any); with no name, the one satellite the file fits is taken. Every file of one command is
-checked before any is written: a refused file leaves the archive as it was.
+if any); with no name, the one satellite the file fits is taken, and of several that fit, the
+one whose orbit it fits ``CLEARLY_BEST_FACTOR`` times better than every other's. Every file of
+one command is checked before any is written: a refused file leaves the archive as it was.
 """
 
 from __future__ import annotations
@@ -41,6 +43,13 @@ from .storage import NewFiles, sha256_file
 FIELD_CHECK_READINGS = 300
 #: Fewer magnetometer readings than this tell nothing about the orbit.
 MIN_FIELD_CHECK_READINGS = 10
+#: When a file fits several satellites' bounds, the one whose orbit it fits best is taken if
+#: every other's rms is at least this many times its own. Along the right orbit the rms is the
+#: readings' own error (noise, an uncalibrated bias, the field model's error: 0.3 - 1.1 % for
+#: the default spacecraft's 15-minute passes); a wrong orbit adds the difference of its field,
+#: which can stay within a few percent over a pass (2.2 % for one pass of two orbits 190 km and
+#: 28 deg of inclination apart, 5 - 6 times the right orbit's rms).
+CLEARLY_BEST_FACTOR = 2.0
 
 
 @dataclass
@@ -95,8 +104,10 @@ def _field_agreement(telemetry, knowledge, orbit) -> float | None:
     return float(np.sqrt(np.mean(ratio**2)))
 
 
-def _examine(archive: Archive, path: Path, satellite) -> _Candidate:
-    """Read ``path`` as ``satellite``'s telemetry and check that it is."""
+def _examine(archive: Archive, path: Path, satellite, orbits_read: dict) -> _Candidate:
+    """Read ``path`` as ``satellite``'s telemetry and check that it is. ``orbits_read`` holds
+    the orbit sources read so far by their stored path (content-named: a stored source never
+    changes), so that each is parsed once per command: a month's OEM takes a second."""
     name = satellite["name"]
     candidate = _Candidate(name)
     knowledge = archive.knowledge(satellite)
@@ -126,7 +137,9 @@ def _examine(archive: Archive, path: Path, satellite) -> _Candidate:
         candidate.identity = "span only (field check off)"
         return candidate
     source, _ = orbits.choose(sources, int(t[0]), int(t[-1]))
-    agreement = _field_agreement(telemetry, knowledge, load_orbit(archive.path(source.path)))
+    if source.path not in orbits_read:
+        orbits_read[source.path] = load_orbit(archive.path(source.path))
+    agreement = _field_agreement(telemetry, knowledge, orbits_read[source.path])
     candidate.agreement = agreement
     if agreement is None:
         candidate.identity = "span only (no magnetometer readings)"
@@ -140,23 +153,25 @@ def _examine(archive: Archive, path: Path, satellite) -> _Candidate:
     return candidate
 
 
-def _identify(archive: Archive, path: Path, named: str | None) -> _Candidate:
+def _identify(archive: Archive, path: Path, named: str | None, orbits_read: dict) -> _Candidate:
     satellites = archive.catalog.satellites()
     if not satellites:
         raise ArchiveError(f"the archive {archive.root} has no satellite yet")
     if named is not None:
         satellite = archive.catalog.satellite(named)
-        candidate = _examine(archive, path, satellite)
+        candidate = _examine(archive, path, satellite, orbits_read)
         if candidate.problem is None:
             return candidate
         others = [
             c.satellite
-            for c in (_examine(archive, path, s) for s in satellites if s["name"] != named)
+            for c in (
+                _examine(archive, path, s, orbits_read) for s in satellites if s["name"] != named
+            )
             if c.problem is None
         ]
         fits = f"; it fits {', '.join(others)}" if others else ""
         raise ArchiveError(f"{path} is not {named}'s telemetry: {candidate.problem}{fits}")
-    candidates = [_examine(archive, path, s) for s in satellites]
+    candidates = [_examine(archive, path, s, orbits_read) for s in satellites]
     fitting = [c for c in candidates if c.problem is None]
     if len(fitting) == 1:
         return fitting[0]
@@ -167,7 +182,14 @@ def _identify(archive: Archive, path: Path, named: str | None) -> _Candidate:
         reasons = "; ".join(f"{c.satellite}: {c.problem}" for c in candidates)
         raise ArchiveError(f"{path} fits no satellite of the archive ({reasons})")
     # Several fit: the field check may still tell them apart.
-    measured = [c for c in fitting if c.agreement is not None]
+    measured = sorted((c for c in fitting if c.agreement is not None), key=lambda c: c.agreement)
+    if len(measured) == len(fitting):
+        best, *others = measured
+        if all(c.agreement >= CLEARLY_BEST_FACTOR * best.agreement for c in others):
+            best.identity += "; " + ", ".join(
+                f"{c.satellite}'s orbit {100 * c.agreement:.2f} %" for c in others
+            )
+            return best
     names = ", ".join(c.satellite for c in fitting)
     raise ArchiveError(
         f"{path} fits several satellites of the archive ({names})"
@@ -184,6 +206,7 @@ def ingest(root, files: list[Path], satellite: str | None = None) -> list[FileRe
     with Archive(root, changing=True) as archive:
         catalog = archive.catalog
         seen: dict[str, FileReport] = {}
+        orbits_read: dict = {}
         accepted: list[tuple[FileReport, Rows, str]] = []
         for path in map(Path, files):
             report = FileReport(path)
@@ -206,7 +229,7 @@ def ingest(root, files: list[Path], satellite: str | None = None) -> list[FileRe
             if sha in seen:
                 report.skipped = f"the same content as {seen[sha].path}: skipped"
                 continue
-            candidate = _identify(archive, path, satellite)
+            candidate = _identify(archive, path, satellite, orbits_read)
             report.satellite = candidate.satellite
             report.rows_kept = len(candidate.rows)
             report.rejected = candidate.rejected
