@@ -360,7 +360,7 @@ fn undo_reset_inverts_the_filters_fold_and_reset() {
             };
             worst = worst.max((m * m_inv - Matrix3::identity()).amax());
         }
-        undo_reset(&mut r_back, &mut z_back, dx_hat.as_slice(), &blocks).unwrap();
+        undo_reset(&mut r_back, &mut z_back, dx_hat.as_slice(), &blocks, None).unwrap();
         let info = r.transpose() * r;
         let info_back = r_back.transpose() * &r_back;
         let vector = r.transpose() * z;

@@ -213,6 +213,11 @@ pub struct EstimatorConfig {
     pub field_error_noise_interval_s: f64,
     pub integrator_rtol: f64,
     pub integrator_atol: f64,
+    /// The fold's reset carries the body relabeling's blind direction onto the new
+    /// reference's (estimator::relabeling, docs/design.md §36). Off, the plain first-order
+    /// reset, which lets the spin phase walk along that direction over days; kept to measure
+    /// what the relabeled reset changes.
+    pub relabeled_reset: bool,
 }
 
 impl EstimatorConfig {
@@ -248,6 +253,7 @@ impl EstimatorConfig {
             field_error_noise_interval_s: DEFAULT_PROCESS_NOISE_INTERVAL_S,
             integrator_rtol: DEFAULT_INTEGRATOR_RTOL,
             integrator_atol: DEFAULT_INTEGRATOR_ATOL,
+            relabeled_reset: true,
         }
     }
 

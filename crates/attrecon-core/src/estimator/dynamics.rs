@@ -199,7 +199,7 @@ pub struct RateJacobian {
 }
 
 /// The (row, column) of inertia element `k` (xx, yy, zz, xy, xz, yz).
-const INERTIA_PAIRS: [(usize, usize); INERTIA_ERROR_LEN] =
+pub(crate) const INERTIA_PAIRS: [(usize, usize); INERTIA_ERROR_LEN] =
     [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
 
 /// The symmetric basis matrix `E_k` of inertia element `k`.

@@ -12,6 +12,8 @@
 //! * [`measurements`]: sun sensor, magnetometer and horizon crossing models with analytic
 //!   Jacobians.
 //! * [`srif`]: Bierman's time update, the chi-square gate, fold and reset, 1-sigma values.
+//! * [`relabeling`]: the error state's blind direction (the body frame relabeled) and the
+//!   fold's reset that keeps it blind.
 //! * [`start`]: TRIAD, the rate from two fixes, the a-priori information.
 //! * [`run`]: the sequential driver and its products (outputs, residuals), over the
 //!   measurement stream.
@@ -26,6 +28,7 @@ pub mod measurements;
 mod offload;
 pub mod propagate;
 pub mod record;
+pub mod relabeling;
 pub mod run;
 pub mod schema;
 pub mod smoother;

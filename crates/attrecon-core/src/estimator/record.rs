@@ -3,7 +3,18 @@
 //! the smoother reads it ([`RecordView`], which also reads numpy's buffers in place).
 //! docs/models/estimator.md ("What is stored for the smoother") has the layout and its maths.
 
+use super::relabeling::{BodyRelabeling, RelabelingParts};
 use super::state::{DYNAMIC_LEN, ERROR_LEN, KINEMATIC_LEN};
+
+/// What the smoother needs to redo the filter's relabeled resets (estimator::relabeling): the
+/// generator's constants and the reference's parts after the last fold. Only a fold changes
+/// those parts, so the smoother recovers the parts before each fold on its way back
+/// ([`RelabelingParts::before_fold`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RecordRelabeling {
+    pub generator: BodyRelabeling,
+    pub final_parts: RelabelingParts,
+}
 
 /// What the smoother needs, per time update from `t_start_s[k]` to `t_end_s[k]`
 /// (`x_{k+1} = Φ_k (x_k + E w_k)`, `E` selecting `noise_indices`):
@@ -28,7 +39,11 @@ use super::state::{DYNAMIC_LEN, ERROR_LEN, KINEMATIC_LEN};
 ///   correction; the smoothed error at `t_end_s[k]` about the reference after it maps back
 ///   through `δx⁻ = J⁻¹ δx⁺ + dx_hat` (the reset Jacobian of docs/models/estimator.md). The
 ///   reference itself is not kept: at an output epoch it is the filter's output state, which
-///   is all the smoother reads it for.
+///   is all the smoother reads it for;
+/// * `relabeling`: where the filter's folds used the relabeled reset, what the smoother needs
+///   to redo it (`M` above is then `M (I + K Wᵀ)`), and `relabeling_c[k]` the blind
+///   direction's change of coordinates of the fold at `t_end_s[k]` (row-major; the identity
+///   without a fold; empty without the relabeled reset).
 ///
 /// [`EstimatorConfig::process_noise_interval_s`]: super::EstimatorConfig::process_noise_interval_s
 /// [`EstimatorConfig::field_error_noise_interval_s`]: super::EstimatorConfig::field_error_noise_interval_s
@@ -44,6 +59,8 @@ pub struct SmootherRecord {
     pub dx_hat: Vec<[f64; ERROR_LEN]>,
     /// The correction at the start time (measurements at `t0_s`).
     pub initial_dx_hat: [f64; ERROR_LEN],
+    pub relabeling_c: Vec<[f64; 9]>,
+    pub relabeling: Option<RecordRelabeling>,
 }
 
 impl SmootherRecord {
@@ -59,7 +76,7 @@ impl SmootherRecord {
     pub fn bytes_per_step(&self) -> usize {
         let steps = self.len().max(1);
         8 * (3 + self.noise_indices.len() + KINEMATIC_LEN * DYNAMIC_LEN + ERROR_LEN)
-            + 8 * self.starred.len() / steps
+            + 8 * (self.starred.len() + self.relabeling_c.as_flattened().len()) / steps
     }
 }
 
@@ -67,7 +84,8 @@ impl SmootherRecord {
 /// `estimator_run(..., keep_record=True)` returns as `record_*` arrays), so the smoother can
 /// read numpy's buffers without a copy. Layout per time update `k`: `phi_top` 6 x 16,
 /// `phi_field` 1, `noise_span_s` `nw` (one per noise input), `dx_hat` 33, and `starred`
-/// `nw + 33 + 1` numbers for each noise input with a positive span (see [`SmootherRecord`]).
+/// `nw + 33 + 1` numbers for each noise input with a positive span (see [`SmootherRecord`]);
+/// `relabeling_c` 9 (when `relabeling` is given); `relabeling` as the record's.
 #[derive(Clone, Copy, Debug)]
 pub struct RecordView<'a> {
     pub noise_indices: &'a [usize],
@@ -78,6 +96,8 @@ pub struct RecordView<'a> {
     pub noise_span_s: &'a [f64],
     pub starred: &'a [f64],
     pub dx_hat: &'a [f64],
+    pub relabeling_c: &'a [f64],
+    pub relabeling: Option<RecordRelabeling>,
 }
 
 impl SmootherRecord {
@@ -92,6 +112,8 @@ impl SmootherRecord {
             noise_span_s: &self.noise_span_s,
             starred: &self.starred,
             dx_hat: self.dx_hat.as_flattened(),
+            relabeling_c: self.relabeling_c.as_flattened(),
+            relabeling: self.relabeling,
         }
     }
 }

@@ -23,12 +23,14 @@
 //! row-major and reduced by [`householder::triangularize_row_major`], which skips the rows
 //! that are zero in a pivot's column (the noise rows below the diagonal of `R_w`).
 
+use super::relabeling::{BodyRelabeling, RelabelingParts, RelabelingReset};
 use super::state::{
-    ErrorVector, ReferenceState, SqrtInfo, DX_OMEGA, DX_THETA, ERROR_LEN, MULTIPLICATIVE_BLOCKS,
+    ErrorVector, ReferenceState, SqrtInfo, DX_OMEGA, DX_THETA, DX_THETA_HOR, DX_THETA_SUN,
+    ERROR_LEN, MULTIPLICATIVE_BLOCKS,
 };
 use crate::householder::{self, LinalgError};
 use crate::quaternion::{skew, Quaternion};
-use nalgebra::{DMatrix, Dim, Dyn, Matrix, Storage, StorageMut, Vector3, U1};
+use nalgebra::{DMatrix, Dim, Dyn, Matrix, Matrix3, Storage, StorageMut, Vector3, U1};
 
 /// Columns per register-held block of `R Φ_d⁻¹` in the time update.
 const PHI_BLOCK: usize = 8;
@@ -508,25 +510,58 @@ pub fn fold_and_reset_with(
     r: &mut SqrtInfo,
     z: &mut ErrorVector,
 ) -> Result<ErrorVector, LinalgError> {
+    fold_and_reset_relabeled_with(simd, x, r, z, None).map(|(dx_hat, _)| dx_hat)
+}
+
+/// `I + ½[θ̂×]`, the first-order reset's block for a rotation corrected by `theta_hat`.
+pub fn reset_block(theta_hat: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::identity() + skew(theta_hat) * 0.5
+}
+
+/// The inverse of [`reset_block`] in closed form: `(I + S)⁻¹ = I − (S − S²) / (1 + s²)` for
+/// `S = ½[θ̂×]`, `s = |θ̂| / 2` (as `S³ = −s² S`).
+pub fn reset_block_inverse(theta_hat: &Vector3<f64>) -> Matrix3<f64> {
+    let half = skew(theta_hat) * 0.5;
+    let scale = 1.0 / (1.0 + 0.25 * theta_hat.norm_squared());
+    Matrix3::identity() - (half - half * half) * scale
+}
+
+/// [`fold_and_reset_with`], and with `relabeling` the reset that carries the body relabeling's
+/// blind direction onto the new reference's (`M' = M (I + K Wᵀ)`, [`super::relabeling`]): the
+/// sun sensor's columns gain `(R K) Wᵀ` once every block is multiplied, and the sun's and the
+/// horizon's rows are re-triangularized together. Returns the
+/// correction and, with `relabeling`, the blind direction's change of coordinates `c` the
+/// reset used ([`RelabelingReset::fit`]), which the smoother needs.
+pub fn fold_and_reset_relabeled_with(
+    simd: householder::Simd,
+    x: &mut ReferenceState,
+    r: &mut SqrtInfo,
+    z: &mut ErrorVector,
+    relabeling: Option<&BodyRelabeling>,
+) -> Result<(ErrorVector, Option<Matrix3<f64>>), LinalgError> {
     let mut dx_hat = *z;
     householder::solve_upper_triangular_fixed(r, &mut dx_hat)?;
+    let v_before = relabeling.map(|g| g.generator(&RelabelingParts::of(x)));
     *x = x.plus(&dx_hat);
     z.fill(0.0);
-    let mut tail = [(0, 0.0); 3];
+    let generators = relabeling
+        .zip(v_before)
+        .map(|(g, v_before)| (v_before, g.generator(&RelabelingParts::of(x))));
+    let mut c_used = None;
+    let mut tail = [(0, 0.0); 6];
     let block_vector = |i: usize| Vector3::new(dx_hat[i], dx_hat[i + 1], dx_hat[i + 2]);
     let theta_body = block_vector(DX_THETA);
     let rate_block = (theta_body != Vector3::zeros()).then(|| {
         let rotation = Quaternion::from_rotation_vector(&theta_body).to_dcm();
         (DX_OMEGA, rotation.transpose())
     });
+    let relabeled = generators.is_some();
     let rotation_blocks = MULTIPLICATIVE_BLOCKS.iter().filter_map(|&(_, block)| {
         let theta_hat = block_vector(block);
-        (theta_hat != Vector3::zeros()).then(|| {
-            (
-                block,
-                nalgebra::Matrix3::identity() + skew(&theta_hat) * 0.5,
-            )
-        })
+        // The relabeled reset goes through the sun's and the horizon's blocks whatever their
+        // corrections: it changes the sun sensor's columns after the horizon's are multiplied.
+        let corrected = relabeled && (block == DX_THETA_SUN || block == DX_THETA_HOR);
+        (theta_hat != Vector3::zeros() || corrected).then(|| (block, reset_block(&theta_hat)))
     });
     for (block, j_inv) in rate_block.into_iter().chain(rotation_blocks) {
         // Only rows 0..block+3 have entries in these columns (contiguous in R's storage).
@@ -541,24 +576,51 @@ pub fn fold_and_reset_with(
             let new_row = nalgebra::RowVector3::new(*a, *b, *c) * j_inv;
             (*a, *b, *c) = (new_row[0], new_row[1], new_row[2]);
         }
-        // Re-triangularize rows block..block+3 (columns from block on), in a row-major copy.
-        let width = ERROR_LEN - block;
+        // With the relabeled reset the sun sensor's rows wait for the horizon's: the
+        // correction fills the sun sensor's columns down to the horizon's rows.
+        if relabeled && block == DX_THETA_SUN {
+            continue;
+        }
+        let mut first_row = block;
+        // The horizon block is the last: R is now R⁻ M, triangular but for the sun's and the
+        // horizon's blocks.
+        if let (DX_THETA_HOR, Some((v_before, v_after))) = (block, &generators) {
+            let (correction, c) = RelabelingReset::fit(r, v_before, v_after, dx_hat.as_slice())
+                .ok_or(LinalgError::Singular { index: DX_THETA })?;
+            correction.apply(r);
+            c_used = Some(c);
+            first_row = DX_THETA_SUN;
+        }
+        // Re-triangularize rows first_row..block+3 (columns from first_row on), in a
+        // row-major copy.
+        let count = block + 3 - first_row;
+        let width = ERROR_LEN - first_row;
         let stride = width.next_multiple_of(householder::ROW_BLOCK);
-        let mut rows = [0.0; 3 * RESET_STRIDE];
-        let block_columns = || (0..width).map(|c| (block + c) * ERROR_LEN + block);
+        let mut rows = [0.0; 6 * RESET_STRIDE];
+        let block_columns = || (0..width).map(|c| (first_row + c) * ERROR_LEN + first_row);
         for (c, start) in block_columns().enumerate() {
-            for (k, v) in r.as_slice()[start..start + 3].iter().enumerate() {
+            for (k, v) in r.as_slice()[start..start + count].iter().enumerate() {
                 rows[k * stride + c] = *v;
             }
         }
-        householder::triangularize_row_major_with(simd, &mut rows, 3, stride, 3, &mut tail)?;
+        householder::triangularize_row_major_with(
+            simd,
+            &mut rows,
+            count,
+            stride,
+            count,
+            &mut tail[..count],
+        )?;
         for (c, start) in block_columns().enumerate() {
-            for (k, v) in r.as_mut_slice()[start..start + 3].iter_mut().enumerate() {
+            for (k, v) in r.as_mut_slice()[start..start + count]
+                .iter_mut()
+                .enumerate()
+            {
                 *v = rows[k * stride + c];
             }
         }
     }
-    Ok(dx_hat)
+    Ok((dx_hat, c_used))
 }
 
 /// Numbers in the upper triangle of a [`SqrtInfo`], diagonal included.

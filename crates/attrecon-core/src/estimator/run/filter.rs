@@ -18,6 +18,7 @@ use crate::estimator::measurements::{
     horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry,
 };
 use crate::estimator::record::SmootherRecord;
+use crate::estimator::relabeling::BodyRelabeling;
 use crate::estimator::srif::{innovation, srif_time_update_with_decay, TimeUpdateWork};
 use crate::estimator::state::{
     ErrorVector, ReferenceState, SqrtInfo, DYNAMIC_LEN, ERROR_LEN, FIELD_ERROR_LEN,
@@ -27,6 +28,9 @@ use crate::householder;
 use nalgebra::{Const, DMatrix, DVector, Dyn, OMatrix, SMatrix, SVector};
 
 pub(super) type NoiseMatrix = OMatrix<f64, Const<ERROR_LEN>, Dyn>;
+
+/// The relabeled reset's `c` of a time update without a fold (row-major).
+const IDENTITY_3X3: [f64; 9] = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
 
 /// Where the filter is: reference, information array and the work buffers of the updates.
 pub(super) struct Filter<'a> {
@@ -60,6 +64,8 @@ pub(super) struct Filter<'a> {
     /// The build of the linear-algebra kernels, found once per run.
     pub(super) simd: householder::Simd,
     pub(super) step_hint_s: Option<f64>,
+    /// The relabeled reset's generator, when the configuration asks for it.
+    pub(super) relabeling: Option<BodyRelabeling>,
     pub(super) record: Option<SmootherRecord>,
     pub(super) stats: RunStats,
 }
@@ -280,6 +286,9 @@ impl<'a> Filter<'a> {
                     .extend(std::iter::repeat_n(0.0, self.noise.len()));
             }
             record.dx_hat.push([0.0; ERROR_LEN]);
+            if self.relabeling.is_some() {
+                record.relabeling_c.push(IDENTITY_3X3);
+            }
         }
         Ok(())
     }

@@ -37,8 +37,10 @@ use super::dynamics::{
     check_output_times, CoilSchedule, FilterDynamics, FilterEnvironment, PropagationStats,
 };
 use super::offload::{Chunk, Offload};
+use super::record::RecordRelabeling;
+use super::relabeling::{BodyRelabeling, RelabelingParts};
 use super::srif::{
-    chi_square_quantile, fold_and_reset_with, sigmas_from_sqrt_info_with,
+    chi_square_quantile, fold_and_reset_relabeled_with, sigmas_from_sqrt_info_with,
     sqrt_info_from_upper_triangle, upper_triangle_columns, TimeUpdateWork, UPPER_TRIANGLE_LEN,
 };
 use super::state::{
@@ -227,8 +229,14 @@ pub fn run_filter(
             starred: Vec::with_capacity(starred_rows * row_len),
             dx_hat: Vec::with_capacity(steps),
             initial_dx_hat: [0.0; ERROR_LEN],
+            relabeling_c: Vec::with_capacity(if config.relabeled_reset { steps } else { 0 }),
+            relabeling: None,
         }
     });
+    let relabeling = config
+        .relabeled_reset
+        .then(|| BodyRelabeling::from_config(config))
+        .transpose()?;
     let mut filter = Filter {
         dynamics,
         config,
@@ -252,6 +260,7 @@ pub fn run_filter(
         work: TimeUpdateWork::new(),
         simd: householder::Simd::detect(),
         step_hint_s: None,
+        relabeling,
         record,
         stats: RunStats::default(),
     };
@@ -318,7 +327,13 @@ pub fn run_filter(
     run.final_x = filter.x.to_array();
     run.final_r = filter.r.transpose().iter().copied().collect();
     run.stats = filter.stats;
-    run.record = filter.record;
+    run.record = filter.record.map(|record| SmootherRecord {
+        relabeling: filter.relabeling.map(|generator| RecordRelabeling {
+            generator,
+            final_parts: RelabelingParts::of(&filter.x),
+        }),
+        ..record
+    });
     Ok(run)
 }
 
@@ -391,13 +406,23 @@ fn run_epochs(
                 };
             }
             if any_used {
-                let dx_hat =
-                    fold_and_reset_with(filter.simd, &mut filter.x, &mut filter.r, &mut filter.z)?;
+                let (dx_hat, relabeling_c) = fold_and_reset_relabeled_with(
+                    filter.simd,
+                    &mut filter.x,
+                    &mut filter.r,
+                    &mut filter.z,
+                    filter.relabeling.as_ref(),
+                )?;
                 if let Some(record) = filter.record.as_mut() {
                     let dx: [f64; ERROR_LEN] = std::array::from_fn(|i| dx_hat[i]);
                     if updated_in_time {
                         if let Some(last) = record.dx_hat.last_mut() {
                             *last = dx;
+                        }
+                        if let (Some(last), Some(c)) =
+                            (record.relabeling_c.last_mut(), relabeling_c)
+                        {
+                            *last = std::array::from_fn(|k| c[(k / 3, k % 3)]);
                         }
                     } else {
                         record.initial_dx_hat = dx;

@@ -132,6 +132,25 @@ pub(super) fn check_record(
             )));
         }
     }
+    if record.relabeling.is_some() && record.relabeling_c.len() != 9 * steps {
+        return Err(input(format!(
+            "record_relabeling_c holds {} numbers; expected 9 per time update for the {steps} \
+             time updates of record_t_end_s ({})",
+            record.relabeling_c.len(),
+            9 * steps
+        )));
+    }
+    if let Some(i) = first_failing(record.relabeling_c, f64::is_finite) {
+        return Err(input(format!(
+            "record_relabeling_c holds {} at flat index {i}; expected finite numbers",
+            record.relabeling_c[i]
+        )));
+    }
+    if let Some(problem) = record.relabeling.and_then(|r| r.final_parts.problem()) {
+        return Err(input(format!(
+            "record_relabeling: {problem}; expected the parts of a filter's final reference"
+        )));
+    }
     if let Some(k) = record
         .phi_field
         .iter()

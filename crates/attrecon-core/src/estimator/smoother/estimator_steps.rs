@@ -1,12 +1,15 @@
 //! The estimator's record ([`RecordView`]) as the sweep's [`Steps`]: the dynamic block of Φ
 //! from its six stored rows, the noise inputs that carried noise at each step, the field-model
-//! error's decay and the filter's reset blocks. docs/models/estimator.md ("What is stored for
-//! the smoother") has the layout.
+//! error's decay and the filter's reset blocks, with the relabeled reset's part redone from the
+//! reference's parts, which it recovers fold by fold on the way back. docs/models/estimator.md
+//! ("What is stored for the smoother") has the layout.
 
-use super::reset::estimator_reset_inverse_blocks;
+use super::reset::{estimator_reset_inverse_blocks, RelabelingUndo};
 use super::sweep::Steps;
 use crate::estimator::record::RecordView;
+use crate::estimator::relabeling::{BodyRelabeling, Generator, RelabelingParts, RelabelingReset};
 use crate::estimator::state::{DX_B_ERR, DYNAMIC_LEN, ERROR_LEN, FIELD_ERROR_LEN, KINEMATIC_LEN};
+use crate::estimator::EstimatorError;
 use nalgebra::Matrix3;
 
 /// The estimator's record as [`Steps`]: Φ = blockdiag(Φ_d, I) with Φ_d's last four rows
@@ -15,6 +18,9 @@ pub(super) struct EstimatorSteps<'a> {
     record: RecordView<'a>,
     /// Where each step's starred rows start in `record.starred`, and where the last ends.
     starred_start: Vec<usize>,
+    /// With the relabeled reset: its generator, the reference's parts after the fold of the
+    /// step the sweep reaches next and their generator.
+    relabeling: Option<(BodyRelabeling, RelabelingParts, Generator)>,
 }
 
 impl<'a> EstimatorSteps<'a> {
@@ -28,9 +34,14 @@ impl<'a> EstimatorSteps<'a> {
             next += starred_row_count(&record, k) * row_len;
             starred_start.push(next);
         }
+        let relabeling = record.relabeling.map(|r| {
+            let v = r.generator.generator(&r.final_parts);
+            (r.generator, r.final_parts, v)
+        });
         Self {
             record,
             starred_start,
+            relabeling,
         }
     }
 }
@@ -96,10 +107,28 @@ impl Steps for EstimatorSteps<'_> {
         inputs.extend((0..nw).filter(|&j| spans[j] > 0.0));
     }
 
-    fn reset(&self, k: usize, inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>) -> &[f64] {
+    fn reset(
+        &mut self,
+        k: usize,
+        inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>,
+        relabeling: &mut Option<RelabelingUndo>,
+    ) -> Result<&[f64], EstimatorError> {
         let dx_hat = &self.record.dx_hat[k * ERROR_LEN..(k + 1) * ERROR_LEN];
         estimator_reset_inverse_blocks(dx_hat, inverse_blocks);
-        dx_hat
+        *relabeling = None;
+        // A step without measurements had no fold.
+        if let Some((generator, parts, v_after)) = self.relabeling.as_mut() {
+            if dx_hat.iter().any(|v| *v != 0.0) {
+                let before = parts.before_fold(dx_hat);
+                let v_before = generator.generator(&before);
+                let c = Matrix3::from_row_slice(&self.record.relabeling_c[9 * k..9 * k + 9]);
+                *relabeling = Some(RelabelingUndo::new(RelabelingReset::new(
+                    &v_before, v_after, dx_hat, &c,
+                ))?);
+                (*parts, *v_after) = (before, v_before);
+            }
+        }
+        Ok(dx_hat)
     }
 
     fn decay(&self, k: usize) -> Option<(usize, usize, f64)> {

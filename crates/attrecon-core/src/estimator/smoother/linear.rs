@@ -3,7 +3,7 @@
 //! tests against a covariance-form smoother and for the binding's `srif_smooth`.
 
 use super::check::triangularize_info;
-use super::reset::inverse_blocks;
+use super::reset::{inverse_blocks, RelabelingUndo};
 use super::sweep::{sweep, Steps};
 use crate::estimator::EstimatorError;
 use crate::householder;
@@ -149,7 +149,8 @@ impl LinearRecord {
     }
 }
 
-impl Steps for LinearRecord {
+// On a shared reference: the linear record's resets are stored whole, so the sweep only reads it.
+impl Steps for &LinearRecord {
     fn state_len(&self) -> usize {
         self.state_len
     }
@@ -192,10 +193,16 @@ impl Steps for LinearRecord {
         inputs.extend(0..self.noise_len);
     }
 
-    fn reset(&self, k: usize, inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>) -> &[f64] {
+    fn reset(
+        &mut self,
+        k: usize,
+        inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>,
+        relabeling: &mut Option<RelabelingUndo>,
+    ) -> Result<&[f64], EstimatorError> {
         inverse_blocks.clear();
         inverse_blocks.extend_from_slice(&self.blocks[k]);
-        &self.dx_hat[k * self.state_len..(k + 1) * self.state_len]
+        *relabeling = None;
+        Ok(&self.dx_hat[k * self.state_len..(k + 1) * self.state_len])
     }
 }
 
@@ -229,7 +236,8 @@ pub fn smooth_linear(
         x: vec![DVector::zeros(n); epochs],
         covariance: vec![DMatrix::zeros(n, n); epochs],
     };
-    sweep(record, &r, &z, |j, array| {
+    let mut steps = record;
+    sweep(&mut steps, &r, &z, |j, array| {
         let (r, mut x) = array.to_parts();
         householder::solve_upper_triangular_in_place(&r, &mut x)?;
         householder::covariance_from_sqrt_info(&r, &mut out.covariance[j])?;

@@ -92,7 +92,7 @@ pub fn smooth_record(
         consistency_rms: [f64::NAN; ERROR_LEN],
     };
     let mut rms = ConsistencyRms::new(ERROR_LEN);
-    let steps = EstimatorSteps::new(*record);
+    let mut steps = EstimatorSteps::new(*record);
     let x_rows = filter_x.as_chunks::<STATE_LEN>().0;
     // The smoothed outputs (δx̂, sigmas, x ⊕ δx̂, the ratios) are read off each output epoch's
     // [R | z] and feed nothing back into the sweep: a second thread makes them from copies
@@ -127,7 +127,7 @@ pub fn smooth_record(
         let mut to_outputs = Offload::spawn(scope, OUTPUT_CHUNK, record_len, consume);
         // Outputs are filled from the back as the sweep passes their epochs.
         let mut pending = count;
-        let result = sweep(&steps, &r, &z, |epoch, info| {
+        let result = sweep(&mut steps, &r, &z, |epoch, info| {
             if pending == 0 || epoch_of[pending - 1] != epoch {
                 return Ok(());
             }

@@ -1,27 +1,68 @@
 //! The filter's reference resets undone on the smoothed information: with
 //! `δx⁻ = dx_hat + M δx⁺`, `[R | z]` about `δx⁺` becomes `[R M⁻¹ | z + R M⁻¹ dx_hat]` about
-//! `δx⁻`; and the blocks of `M⁻¹`, in closed form for the estimator's reset.
+//! `δx⁻`; and the blocks of `M⁻¹`, in closed form for the estimator's reset, with the
+//! relabeled reset's part (`M' = M (I + K Wᵀ)`, estimator::relabeling) where the filter used it.
 //! docs/models/estimator.md ("Fold and reset", "Smoother") has the maths.
 
 use super::input;
 use super::sweep::SweepArray;
-use crate::estimator::state::{DX_OMEGA, DX_THETA, MULTIPLICATIVE_BLOCKS};
+use crate::estimator::relabeling::{RelabelingReset, CORRECTED_ROWS};
+use crate::estimator::srif::reset_block_inverse;
+use crate::estimator::state::{DX_OMEGA, DX_THETA, DX_THETA_SUN, ERROR_LEN, MULTIPLICATIVE_BLOCKS};
 use crate::estimator::EstimatorError;
-use crate::quaternion::{skew, Quaternion};
+use crate::quaternion::Quaternion;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
+
+/// The relabeled reset's part of a fold's `M'⁻¹ = (I + K Wᵀ)⁻¹ M⁻¹`: `K` and the matrix that
+/// takes each row's `R_i K` into the sun sensor's columns.
+#[derive(Clone, Copy, Debug)]
+pub struct RelabelingUndo {
+    reset: RelabelingReset,
+    undo: Matrix3<f64>,
+}
+
+impl RelabelingUndo {
+    /// Refuses a fold whose `I + Wᵀ K` is singular (no filter's fold is).
+    pub fn new(reset: RelabelingReset) -> Result<Self, EstimatorError> {
+        let undo = reset.undo_matrix().ok_or_else(|| {
+            input(
+                "a relabeled reset cannot be undone (I + Wᵀ K is singular); expected the \
+                 corrections of a filter's fold"
+                    .to_string(),
+            )
+        })?;
+        Ok(Self { reset, undo })
+    }
+}
 
 /// Maps `[R | z]` about the error after a reset, `δx⁺`, to the error before it: with
 /// `δx⁻ = dx_hat + M δx⁺`, `R δx⁺ = z − v` becomes `(R M⁻¹) δx⁻ = z + R M⁻¹ dx_hat − v`.
-/// `inverse_blocks` are the blocks of `M⁻¹` (first index, 3 x 3 block, inside the states). `R`
-/// must be upper triangular (only the rows down to a block's end meet its columns).
+/// `inverse_blocks` are the blocks of `M⁻¹` (first index, 3 x 3 block, inside the states);
+/// with `relabeling`, `R (I + K Wᵀ)⁻¹` comes first (row by row, in the sun sensor's
+/// columns). `R` must be upper triangular (only the rows down to a block's end meet its
+/// columns).
 pub(super) fn undo_reset_info(
     array: &mut SweepArray,
     dx_hat: &[f64],
     inverse_blocks: &[(usize, Matrix3<f64>)],
+    relabeling: Option<&RelabelingUndo>,
 ) {
     let n = array.n;
+    if let Some(relabeling) = relabeling {
+        for i in 0..CORRECTED_ROWS.min(n) {
+            relabeling
+                .reset
+                .undo_row(&relabeling.undo, array.info_row_mut(i));
+        }
+    }
     for &(offset, m_inv) in inverse_blocks {
-        for i in 0..offset + 3 {
+        // The relabeled reset's undoing fills the sun sensor's columns down to the horizon's
+        // rows.
+        let rows = match (offset, relabeling) {
+            (DX_THETA_SUN, Some(_)) => CORRECTED_ROWS,
+            _ => offset + 3,
+        };
+        for i in 0..rows {
             let row = &mut array.info_row_mut(i)[offset..offset + 3];
             let mapped = nalgebra::RowVector3::new(row[0], row[1], row[2]) * m_inv;
             row.copy_from_slice(mapped.as_slice());
@@ -62,13 +103,15 @@ pub(super) fn inverse_blocks(
 
 /// The sweep's reset mapping on a matrix and vector (for tests): `inverse_blocks` are the
 /// blocks of `M⁻¹` (first index, 3 x 3 block; `M` is the identity elsewhere), as
-/// [`estimator_reset_inverse_blocks`] gives them; `r` upper triangular. The result is no
-/// longer triangular inside the blocks.
+/// [`estimator_reset_inverse_blocks`] gives them, and `relabeling` the relabeled reset's part
+/// when the filter used it; `r` upper triangular. The result is no longer triangular inside
+/// the blocks.
 pub fn undo_reset(
     r: &mut DMatrix<f64>,
     z: &mut DVector<f64>,
     dx_hat: &[f64],
     inverse_blocks: &[(usize, Matrix3<f64>)],
+    relabeling: Option<&RelabelingReset>,
 ) -> Result<(), EstimatorError> {
     let n = r.nrows();
     if r.ncols() != n || z.len() != n || dx_hat.len() != n {
@@ -86,8 +129,14 @@ pub fn undo_reset(
             "a reset block starts at {offset}; expected a 3 x 3 block inside the {n} states"
         )));
     }
+    if relabeling.is_some() && n != ERROR_LEN {
+        return Err(input(format!(
+            "a relabeled reset needs the estimator's {ERROR_LEN} states; got {n}"
+        )));
+    }
+    let relabeling = relabeling.copied().map(RelabelingUndo::new).transpose()?;
     let mut array = SweepArray::new(r, z, 0);
-    undo_reset_info(&mut array, dx_hat, inverse_blocks);
+    undo_reset_info(&mut array, dx_hat, inverse_blocks, relabeling.as_ref());
     (*r, *z) = array.to_parts();
     Ok(())
 }
@@ -95,8 +144,8 @@ pub fn undo_reset(
 /// The blocks of `M⁻¹` for the filter's reset, `M = I + ½[δθ̂×]` in each rotation block with
 /// a non-zero correction and `M = A(δq(δθ̂))ᵀ` in the rate's (the matrices that
 /// `srif::fold_and_reset` multiplies `R` by on the right). In closed form: the rate's inverse
-/// is `A` itself, and `(I + S)⁻¹ = I − (S − S²) / (1 + s²)` for `S = ½[δθ̂×]`, `s = |δθ̂| / 2`
-/// (as `S³ = −s² S`): no general inversion per block and step.
+/// is `A` itself, the rotations' [`reset_block_inverse`]: no general inversion per block and
+/// step.
 pub fn estimator_reset_inverse_blocks(
     dx_hat: &[f64],
     inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>,
@@ -110,9 +159,7 @@ pub fn estimator_reset_inverse_blocks(
     for (_, offset) in MULTIPLICATIVE_BLOCKS {
         let theta = Vector3::new(dx_hat[offset], dx_hat[offset + 1], dx_hat[offset + 2]);
         if theta != Vector3::zeros() {
-            let half = skew(&theta) * 0.5;
-            let scale = 1.0 / (1.0 + 0.25 * theta.norm_squared());
-            inverse_blocks.push((offset, Matrix3::identity() - (half - half * half) * scale));
+            inverse_blocks.push((offset, reset_block_inverse(&theta)));
         }
     }
 }

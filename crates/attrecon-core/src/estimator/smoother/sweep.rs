@@ -22,7 +22,7 @@
 //! Only the estimate's information is carried back: `O(1)` memory besides the outputs, and
 //! the record is read in place.
 
-use super::reset::undo_reset_info;
+use super::reset::{undo_reset_info, RelabelingUndo};
 use crate::estimator::state::MULTIPLICATIVE_BLOCKS;
 use crate::estimator::EstimatorError;
 use crate::householder;
@@ -140,9 +140,15 @@ pub(super) trait Steps {
     /// input left out carried no noise at that step: its column of `E_k` is zero and its row
     /// `[e_j | 0 | 0]` is apart from the state, so the sweep need not see it.
     fn starred_inputs(&self, k: usize, inputs: &mut Vec<usize>);
-    /// The reset at epoch `k + 1`: fills the blocks of `M⁻¹` where `M` is not the identity
-    /// and returns `dx_hat` (n numbers).
-    fn reset(&self, k: usize, inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>) -> &[f64];
+    /// The reset at epoch `k + 1`: fills the blocks of `M⁻¹` where `M` is not the identity and
+    /// the relabeled reset's part where the filter used one, and returns `dx_hat` (n
+    /// numbers). The sweep asks for each step's reset once, from the last step back.
+    fn reset(
+        &mut self,
+        k: usize,
+        inverse_blocks: &mut Vec<(usize, Matrix3<f64>)>,
+        relabeling: &mut Option<RelabelingUndo>,
+    ) -> Result<&[f64], EstimatorError>;
     /// A diagonal block of `Φ_k` outside the dynamic block: `(first state, length, value)`
     /// when those states have the transition `value I` instead of `I`.
     fn decay(&self, _k: usize) -> Option<(usize, usize, f64)> {
@@ -234,6 +240,7 @@ struct StepWork {
     /// [`Steps::starred_inputs`] of the step.
     starred_inputs: Vec<usize>,
     blocks: Vec<(usize, Matrix3<f64>)>,
+    relabeling: Option<RelabelingUndo>,
     scratch: Vec<f64>,
     /// The CPU has AVX2 (see [`combine_with_step`]).
     avx2: bool,
@@ -345,7 +352,7 @@ fn combine_with_step_portable(
 /// The backward sweep: calls `visit(j, array)` with the smoothed `[R | z]` at every epoch
 /// `j = N, N − 1, ..., 0` (about the error after that epoch's reset; `R` upper triangular).
 pub(super) fn sweep<S, F>(
-    steps: &S,
+    steps: &mut S,
     r: &DMatrix<f64>,
     z: &DVector<f64>,
     mut visit: F,
@@ -363,13 +370,14 @@ where
         entries: Vec::with_capacity(n * nw),
         starred_inputs: Vec::with_capacity(nw),
         blocks: Vec::with_capacity(MULTIPLICATIVE_BLOCKS.len()),
+        relabeling: None,
         scratch: vec![0.0; array.stride],
         avx2: householder::has_avx2(),
     };
     for k in (0..steps.len()).rev() {
         visit(k + 1, &array)?;
-        let dx_hat = steps.reset(k, &mut work.blocks);
-        undo_reset_info(&mut array, dx_hat, &work.blocks);
+        let dx_hat = steps.reset(k, &mut work.blocks, &mut work.relabeling)?;
+        undo_reset_info(&mut array, dx_hat, &work.blocks, work.relabeling.as_ref());
         steps.transition(k, &mut work.phi_dyn);
         work.decay = steps.decay(k);
         steps.noise_entries(k, &mut work.entries);
@@ -489,6 +497,7 @@ mod tests {
                 .map(|(column, &state)| (state, column, 1.0))
                 .collect(),
             blocks: Vec::new(),
+            relabeling: None,
             scratch: vec![0.0; stride],
             avx2,
         };
@@ -549,6 +558,7 @@ mod tests {
                     .collect(),
                 starred_inputs: inputs,
                 blocks: Vec::new(),
+                relabeling: None,
                 scratch: vec![0.0; stride],
                 avx2: false,
             };

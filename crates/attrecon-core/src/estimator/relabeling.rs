@@ -1,0 +1,388 @@
+//! The motion of the error state that no measurement sees, and the fold's reset that keeps it
+//! unseen. docs/models/estimator.md ("Fold and reset") and docs/design.md §36 have the maths
+//! and the reasons.
+//!
+//! Relabel the body frame by a small rotation `ε` (body axes), turn every sensor mounting back
+//! by it and the body-fixed quantities with it: the spacecraft and every reading stay as they
+//! were. The reference changes as
+//!
+//! * attitude `A ← A(δq(ε)) A`, rate `ω ← A(δq(ε)) ω` (no change of the filter's rate error,
+//!   which is taken through the attitude error);
+//! * inertia `I ← A I Aᵀ`; the disturbance torque, which acts as `I₀⁻¹ n_d` (`I₀` the nominal
+//!   inertia), `n_d ← I₀ A I₀⁻¹ n_d`; the eddy currents are isotropic;
+//! * each mounting `A_sensor_body ← A_sensor_body Aᵀ`, the misalignment error `δθ_s = −S ε`
+//!   (`S` the sensor-from-body rotation, nominal mounting and misalignment together),
+//!
+//! so the error state moves by `V(x) ε` ([`BodyRelabeling::generator`]). The measurement
+//! Jacobians and the transition leave `V(x)` alone wherever the reference sits (commanded
+//! coils, fixed in the structure, are the exception): only the misalignment and inertia priors
+//! hold it. The fold's reset `δx⁻ = δx̂ + M δx⁺` must carry it too: what the data told about
+//! `δx⁻` is blind along `V(x⁻)`, and after the fold it should be blind along `V(x⁺)`. The
+//! first-order `M` does not do that, since `V` depends on the reference (the attitude's
+//! correction, the mountings, the inertia): `M V(x⁺)` lies off every `V(x⁻) c` by terms of the
+//! correction's size, each fold gives the information a sliver along the blind direction, and
+//! over days the estimate walks along it (the spin phase, the misalignments and the products of
+//! inertia together). The fold therefore uses
+//!
+//! ```text
+//! M' = M (I + K Wᵀ),   K = M⁻¹ V(x⁻) c − V(x⁺),   Wᵀ = −S_sun(x⁺)ᵀ on the sun sensor's columns
+//! ```
+//!
+//! `Wᵀ V(x⁺) = I`, so `M' V(x⁺) = V(x⁻) c`: the blind direction at the old reference becomes
+//! the new reference's exactly, and `M' = M` on every deviation that leaves the sun sensor's
+//! mounting alone. What the data told is blind along `V(x⁻)` and so is the same for any `c`;
+//! what the priors told along it is not, and `c` is the one that changes the information least
+//! ([`RelabelingReset::fit`]); `c = M_b`, the attitude's block of `M`, walks the estimate along
+//! the strongly held directions across the spin axis instead. `W` is the sun sensor's because
+//! its three rotations are seen against the other sensors: on the horizon sensor's columns the
+//! change would reach its rotation about the line of sight, which nothing sees, and the
+//! estimate would walk there. The sun sensor's columns are the last but one rotation block's,
+//! so the reset's extra work is one 6-row triangularization where it made two of 3 rows.
+
+// Unit symbols keep their case in names, as docs/conventions.md asks.
+#![allow(non_snake_case)]
+
+use super::config::EstimatorConfig;
+use super::dynamics::{BodyInertia, INERTIA_PAIRS};
+use super::srif::reset_block_inverse;
+use super::state::{
+    ReferenceState, SqrtInfo, DX_D_INERTIA, DX_N_D, DX_THETA, DX_THETA_HOR, DX_THETA_MAG,
+    DX_THETA_SUN, ERROR_LEN, INERTIA_ERROR_LEN,
+};
+use super::EstimatorError;
+use crate::quaternion::{skew, Quaternion, UNIT_NORM_TOLERANCE};
+use nalgebra::{Matrix3, SMatrix, Vector3, Vector6};
+
+/// `V(x)`: the error state's change per unit rotation of the body frame (rad, body axes).
+pub type Generator = SMatrix<f64, ERROR_LEN, 3>;
+
+/// The rows where `K` can be non-zero, `(first, count)`: the attitude's, the torque's, the
+/// inertia's and the three mountings' (`V` has no rate part).
+pub const CORRECTION_ROWS: [(usize, usize); 6] = [
+    (DX_THETA, 3),
+    (DX_N_D, 3),
+    (DX_D_INERTIA, INERTIA_ERROR_LEN),
+    (DX_THETA_MAG, 3),
+    (DX_THETA_SUN, 3),
+    (DX_THETA_HOR, 3),
+];
+
+/// How many rows [`CORRECTION_ROWS`] holds.
+pub const CORRECTION_ROW_COUNT: usize = 21;
+
+/// Where the sun sensor's rows start in [`RelabelingReset::k_rows`].
+const SUN_K_SLOT: usize = 15;
+
+/// The rows of `R` that meet `K`'s rows in an upper-triangular `R` (all down to the horizon
+/// sensor's).
+pub const CORRECTED_ROWS: usize = DX_THETA_HOR + 3;
+
+/// What the generator reads of a reference: the disturbance torque, the inertia error and the
+/// three misalignments. The time update leaves them as they are; only a fold changes them.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RelabelingParts {
+    pub n_d_body_N_m: Vector3<f64>,
+    pub d_inertia_body_kg_m2: Vector6<f64>,
+    pub q_mag: Quaternion,
+    pub q_sun: Quaternion,
+    pub q_hor: Quaternion,
+}
+
+fn block3(dx: &[f64], first: usize) -> Vector3<f64> {
+    Vector3::new(dx[first], dx[first + 1], dx[first + 2])
+}
+
+impl RelabelingParts {
+    /// The parts of `x`.
+    pub fn of(x: &ReferenceState) -> Self {
+        Self {
+            n_d_body_N_m: x.n_d_body_N_m,
+            d_inertia_body_kg_m2: x.d_inertia_body_kg_m2,
+            q_mag: x.q_mag,
+            q_sun: x.q_sun,
+            q_hor: x.q_hor,
+        }
+    }
+
+    /// The parts a fold of `dx_hat` (33 numbers) started from, given the parts it ended with:
+    /// the additive ones less the correction, each misalignment `δq(θ̂)⁻¹ ⊗ q` (the smoother
+    /// goes back through the folds so; it agrees with the filter's own to rounding).
+    pub fn before_fold(&self, dx_hat: &[f64]) -> Self {
+        let undo = |q: &Quaternion, first: usize| {
+            let back = Quaternion::from_rotation_vector(&block3(dx_hat, first)).conjugate();
+            let q = back.multiply(q);
+            q.normalize().unwrap_or(q)
+        };
+        Self {
+            n_d_body_N_m: self.n_d_body_N_m - block3(dx_hat, DX_N_D),
+            d_inertia_body_kg_m2: self.d_inertia_body_kg_m2
+                - Vector6::from_column_slice(&dx_hat[DX_D_INERTIA..DX_D_INERTIA + 6]),
+            q_mag: undo(&self.q_mag, DX_THETA_MAG),
+            q_sun: undo(&self.q_sun, DX_THETA_SUN),
+            q_hor: undo(&self.q_hor, DX_THETA_HOR),
+        }
+    }
+
+    /// A sentence naming the first part that is not finite or a misalignment that is not a
+    /// unit quaternion; `None` when all are fine.
+    pub fn problem(&self) -> Option<String> {
+        let finite = self
+            .n_d_body_N_m
+            .iter()
+            .chain(self.d_inertia_body_kg_m2.iter())
+            .all(|v| v.is_finite());
+        if !finite {
+            return Some(
+                "the relabeling's disturbance torque or inertia error is not finite".to_string(),
+            );
+        }
+        [
+            ("q_mag", self.q_mag),
+            ("q_sun", self.q_sun),
+            ("q_hor", self.q_hor),
+        ]
+        .into_iter()
+        .find(|(_, q)| !q.is_unit(UNIT_NORM_TOLERANCE))
+        .map(|(name, q)| {
+            format!(
+                "the relabeling's misalignment {name} {:?} is not a unit quaternion",
+                q.to_array()
+            )
+        })
+    }
+}
+
+/// The generator's constants: the filter's nominal inertia and mountings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BodyRelabeling {
+    inertia_kg_m2: Matrix3<f64>,
+    inertia_inverse: Matrix3<f64>,
+    q_sun_body: Quaternion,
+    q_mag_body: Quaternion,
+    q_hor_body: Quaternion,
+}
+
+impl BodyRelabeling {
+    /// From the nominal inertia (its symmetric part, as the dynamics take it) and mountings.
+    pub fn new(
+        inertia_kg_m2: &Matrix3<f64>,
+        q_sun_body: Quaternion,
+        q_mag_body: Quaternion,
+        q_hor_body: Quaternion,
+    ) -> Result<Self, EstimatorError> {
+        let inertia_kg_m2 = (inertia_kg_m2 + inertia_kg_m2.transpose()) * 0.5;
+        let inertia_inverse = inertia_kg_m2
+            .try_inverse()
+            .filter(|m| m.iter().all(|v| v.is_finite()))
+            .ok_or_else(|| EstimatorError::Config {
+                name: "inertia_body_kg_m2",
+                message: format!(
+                    "the nominal inertia {:?} kg m^2 is singular; expected an invertible tensor",
+                    inertia_kg_m2.as_slice()
+                ),
+            })?;
+        let mut unit = [q_sun_body, q_mag_body, q_hor_body];
+        for (q, name) in unit.iter_mut().zip(["sun", "mag", "hor"]) {
+            *q = q
+                .normalize()
+                .filter(|_| q.is_unit(UNIT_NORM_TOLERANCE))
+                .ok_or_else(|| {
+                    EstimatorError::Input(format!(
+                        "the nominal {name} mounting {:?} is not a unit quaternion",
+                        q.to_array()
+                    ))
+                })?;
+        }
+        let [q_sun_body, q_mag_body, q_hor_body] = unit;
+        Ok(Self {
+            inertia_kg_m2,
+            inertia_inverse,
+            q_sun_body,
+            q_mag_body,
+            q_hor_body,
+        })
+    }
+
+    /// From the filter's configuration.
+    pub fn from_config(config: &EstimatorConfig) -> Result<Self, EstimatorError> {
+        let (q_sun, q_mag, q_hor) = config.mountings();
+        Self::new(&config.inertia_body_kg_m2, q_sun, q_mag, q_hor)
+    }
+
+    /// `V(x)` (module documentation): the attitude rows the identity, the torque's
+    /// `I₀ [(I₀⁻¹ n_d)×]`, the inertia's `I [e_a×] − [e_a×] I` for axis `a` (`I` the nominal
+    /// plus the error), each mounting's `−S`, zero elsewhere (the rate among them).
+    pub fn generator(&self, parts: &RelabelingParts) -> Generator {
+        let mut v = Generator::zeros();
+        v.fixed_view_mut::<3, 3>(DX_THETA, 0)
+            .copy_from(&Matrix3::identity());
+        let acceleration = self.inertia_inverse * parts.n_d_body_N_m;
+        v.fixed_view_mut::<3, 3>(DX_N_D, 0)
+            .copy_from(&(self.inertia_kg_m2 * skew(&acceleration)));
+        let inertia = BodyInertia::with_error(&self.inertia_kg_m2, &parts.d_inertia_body_kg_m2)
+            .map_or(self.inertia_kg_m2, |b| b.matrix_kg_m2);
+        for axis in 0..3 {
+            let turn = skew(&Vector3::ith(axis, 1.0));
+            let change = inertia * turn - turn * inertia;
+            for (k, &(i, j)) in INERTIA_PAIRS.iter().enumerate() {
+                v[(DX_D_INERTIA + k, axis)] = change[(i, j)];
+            }
+        }
+        let mountings = [
+            (DX_THETA_MAG, parts.q_mag, self.q_mag_body),
+            (DX_THETA_SUN, parts.q_sun, self.q_sun_body),
+            (DX_THETA_HOR, parts.q_hor, self.q_hor_body),
+        ];
+        for (first, q_mis, q_nominal) in mountings {
+            let s = q_mis.multiply(&q_nominal).to_dcm();
+            v.fixed_view_mut::<3, 3>(first, 0).copy_from(&(-s));
+        }
+        v
+    }
+}
+
+/// The relabeled reset's change for one fold: `K` on its [`CORRECTION_ROWS`] and the sun
+/// sensor's rotation after the fold, `S_sun(x⁺)` (`Wᵀ = −S_sun(x⁺)ᵀ` on its columns).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RelabelingReset {
+    /// `K`'s rows in the order of [`CORRECTION_ROWS`]: `(row, its three numbers)`.
+    pub k_rows: [(usize, [f64; 3]); CORRECTION_ROW_COUNT],
+    /// `S_sun(x⁺)`.
+    pub s_sun_after: Matrix3<f64>,
+}
+
+/// `M⁻¹ V(x⁻)` for the fold of `dx_hat`: `V(x⁻)` with each rotation block taken through the
+/// inverse of the first-order reset's (the torque's and the inertia's blocks of `M` are the
+/// identity, and `V` has no rate part).
+fn reset_inverse_times(v_before: &Generator, dx_hat: &[f64]) -> Generator {
+    let mut b = *v_before;
+    for (first, count) in CORRECTION_ROWS {
+        if count == 3 && first != DX_N_D {
+            let m_inv = reset_block_inverse(&block3(dx_hat, first));
+            let block = m_inv * v_before.fixed_view::<3, 3>(first, 0);
+            b.fixed_view_mut::<3, 3>(first, 0).copy_from(&block);
+        }
+    }
+    b
+}
+
+/// `R G` on the rows of `R` that meet `G`'s non-zero rows ([`CORRECTED_ROWS`]), for `G`
+/// non-zero in [`CORRECTION_ROWS`] only and `R` upper triangular but inside those blocks.
+fn sqrt_info_times(r: &SqrtInfo, g: &Generator) -> SMatrix<f64, CORRECTED_ROWS, 3> {
+    let mut out = SMatrix::<f64, CORRECTED_ROWS, 3>::zeros();
+    for (first, count) in CORRECTION_ROWS {
+        for j in first..first + count {
+            let g_j = g.fixed_view::<1, 3>(j, 0);
+            for i in 0..CORRECTED_ROWS.min(first + count) {
+                let r_ij = r[(i, j)];
+                if r_ij != 0.0 {
+                    for c in 0..3 {
+                        out[(i, c)] += r_ij * g_j[c];
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+impl RelabelingReset {
+    /// For the fold of `dx_hat` (33 numbers) from the reference with generator `v_before` to
+    /// the one with `v_after`, the blind direction's coordinates taken through `c`:
+    /// `K = M⁻¹ V(x⁻) c − V(x⁺)`, `M` the first-order reset ([`reset_block`] in each rotation
+    /// block, the identity on the torque and the inertia).
+    pub fn new(
+        v_before: &Generator,
+        v_after: &Generator,
+        dx_hat: &[f64],
+        c: &Matrix3<f64>,
+    ) -> Self {
+        let k = reset_inverse_times(v_before, dx_hat) * c - v_after;
+        Self::from_k(&k, v_after)
+    }
+
+    fn from_k(k: &Generator, v_after: &Generator) -> Self {
+        let mut k_rows = [(0, [0.0; 3]); CORRECTION_ROW_COUNT];
+        let rows = CORRECTION_ROWS
+            .iter()
+            .flat_map(|&(first, count)| first..first + count);
+        for (slot, j) in k_rows.iter_mut().zip(rows) {
+            *slot = (j, [k[(j, 0)], k[(j, 1)], k[(j, 2)]]);
+        }
+        Self {
+            k_rows,
+            s_sun_after: -v_after.fixed_view::<3, 3>(DX_THETA_SUN, 0).into_owned(),
+        }
+    }
+
+    /// The filter's reset for the fold of `dx_hat`, with `r` the fold's `R⁻ M` (its
+    /// information about `δx⁺` under the plain reset): `c` is the one that changes it least,
+    /// `min |R (M⁻¹ V(x⁻) c − V(x⁺))|` (least squares, 3 x 3 normal equations). What the data
+    /// told is blind along `V(x⁻)` and does not depend on `c`; what the priors told along the
+    /// blind direction is then carried with the least change. Returns the reset and `c`, which
+    /// the smoother needs to redo it; `None` when the information along `V(x⁻)` is singular
+    /// (no prior holds the direction).
+    pub fn fit(
+        r: &SqrtInfo,
+        v_before: &Generator,
+        v_after: &Generator,
+        dx_hat: &[f64],
+    ) -> Option<(Self, Matrix3<f64>)> {
+        let b = reset_inverse_times(v_before, dx_hat);
+        let (a, y) = (sqrt_info_times(r, &b), sqrt_info_times(r, v_after));
+        let c = (a.transpose() * a).cholesky()?.solve(&(a.transpose() * y));
+        c.iter()
+            .all(|v| v.is_finite())
+            .then(|| (Self::from_k(&(b * c - v_after), v_after), c))
+    }
+
+    /// `g = row K` for one row of `R` (`row(j)` its entry in column `j`).
+    fn row_times_k(&self, row: impl Fn(usize) -> f64) -> nalgebra::RowVector3<f64> {
+        self.k_rows
+            .iter()
+            .fold(nalgebra::RowVector3::zeros(), |g, (j, k)| {
+                g + nalgebra::RowVector3::new(k[0], k[1], k[2]) * row(*j)
+            })
+    }
+
+    /// The filter's side, `R ← R (I + K Wᵀ)`: each row `i` of [`CORRECTED_ROWS`] gains
+    /// `(R_i K) Wᵀ` in the sun sensor's columns. Row by row, so it holds for any `R` whose
+    /// rows from [`CORRECTED_ROWS`] on are zero in `K`'s rows (the fold's, triangular but for
+    /// the rotation blocks it has multiplied); the horizon sensor's rows gain entries in the
+    /// sun sensor's columns.
+    pub fn apply(&self, r: &mut SqrtInfo) {
+        let w_t = -self.s_sun_after.transpose();
+        for i in 0..CORRECTED_ROWS {
+            let g = self.row_times_k(|j| r[(i, j)]) * w_t;
+            for c in 0..3 {
+                r[(i, DX_THETA_SUN + c)] += g[c];
+            }
+        }
+    }
+
+    /// The smoother's side, `R ← R (I + K Wᵀ)⁻¹ = R − (R K) C⁻¹ Wᵀ` with `C = I + Wᵀ K`
+    /// (Woodbury): the matrix `−C⁻¹ Wᵀ` on the sun sensor's columns, which each row's `R_i K`
+    /// is multiplied by and added there. `None` if `C` is singular (a correction of order one
+    /// radian).
+    pub fn undo_matrix(&self) -> Option<Matrix3<f64>> {
+        let k_sun = Matrix3::from_fn(|i, c| {
+            let (row, values) = self.k_rows[SUN_K_SLOT + i];
+            debug_assert_eq!(row, DX_THETA_SUN + i);
+            values[c]
+        });
+        let w_t = -self.s_sun_after.transpose();
+        let c = Matrix3::identity() + w_t * k_sun;
+        c.try_inverse()
+            .filter(|m| m.iter().all(|v| v.is_finite()))
+            .map(|c_inv| -(c_inv * w_t))
+    }
+
+    /// [`RelabelingReset::undo_matrix`] applied to one row of `[R | z]` (at least
+    /// [`CORRECTED_ROWS`] long; entries past the states are not read).
+    pub fn undo_row(&self, undo: &Matrix3<f64>, row: &mut [f64]) {
+        let g = self.row_times_k(|j| row[j]) * undo;
+        for c in 0..3 {
+            row[DX_THETA_SUN + c] += g[c];
+        }
+    }
+}
