@@ -556,6 +556,7 @@ def test_closed_loop_converges_and_reports_its_layout(scenario):
             "record_starred": (3 * steps, 3 + N_ERROR + 1),
             "record_dx_hat": (steps, N_ERROR),
             "record_initial_dx_hat": (N_ERROR,),
+            "record_relabeling_c": (steps, 3, 3),
             "record_noise_indices": (3,),
         }
     )

@@ -386,6 +386,29 @@ fn the_relabeled_fold_is_the_plain_one_off_the_sun_sensors_columns() {
 }
 
 #[test]
+fn the_avx2_relabeled_fold_is_the_portable_one_bit_for_bit() {
+    if !Simd::detect().is_avx2() {
+        // Only one build exists on this CPU: there is nothing to compare.
+        eprintln!("no AVX2 on this CPU: the AVX2 build is not compared");
+        return;
+    }
+    let mut rng = SplitMix64::new(509);
+    let bits = |r: &SqrtInfo| r.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    for _ in 0..20 {
+        let (x0, _, r0, z0) = random_fold(&mut rng, CORRECTION_SCALE);
+        let mut folded = Vec::new();
+        for simd in [Simd::PORTABLE, Simd::detect()] {
+            let (mut x, mut r, mut z) = (x0, r0, z0);
+            let (_, c) =
+                fold_and_reset_relabeled_with(simd, &mut x, &mut r, &mut z, Some(&relabeling()))
+                    .unwrap();
+            folded.push((bits(&r), c.unwrap().map(f64::to_bits)));
+        }
+        assert_eq!(folded[0], folded[1]);
+    }
+}
+
+#[test]
 fn undo_reset_inverts_the_relabeled_fold() {
     let mut rng = SplitMix64::new(506);
     let mut worst: f64 = 0.0;

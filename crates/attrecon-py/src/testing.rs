@@ -462,8 +462,9 @@ pub(crate) fn fixed_matrix3(name: &str, data: &ArrayIn<'_>) -> PyResult<Matrix3<
 /// A copy of a filter run's smoother record as named arrays (record_noise_indices (nw,),
 /// record_t_start_s, record_t_end_s, record_phi_field (steps,), record_phi_top (steps, 6, 16),
 /// record_noise_span_s (steps, nw), record_starred (rows, nw + 33 + 1), record_dx_hat
-/// (steps, 33), record_initial_dx_hat (33,)), for checks of its layout. Raises
-/// EstimatorError when the run holds no record.
+/// (steps, 33), record_initial_dx_hat (33,), record_relabeling_c (steps, 3, 3), empty without
+/// the relabeled reset), for checks of its layout. Raises EstimatorError when the run holds no
+/// record.
 #[pyfunction]
 pub(crate) fn filter_record<'py>(
     py: Python<'py>,
@@ -513,6 +514,11 @@ pub(crate) fn filter_record<'py>(
     out.set_item(
         "record_initial_dx_hat",
         Array1::from(record.initial_dx_hat.to_vec()).into_pyarray(py),
+    )?;
+    let c = record.relabeling_c.as_flattened().to_vec();
+    out.set_item(
+        "record_relabeling_c",
+        array3(c, (record.relabeling_c.len(), 3, 3))?.into_pyarray(py),
     )?;
     Ok(out)
 }

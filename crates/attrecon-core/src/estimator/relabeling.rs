@@ -32,7 +32,7 @@
 //! the new reference's exactly, and `M' = M` on every deviation that leaves the sun sensor's
 //! mounting alone. What the data told is blind along `V(x⁻)` and so is the same for any `c`;
 //! what the priors told along it is not, and `c` is the one that changes the information least
-//! ([`RelabelingReset::fit`]); `c = M_b`, the attitude's block of `M`, walks the estimate along
+//! ([`apply_relabeled_reset`]); `c = M_b`, the attitude's block of `M`, walks the estimate along
 //! the strongly held directions across the spin axis instead. `W` is the sun sensor's because
 //! its three rotations are seen against the other sensors: on the horizon sensor's columns the
 //! change would reach its rotation about the line of sight, which nothing sees, and the
@@ -43,13 +43,14 @@
 #![allow(non_snake_case)]
 
 use super::config::EstimatorConfig;
-use super::dynamics::{BodyInertia, INERTIA_PAIRS};
+use super::dynamics::INERTIA_PAIRS;
 use super::srif::reset_block_inverse;
 use super::state::{
     ReferenceState, SqrtInfo, DX_D_INERTIA, DX_N_D, DX_THETA, DX_THETA_HOR, DX_THETA_MAG,
     DX_THETA_SUN, ERROR_LEN, INERTIA_ERROR_LEN,
 };
 use super::EstimatorError;
+use crate::householder::Simd;
 use crate::quaternion::{skew, Quaternion, UNIT_NORM_TOLERANCE};
 use nalgebra::{Matrix3, SMatrix, Vector3, Vector6};
 
@@ -219,8 +220,13 @@ impl BodyRelabeling {
         let acceleration = self.inertia_inverse * parts.n_d_body_N_m;
         v.fixed_view_mut::<3, 3>(DX_N_D, 0)
             .copy_from(&(self.inertia_kg_m2 * skew(&acceleration)));
-        let inertia = BodyInertia::with_error(&self.inertia_kg_m2, &parts.d_inertia_body_kg_m2)
-            .map_or(self.inertia_kg_m2, |b| b.matrix_kg_m2);
+        let mut inertia = self.inertia_kg_m2;
+        for (&(i, j), d) in INERTIA_PAIRS.iter().zip(parts.d_inertia_body_kg_m2.iter()) {
+            inertia[(i, j)] += d;
+            if i != j {
+                inertia[(j, i)] += d;
+            }
+        }
         for axis in 0..3 {
             let turn = skew(&Vector3::ith(axis, 1.0));
             let change = inertia * turn - turn * inertia;
@@ -266,24 +272,127 @@ fn reset_inverse_times(v_before: &Generator, dx_hat: &[f64]) -> Generator {
     b
 }
 
-/// `R G` on the rows of `R` that meet `G`'s non-zero rows ([`CORRECTED_ROWS`]), for `G`
-/// non-zero in [`CORRECTION_ROWS`] only and `R` upper triangular but inside those blocks.
-fn sqrt_info_times(r: &SqrtInfo, g: &Generator) -> SMatrix<f64, CORRECTED_ROWS, 3> {
-    let mut out = SMatrix::<f64, CORRECTED_ROWS, 3>::zeros();
-    for (first, count) in CORRECTION_ROWS {
-        for j in first..first + count {
-            let g_j = g.fixed_view::<1, 3>(j, 0);
-            for i in 0..CORRECTED_ROWS.min(first + count) {
-                let r_ij = r[(i, j)];
-                if r_ij != 0.0 {
-                    for c in 0..3 {
-                        out[(i, c)] += r_ij * g_j[c];
+/// [`CORRECTED_ROWS`] padded to a multiple of four.
+const PADDED_ROWS: usize = CORRECTED_ROWS.next_multiple_of(4);
+
+/// `R [G₁ G₂]` on the rows of `R` that meet the generators' non-zero rows ([`CORRECTED_ROWS`]),
+/// for `G₁` and `G₂` non-zero in [`CORRECTION_ROWS`] only and `R` upper triangular but inside
+/// those blocks (zero below them): six columns, `R G₁`'s then `R G₂`'s. Four rows at a time,
+/// their 24 sums held in registers across the columns of `R` (contiguous in its storage), each
+/// sum over the columns upwards. Compiled a second time for AVX2, chosen by `simd` (the same
+/// operations in the same order: the same numbers, bit for bit).
+fn sqrt_info_times(
+    simd: Simd,
+    r: &SqrtInfo,
+    g1: &Generator,
+    g2: &Generator,
+) -> [[f64; PADDED_ROWS]; 6] {
+    #[cfg(target_arch = "x86_64")]
+    if simd.is_avx2() {
+        // SAFETY: a `Simd` that says AVX2 is made only where the CPU has it.
+        return unsafe { sqrt_info_times_avx2(r, g1, g2) };
+    }
+    let _ = simd;
+    sqrt_info_times_portable(r, g1, g2)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sqrt_info_times_avx2(
+    r: &SqrtInfo,
+    g1: &Generator,
+    g2: &Generator,
+) -> [[f64; PADDED_ROWS]; 6] {
+    sqrt_info_times_portable(r, g1, g2)
+}
+
+#[inline(always)]
+fn sqrt_info_times_portable(
+    r: &SqrtInfo,
+    g1: &Generator,
+    g2: &Generator,
+) -> [[f64; PADDED_ROWS]; 6] {
+    let mut out = [[0.0; PADDED_ROWS]; 6];
+    let data = r.as_slice();
+    for first_row in (0..PADDED_ROWS).step_by(4) {
+        let mut sums = [[0.0; 4]; 6];
+        for (first, count) in CORRECTION_ROWS {
+            // The block's columns have entries down to its last row only.
+            if first + count <= first_row {
+                continue;
+            }
+            for j in first..first + count {
+                let start = j * ERROR_LEN + first_row;
+                let rows: &[f64; 4] = data[start..start + 4].try_into().expect("four rows");
+                let g = [
+                    g1[(j, 0)],
+                    g1[(j, 1)],
+                    g1[(j, 2)],
+                    g2[(j, 0)],
+                    g2[(j, 1)],
+                    g2[(j, 2)],
+                ];
+                for (sums_c, g_j) in sums.iter_mut().zip(g) {
+                    for (sum, r_ij) in sums_c.iter_mut().zip(rows) {
+                        *sum += r_ij * g_j;
                     }
                 }
             }
         }
+        for (out_c, sums_c) in out.iter_mut().zip(sums) {
+            out_c[first_row..first_row + 4].copy_from_slice(&sums_c);
+        }
     }
     out
+}
+
+/// The filter's relabeled reset for the fold of `dx_hat` (33 numbers), on `r` the fold's
+/// `R⁻ M` (its information about `δx⁺` under the plain reset, triangular but inside the
+/// rotation blocks it has multiplied): `R ← R (I + K Wᵀ)` row by row, each row `i` of
+/// [`CORRECTED_ROWS`] gaining `(R_i K) Wᵀ` in the sun sensor's columns (the horizon sensor's
+/// rows gain entries there). `c` is the one that changes `R` least,
+/// `min |R (M⁻¹ V(x⁻) c − V(x⁺))|` (least squares by the 3 x 3 normal equations): what the data
+/// told is blind along `V(x⁻)` and the same for any `c`, and what the priors told along the
+/// blind direction is carried with the least change. Returns `c`, which the smoother needs to
+/// redo the reset; `None` when the information along `V(x⁻)` is singular or not finite. `simd`
+/// picks the build of the products (the same numbers either way).
+pub fn apply_relabeled_reset(
+    simd: Simd,
+    r: &mut SqrtInfo,
+    v_before: &Generator,
+    v_after: &Generator,
+    dx_hat: &[f64],
+) -> Option<Matrix3<f64>> {
+    let b = reset_inverse_times(v_before, dx_hat);
+    // A = R B in the first three columns, Y = R V(x⁺) in the last three.
+    let products = sqrt_info_times(simd, r, &b, v_after);
+    // Aᵀ A and Aᵀ Y, their 18 sums side by side (each over the rows upwards).
+    let (mut normal, mut right) = (Matrix3::zeros(), Matrix3::zeros());
+    for i in 0..CORRECTED_ROWS {
+        let a = Vector3::new(products[0][i], products[1][i], products[2][i]);
+        let y = Vector3::new(products[3][i], products[4][i], products[5][i]);
+        normal += a * a.transpose();
+        right += a * y.transpose();
+    }
+    let c = normal.cholesky()?.solve(&right);
+    if !c.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    // R K = A c − Y on the corrected rows, and Wᵀ = −S_sun(x⁺)ᵀ, V(x⁺)'s sun block transposed:
+    // the sun sensor's columns gain (A c − Y) Wᵀ = A (c Wᵀ) − Y Wᵀ.
+    let w_t = v_after.fixed_view::<3, 3>(DX_THETA_SUN, 0).transpose();
+    let (through_a, through_y) = (c * w_t, w_t);
+    for col in 0..3 {
+        let column = &mut r.as_mut_slice()[(DX_THETA_SUN + col) * ERROR_LEN..];
+        for k in 0..3 {
+            let (a_k, y_k) = (through_a[(k, col)], through_y[(k, col)]);
+            let (a, y) = (&products[k], &products[3 + k]);
+            for (i, value) in column[..CORRECTED_ROWS].iter_mut().enumerate() {
+                *value += a[i] * a_k - y[i] * y_k;
+            }
+        }
+    }
+    Some(c)
 }
 
 impl RelabelingReset {
@@ -315,27 +424,6 @@ impl RelabelingReset {
         }
     }
 
-    /// The filter's reset for the fold of `dx_hat`, with `r` the fold's `R⁻ M` (its
-    /// information about `δx⁺` under the plain reset): `c` is the one that changes it least,
-    /// `min |R (M⁻¹ V(x⁻) c − V(x⁺))|` (least squares, 3 x 3 normal equations). What the data
-    /// told is blind along `V(x⁻)` and does not depend on `c`; what the priors told along the
-    /// blind direction is then carried with the least change. Returns the reset and `c`, which
-    /// the smoother needs to redo it; `None` when the information along `V(x⁻)` is singular
-    /// (no prior holds the direction).
-    pub fn fit(
-        r: &SqrtInfo,
-        v_before: &Generator,
-        v_after: &Generator,
-        dx_hat: &[f64],
-    ) -> Option<(Self, Matrix3<f64>)> {
-        let b = reset_inverse_times(v_before, dx_hat);
-        let (a, y) = (sqrt_info_times(r, &b), sqrt_info_times(r, v_after));
-        let c = (a.transpose() * a).cholesky()?.solve(&(a.transpose() * y));
-        c.iter()
-            .all(|v| v.is_finite())
-            .then(|| (Self::from_k(&(b * c - v_after), v_after), c))
-    }
-
     /// `g = row K` for one row of `R` (`row(j)` its entry in column `j`).
     fn row_times_k(&self, row: impl Fn(usize) -> f64) -> nalgebra::RowVector3<f64> {
         self.k_rows
@@ -343,21 +431,6 @@ impl RelabelingReset {
             .fold(nalgebra::RowVector3::zeros(), |g, (j, k)| {
                 g + nalgebra::RowVector3::new(k[0], k[1], k[2]) * row(*j)
             })
-    }
-
-    /// The filter's side, `R ← R (I + K Wᵀ)`: each row `i` of [`CORRECTED_ROWS`] gains
-    /// `(R_i K) Wᵀ` in the sun sensor's columns. Row by row, so it holds for any `R` whose
-    /// rows from [`CORRECTED_ROWS`] on are zero in `K`'s rows (the fold's, triangular but for
-    /// the rotation blocks it has multiplied); the horizon sensor's rows gain entries in the
-    /// sun sensor's columns.
-    pub fn apply(&self, r: &mut SqrtInfo) {
-        let w_t = -self.s_sun_after.transpose();
-        for i in 0..CORRECTED_ROWS {
-            let g = self.row_times_k(|j| r[(i, j)]) * w_t;
-            for c in 0..3 {
-                r[(i, DX_THETA_SUN + c)] += g[c];
-            }
-        }
     }
 
     /// The smoother's side, `R ← R (I + K Wᵀ)⁻¹ = R − (R K) C⁻¹ Wᵀ` with `C = I + Wᵀ K`

@@ -23,7 +23,7 @@
 //! row-major and reduced by [`householder::triangularize_row_major`], which skips the rows
 //! that are zero in a pivot's column (the noise rows below the diagonal of `R_w`).
 
-use super::relabeling::{BodyRelabeling, RelabelingParts, RelabelingReset};
+use super::relabeling::{apply_relabeled_reset, BodyRelabeling, RelabelingParts};
 use super::state::{
     ErrorVector, ReferenceState, SqrtInfo, DX_OMEGA, DX_THETA, DX_THETA_HOR, DX_THETA_SUN,
     ERROR_LEN, MULTIPLICATIVE_BLOCKS,
@@ -531,7 +531,7 @@ pub fn reset_block_inverse(theta_hat: &Vector3<f64>) -> Matrix3<f64> {
 /// sun sensor's columns gain `(R K) Wᵀ` once every block is multiplied, and the sun's and the
 /// horizon's rows are re-triangularized together. Returns the
 /// correction and, with `relabeling`, the blind direction's change of coordinates `c` the
-/// reset used ([`RelabelingReset::fit`]), which the smoother needs.
+/// reset used ([`apply_relabeled_reset`]), which the smoother needs.
 pub fn fold_and_reset_relabeled_with(
     simd: householder::Simd,
     x: &mut ReferenceState,
@@ -585,9 +585,8 @@ pub fn fold_and_reset_relabeled_with(
         // The horizon block is the last: R is now R⁻ M, triangular but for the sun's and the
         // horizon's blocks.
         if let (DX_THETA_HOR, Some((v_before, v_after))) = (block, &generators) {
-            let (correction, c) = RelabelingReset::fit(r, v_before, v_after, dx_hat.as_slice())
+            let c = apply_relabeled_reset(simd, r, v_before, v_after, dx_hat.as_slice())
                 .ok_or(LinalgError::Singular { index: DX_THETA })?;
-            correction.apply(r);
             c_used = Some(c);
             first_row = DX_THETA_SUN;
         }
