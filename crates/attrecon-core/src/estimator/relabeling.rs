@@ -368,9 +368,14 @@ pub fn apply_relabeled_reset(
     let products = sqrt_info_times(simd, r, &b, v_after);
     // Aᵀ A and Aᵀ Y, their 18 sums side by side (each over the rows upwards).
     let (mut normal, mut right) = (Matrix3::zeros(), Matrix3::zeros());
-    for i in 0..CORRECTED_ROWS {
-        let a = Vector3::new(products[0][i], products[1][i], products[2][i]);
-        let y = Vector3::new(products[3][i], products[4][i], products[5][i]);
+    let row = |i: usize, first: usize| {
+        Vector3::new(
+            products[first][i],
+            products[first + 1][i],
+            products[first + 2][i],
+        )
+    };
+    for (a, y) in (0..CORRECTED_ROWS).map(|i| (row(i, 0), row(i, 3))) {
         normal += a * a.transpose();
         right += a * y.transpose();
     }
@@ -424,19 +429,10 @@ impl RelabelingReset {
         }
     }
 
-    /// `g = row K` for one row of `R` (`row(j)` its entry in column `j`).
-    fn row_times_k(&self, row: impl Fn(usize) -> f64) -> nalgebra::RowVector3<f64> {
-        self.k_rows
-            .iter()
-            .fold(nalgebra::RowVector3::zeros(), |g, (j, k)| {
-                g + nalgebra::RowVector3::new(k[0], k[1], k[2]) * row(*j)
-            })
-    }
-
     /// The smoother's side, `R ← R (I + K Wᵀ)⁻¹ = R − (R K) C⁻¹ Wᵀ` with `C = I + Wᵀ K`
     /// (Woodbury): the matrix `−C⁻¹ Wᵀ` on the sun sensor's columns, which each row's `R_i K`
-    /// is multiplied by and added there. `None` if `C` is singular (a correction of order one
-    /// radian).
+    /// is multiplied by and added there (smoother::reset). `None` if `C` is singular (a
+    /// correction of order one radian).
     pub fn undo_matrix(&self) -> Option<Matrix3<f64>> {
         let k_sun = Matrix3::from_fn(|i, c| {
             let (row, values) = self.k_rows[SUN_K_SLOT + i];
@@ -448,14 +444,5 @@ impl RelabelingReset {
         c.try_inverse()
             .filter(|m| m.iter().all(|v| v.is_finite()))
             .map(|c_inv| -(c_inv * w_t))
-    }
-
-    /// [`RelabelingReset::undo_matrix`] applied to one row of `[R | z]` (at least
-    /// [`CORRECTED_ROWS`] long; entries past the states are not read).
-    pub fn undo_row(&self, undo: &Matrix3<f64>, row: &mut [f64]) {
-        let g = self.row_times_k(|j| row[j]) * undo;
-        for c in 0..3 {
-            row[DX_THETA_SUN + c] += g[c];
-        }
     }
 }

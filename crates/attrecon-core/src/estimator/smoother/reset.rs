@@ -49,10 +49,26 @@ pub(super) fn undo_reset_info(
 ) {
     let n = array.n;
     if let Some(relabeling) = relabeling {
-        for i in 0..CORRECTED_ROWS.min(n) {
-            relabeling
-                .reset
-                .undo_row(&relabeling.undo, array.info_row_mut(i));
+        // Each row's R_i K first, four rows at a time (their twelve sums side by side, each
+        // over K's rows in order), then the sun sensor's columns.
+        let rows = CORRECTED_ROWS.min(n);
+        let mut r_k = [[0.0; 3]; CORRECTED_ROWS];
+        for (block, sums) in r_k[..rows].chunks_mut(4).enumerate() {
+            for &(j, k_j) in &relabeling.reset.k_rows {
+                for (r, sum) in sums.iter_mut().enumerate() {
+                    let r_ij = array.info_row(4 * block + r)[j];
+                    for (s, k) in sum.iter_mut().zip(k_j) {
+                        *s += r_ij * k;
+                    }
+                }
+            }
+        }
+        for (i, g) in r_k[..rows].iter().enumerate() {
+            let change = nalgebra::RowVector3::from(*g) * relabeling.undo;
+            let row = array.info_row_mut(i);
+            for c in 0..3 {
+                row[DX_THETA_SUN + c] += change[c];
+            }
         }
     }
     for &(offset, m_inv) in inverse_blocks {

@@ -192,7 +192,7 @@ impl SweepArray {
     }
 
     /// Row `i` of `[R | z]` (n + 1 numbers).
-    fn info_row(&self, i: usize) -> &[f64] {
+    pub(super) fn info_row(&self, i: usize) -> &[f64] {
         let start = (self.nw + i) * self.stride + self.nw;
         &self.data[start..start + self.n + 1]
     }
