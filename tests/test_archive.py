@@ -172,6 +172,7 @@ def test_ingest_is_idempotent_and_merges_overlapping_passes(data, tmp_path, caps
     table = pa_csv.read_csv(data["p1"], convert_options=_AS_WRITTEN)
     index = next(i for i, k in enumerate(table.column("kind").to_pylist()) if k == "sun" and i > 10)
     alpha = table.column("sun_alpha_deg").to_numpy(zero_copy_only=False).copy()
+    kept_alpha = alpha[index]
     alpha[index] += 0.5
     table = table.set_column(2, "sun_alpha_deg", pa.array(alpha)).slice(index - 5, 20)
     changed = tmp_path / "changed.parquet"
@@ -184,7 +185,7 @@ def test_ingest_is_idempotent_and_merges_overlapping_passes(data, tmp_path, caps
     )
     t = int(Time.from_utc(table.column("time_utc")[5].as_py()).tai_ns)
     row = np.flatnonzero((stored.tai_ns == t) & (stored.columns["kind"] == 0))
-    assert stored.columns["sun_alpha_deg"][row] == alpha[index] - 0.5
+    assert stored.columns["sun_alpha_deg"][row] == kept_alpha
 
 
 def test_a_second_satellite_is_told_apart_by_its_telemetry(data, tmp_path, capsys):
@@ -286,6 +287,13 @@ def test_run_on_two_local_workers_then_only_what_changed(data, tmp_path, schedul
         assert arc["measurements_used"] > 0 and 0 < arc["sigma_spin_phase_deg"] < 1
         assert all(0.5 < arc["whitened_rms"][s] < 2 for s in ("sun", "mag", "horizon"))
         assert arc["peak_rss_mb"] < 1024
+        # Each arc's summary: no fault on a clean simulated hour, the body phase's sigma.
+        summary = json.loads((Path(arc["products"]) / "summary.json").read_text())
+        assert arc["fault_handling"] == {
+            name: len(events) for name, events in summary["fault_handling"].items()
+        }
+        assert arc["fault_handling"]["restarts"] == 0
+        assert arc["body_phase_sigma_deg"] == summary["body_phase"]["sigma_deg"]
 
     # Each arc's products are reconstitute's, with the forward pass's calibration for the
     # next arc and the leave-one-out prior for the products.

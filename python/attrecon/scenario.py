@@ -300,6 +300,9 @@ class HorizonSensorSpec:
     line_of_sight_body: np.ndarray
     timing_noise_s: float
     co2_height_km: float
+    #: Half-width of the field of view [deg]: the Moon triggers the sensor when the line of
+    #: sight passes within this much of its disc (0: a line of sight without width).
+    field_of_view_half_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -432,6 +435,10 @@ class Fault:
         return f"truth.faults[{self.index}] ({self.kind})"
 
 
+#: What ``truth.spacecraft.nutation_half_cone_deg`` may be measured from.
+NUTATION_AXES = ("principal_axis", "body_z")
+
+
 @dataclass(frozen=True)
 class TruthSpec:
     """What only the simulator reads."""
@@ -440,6 +447,9 @@ class TruthSpec:
     spin_period_s: float
     spin_axis_sun_offset_deg: float
     nutation_half_cone_deg: float
+    #: What the nutation half-cone is measured from: "principal_axis" (the truth inertia's
+    #: axis of largest inertia, the physical nutation) or "body_z".
+    nutation_axis: str
     gravity_gradient: bool
     eddy_factor_N_m_s_T2: float
     residual_dipole_body_A_m2: np.ndarray
@@ -612,6 +622,7 @@ def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledg
         line_of_sight_body=_unit_vector(s, "line_of_sight_body", default=[1.0, 0.0, 0.0]),
         timing_noise_s=s.number("timing_noise_s", 0.0, 10.0),
         co2_height_km=s.number("co2_height_km", 0.0, 200.0, default=40.0),
+        field_of_view_half_deg=s.number("field_of_view_half_deg", 0.0, 10.0, default=0.0),
     )
     s.finish()
 
@@ -625,7 +636,12 @@ def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledg
         default = knob["default"]
         if default is None:
             default = knobs[knob["default_same_as"]]
-        knobs[knob["name"]] = g.number(knob["name"], knob["low"], knob["high"], default=default)
+        value = g.number(knob["name"], knob["low"], knob["high"], default=default)
+        if knob["whole"] and value != int(value):
+            raise ConfigError(
+                f"{source}: ground.{knob['name']} = {value!r} should be a whole number"
+            )
+        knobs[knob["name"]] = value
     values["knobs"] = knobs
     values["calibration_drift"] = {
         key: g.number(key, low, high, default=default)
@@ -733,6 +749,7 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     spin_period = t.number("spin_period_s", 1.0, 10000.0)
     sun_offset = t.number("spin_axis_sun_offset_deg", 0.0, 90.0)
     nutation = t.number("nutation_half_cone_deg", 0.0, 45.0)
+    nutation_axis = t.text("nutation_axis", "principal_axis", choices=NUTATION_AXES)
     t.finish()
     t = Section(data, "truth.torques", source)
     torques = dict(
@@ -772,6 +789,7 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         spin_period_s=spin_period,
         spin_axis_sun_offset_deg=sun_offset,
         nutation_half_cone_deg=nutation,
+        nutation_axis=nutation_axis,
         sun_misalignment_deg=sun_misalignment,
         **torques,
         **mag_truth,

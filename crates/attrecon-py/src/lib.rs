@@ -8,15 +8,18 @@
 //! what was expected.
 //!
 //! * [`algebra`]: quaternion stacks; [`truth`]: the truth simulator's propagation;
+//! * [`geomagnetic`]: the field model's synthesis;
 //! * [`estimator`]: the filter run object, its smoother, priors, start and propagation;
 //! * [`schema`]: the core's names (state layout, tuning knobs, kinds, reasons, torques);
-//! * [`csv`]: the table writer; [`testing`] (feature `testing`): the primitives the tests check.
+//! * [`csv`]: the table writer; [`fixed_width`]: the fixed-width table reader; [`testing`] (feature `testing`): the primitives the tests check.
 
 mod algebra;
 mod convert;
 mod csv;
 mod errors;
 mod estimator;
+mod fixed_width;
+mod geomagnetic;
 mod schema;
 #[cfg(feature = "testing")]
 mod testing;
@@ -45,6 +48,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(algebra::quat_rotate, m)?)?;
     m.add_function(wrap_pyfunction!(algebra::quat_angle_deg, m)?)?;
     m.add_function(wrap_pyfunction!(truth::truth_propagate, m)?)?;
+    m.add_function(wrap_pyfunction!(geomagnetic::field_synthesis, m)?)?;
+    m.add_function(wrap_pyfunction!(estimator::stream::measurement_stream, m)?)?;
     m.add_function(wrap_pyfunction!(estimator::run::estimator_run, m)?)?;
     m.add_function(wrap_pyfunction!(
         estimator::propagate::estimator_propagate_from_epochs,
@@ -55,6 +60,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(estimator::prior::a_priori_sqrt_info, m)?)?;
     m.add_function(wrap_pyfunction!(schema::schema, m)?)?;
     m.add_function(wrap_pyfunction!(csv::write_csv_columns, m)?)?;
+    m.add_function(wrap_pyfunction!(fixed_width::fixed_width_columns, m)?)?;
     #[cfg(feature = "testing")]
     testing::register(m)?;
     Ok(())

@@ -239,4 +239,8 @@ def arc_figures(folder: Path) -> dict:
             float(np.median(attitude.column(f"sigma_att_{a}_body_deg").to_numpy())) for a in "xyz"
         ],
         "whitened_rms": rms,
+        "fault_handling": {
+            name: len(events) for name, events in summary.get("fault_handling", {}).items()
+        },
+        "body_phase_sigma_deg": summary.get("body_phase", {}).get("sigma_deg"),
     }

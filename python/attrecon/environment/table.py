@@ -27,6 +27,7 @@ from attrecon.environment import magfield
 from attrecon.environment.atmosphere import exponential_density_kg_m3
 from attrecon.environment.earth import itrs_to_geodetic
 from attrecon.environment.eclipse import illuminated_fraction
+from attrecon.environment.moon import MOON_RADIUS_KM, moon_gcrs_km
 from attrecon.environment.sun import apparent_direction, sun_state_gcrs
 from attrecon.errors import AttreconError, OrbitError
 from attrecon.times import Time
@@ -78,27 +79,34 @@ def _derivative(values: np.ndarray, step_s: float) -> np.ndarray:
     return d
 
 
-# The Sun is evaluated every this many grid steps and Hermite-interpolated between with its
-# exact velocity: the geocentric Sun's fastest wobble (the Moon's pull on the Earth, 27 days)
-# makes the interpolation error below 1e-6 km at 600 s, and ERFA's epv00 is the table's most
-# expensive call.
+# The Sun and the Moon are evaluated every this many grid steps and Hermite-interpolated
+# between with their exact velocities: the geocentric Sun's fastest wobble (the Moon's pull on
+# the Earth, 27 days) makes the interpolation error below 1e-6 km at 600 s, the Moon's is
+# below 1 km (1e-4 deg seen from the Earth), and ERFA's epv00 and moon98 are the table's most
+# expensive calls.
 _SUN_STRIDE = 60
 
 
-def _sun_on_grid(start: Time, t0_s: float, step_s: float, count: int):
-    """Sun position and velocity, Earth barycentric velocity and acceleration on the grid."""
+def _sun_and_moon_on_grid(start: Time, t0_s: float, step_s: float, count: int):
+    """Sun position and velocity, Earth barycentric velocity and acceleration, and the
+    geocentric Moon's position and velocity on the grid."""
     # At least five nodes: the difference stencil of the Earth's acceleration needs them.
     coarse_count = max((count - 1) // _SUN_STRIDE + 2, 5)
     coarse_step = _SUN_STRIDE * step_s
     coarse = start + (t0_s + coarse_step * np.arange(coarse_count))
     sun_km, sun_velocity, earth_velocity = sun_state_gcrs(coarse)
     earth_acceleration = _derivative(earth_velocity, coarse_step)
+    moon_km, moon_velocity = moon_gcrs_km(coarse)
     x = np.arange(count) / _SUN_STRIDE
     k = np.minimum(np.floor(x).astype(np.int64), coarse_count - 2)
     s = x - k
     h00, h10, h01, h11 = _hermite_basis(s, coarse_step)
     fine = []
-    for values, rates in ((sun_km, sun_velocity), (earth_velocity, earth_acceleration)):
+    for values, rates in (
+        (sun_km, sun_velocity),
+        (earth_velocity, earth_acceleration),
+        (moon_km, moon_velocity),
+    ):
         fine.append(
             h00[:, None] * values[k]
             + h10[:, None] * rates[k]
@@ -113,7 +121,7 @@ def _sun_on_grid(start: Time, t0_s: float, step_s: float, count: int):
             + d01[:, None] * values[k + 1]
             + d11[:, None] * rates[k + 1]
         )
-    return fine[0], fine[1], fine[2], fine[3]
+    return tuple(fine)
 
 
 def _hermite_basis(s: np.ndarray, step_s: float):
@@ -181,6 +189,10 @@ class EnvironmentTable:
     gcrs_to_itrs_rate: np.ndarray
     start_s: float
     stop_s: float
+    #: The geocentric Moon and its velocity (ERFA ``moon98``), for the horizon sensor's model
+    #: of what the Moon does to it; None in a table built without them.
+    moon_gcrs_km: np.ndarray | None = None
+    moon_velocity_gcrs_km_s: np.ndarray | None = None
 
     def filter_grid(self) -> tuple:
         """The grid as the core's filter and propagators take it: ``(t0_s, step_s,
@@ -193,6 +205,36 @@ class EnvironmentTable:
             self.b_gcrs_nT,
             self.b_rate_gcrs_nT_s,
         )
+
+    def stream_grid(self) -> tuple:
+        """The grid as the core's measurement stream takes it (``_core.measurement_stream``):
+        ``(t0_s, step_s)`` and the columns the measurement models read, matrices as (M, 9)."""
+        count = len(self.r_gcrs_km)
+        return (
+            self.t0_s,
+            self.step_s,
+            self.r_gcrs_km,
+            self.v_gcrs_km_s,
+            self.a_gcrs_km_s2,
+            self.sun_gcrs_km,
+            self.sun_velocity_gcrs_km_s,
+            self.earth_velocity_bcrs_km_s,
+            self.earth_acceleration_bcrs_km_s2,
+            self.b_gcrs_nT,
+            self.b_rate_gcrs_nT_s,
+            self.gcrs_to_itrs.reshape(count, 9),
+            self.gcrs_to_itrs_rate.reshape(count, 9),
+        )
+
+    def moon_grid(self) -> dict[str, np.ndarray]:
+        """The Moon's columns as the core's measurement stream takes them (keywords; none
+        when the table has no Moon)."""
+        if self.moon_gcrs_km is None:
+            return {}
+        return {
+            "moon_gcrs_km": self.moon_gcrs_km,
+            "moon_velocity_gcrs_km_s": self.moon_velocity_gcrs_km_s,
+        }
 
     @property
     def t_s(self) -> np.ndarray:
@@ -244,9 +286,14 @@ class EnvironmentTable:
             raise OrbitError(
                 f"the orbit must cover {start.utc_iso(3)} .. {stop.utc_iso(3)} without a gap: {exc}"
             ) from exc
-        sun_km, sun_velocity, earth_velocity, earth_acceleration = _sun_on_grid(
-            start, t0_s, step_s, count
-        )
+        (
+            sun_km,
+            sun_velocity,
+            earth_velocity,
+            earth_acceleration,
+            moon_km,
+            moon_velocity,
+        ) = _sun_and_moon_on_grid(start, t0_s, step_s, count)
         m = frames.gcrs_to_itrs_matrix(grid)
         r_itrs = np.einsum("nij,nj->ni", m, r)
         b_itrs = magfield.field_itrs_nT(r_itrs, grid.decimal_year(), model=field_model)
@@ -268,6 +315,8 @@ class EnvironmentTable:
             gcrs_to_itrs_rate=_derivative(m, step_s),
             start_s=0.0,
             stop_s=float(span_s),
+            moon_gcrs_km=moon_km,
+            moon_velocity_gcrs_km_s=moon_velocity,
         )
 
     # ---- interpolation ---------------------------------------------------------------------
@@ -328,6 +377,19 @@ class EnvironmentTable:
             self.earth_velocity_bcrs_km_s, self.earth_acceleration_bcrs_km_s2, k, basis
         )
         return apparent_direction(sun_km - r, earth_velocity + v)
+
+    def moon_direction_at(self, t_s) -> tuple[np.ndarray, np.ndarray]:
+        """The Moon's geometric direction from the spacecraft (GCRS unit vectors) and the
+        angular radius of its disc [rad] at ``t_s``, as the measurement stream gives them to
+        the horizon rows."""
+        if self.moon_gcrs_km is None:
+            raise AttreconError("this environment table was built without the Moon")
+        k, basis = self._basis(np.atleast_1d(t_s))
+        r = self._hermite(self.r_gcrs_km, self.v_gcrs_km_s, k, basis)
+        moon = self._hermite(self.moon_gcrs_km, self.moon_velocity_gcrs_km_s, k, basis)
+        line_of_sight = moon - r
+        distance = np.linalg.norm(line_of_sight, axis=1)
+        return line_of_sight / distance[:, None], np.arcsin(MOON_RADIUS_KM / distance)
 
     def field_at(self, t_s) -> np.ndarray:
         """The model field ``b_gcrs_nT`` of :meth:`at` alone."""

@@ -1,5 +1,5 @@
 //! The motion of the error state that no measurement sees, and the fold's reset that keeps it
-//! unseen. docs/models/estimator.md ("Fold and reset") and docs/design.md §36 have the maths
+//! unseen. docs/models/estimator.md ("Fold and reset") and docs/design.md §40 have the maths
 //! and the reasons.
 //!
 //! Relabel the body frame by a small rotation `ε` (body axes), turn every sensor mounting back
