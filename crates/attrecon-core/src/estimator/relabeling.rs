@@ -411,17 +411,22 @@ impl RelabelingReset {
         dx_hat: &[f64],
         c: &Matrix3<f64>,
     ) -> Self {
-        let k = reset_inverse_times(v_before, dx_hat) * c - v_after;
-        Self::from_k(&k, v_after)
-    }
-
-    fn from_k(k: &Generator, v_after: &Generator) -> Self {
+        // K on its rows only, block by block (the rows of M⁻¹ V(x⁻) as reset_inverse_times
+        // makes them).
         let mut k_rows = [(0, [0.0; 3]); CORRECTION_ROW_COUNT];
-        let rows = CORRECTION_ROWS
-            .iter()
-            .flat_map(|&(first, count)| first..first + count);
-        for (slot, j) in k_rows.iter_mut().zip(rows) {
-            *slot = (j, [k[(j, 0)], k[(j, 1)], k[(j, 2)]]);
+        let mut slots = k_rows.iter_mut();
+        for (first, count) in CORRECTION_ROWS {
+            let turned = (count == 3 && first != DX_N_D).then(|| {
+                reset_block_inverse(&block3(dx_hat, first)) * v_before.fixed_view::<3, 3>(first, 0)
+            });
+            for r in 0..count {
+                let b_row = match &turned {
+                    Some(block) => block.row(r).into_owned(),
+                    None => v_before.row(first + r).into_owned(),
+                };
+                let k = b_row * c - v_after.row(first + r);
+                *slots.next().expect("CORRECTION_ROW_COUNT rows") = (first + r, [k[0], k[1], k[2]]);
+            }
         }
         Self {
             k_rows,

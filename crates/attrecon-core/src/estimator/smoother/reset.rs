@@ -6,18 +6,19 @@
 
 use super::input;
 use super::sweep::SweepArray;
-use crate::estimator::relabeling::{RelabelingReset, CORRECTED_ROWS};
+use crate::estimator::relabeling::{RelabelingReset, CORRECTED_ROWS, CORRECTION_ROW_COUNT};
 use crate::estimator::srif::reset_block_inverse;
 use crate::estimator::state::{DX_OMEGA, DX_THETA, DX_THETA_SUN, ERROR_LEN, MULTIPLICATIVE_BLOCKS};
 use crate::estimator::EstimatorError;
 use crate::quaternion::Quaternion;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 
-/// The relabeled reset's part of a fold's `M'⁻¹ = (I + K Wᵀ)⁻¹ M⁻¹`: `K` and the matrix that
-/// takes each row's `R_i K` into the sun sensor's columns.
+/// The relabeled reset's part of a fold's `M'⁻¹ = (I + K Wᵀ)⁻¹ M⁻¹`: `K`'s rows (each padded to
+/// four numbers, a register's width) and the matrix that takes each row's `R_i K` into the sun
+/// sensor's columns.
 #[derive(Clone, Copy, Debug)]
 pub struct RelabelingUndo {
-    reset: RelabelingReset,
+    k_rows: [(usize, [f64; 4]); CORRECTION_ROW_COUNT],
     undo: Matrix3<f64>,
 }
 
@@ -31,8 +32,63 @@ impl RelabelingUndo {
                     .to_string(),
             )
         })?;
-        Ok(Self { reset, undo })
+        let k_rows = reset.k_rows.map(|(row, [a, b, c])| (row, [a, b, c, 0.0]));
+        Ok(Self { k_rows, undo })
     }
+}
+
+/// `R_i K` for the rows `i` below `rows` of the array's `R` (upper triangular), its three
+/// numbers in the first three of four: four rows at a time, their sums side by side (each over
+/// K's rows in order), from the first of K's rows that the block's first row meets (those
+/// before add exact zeros). Compiled a second time for AVX2, chosen by `avx2` (the same
+/// operations in the same order: the same numbers, bit for bit).
+fn sqrt_info_times_k(
+    array: &SweepArray,
+    k_rows: &[(usize, [f64; 4]); CORRECTION_ROW_COUNT],
+    rows: usize,
+    avx2: bool,
+) -> [[f64; 4]; CORRECTED_ROWS] {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: `avx2` is set only where the CPU has AVX2.
+        return unsafe { sqrt_info_times_k_avx2(array, k_rows, rows) };
+    }
+    let _ = avx2;
+    sqrt_info_times_k_portable(array, k_rows, rows)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sqrt_info_times_k_avx2(
+    array: &SweepArray,
+    k_rows: &[(usize, [f64; 4]); CORRECTION_ROW_COUNT],
+    rows: usize,
+) -> [[f64; 4]; CORRECTED_ROWS] {
+    sqrt_info_times_k_portable(array, k_rows, rows)
+}
+
+#[inline(always)]
+fn sqrt_info_times_k_portable(
+    array: &SweepArray,
+    k_rows: &[(usize, [f64; 4]); CORRECTION_ROW_COUNT],
+    rows: usize,
+) -> [[f64; 4]; CORRECTED_ROWS] {
+    let mut r_k = [[0.0; 4]; CORRECTED_ROWS];
+    for (block, sums) in r_k[..rows].chunks_mut(4).enumerate() {
+        let first_row = 4 * block;
+        let block_rows: [&[f64]; 4] =
+            std::array::from_fn(|r| array.info_row((first_row + r).min(rows - 1)));
+        let first = k_rows.partition_point(|(j, _)| *j < first_row);
+        for &(j, k_j) in &k_rows[first..] {
+            for (sum, row) in sums.iter_mut().zip(block_rows) {
+                let r_ij = row[j];
+                for (s, k) in sum.iter_mut().zip(k_j) {
+                    *s += r_ij * k;
+                }
+            }
+        }
+    }
+    r_k
 }
 
 /// Maps `[R | z]` about the error after a reset, `δx⁺`, to the error before it: with
@@ -46,25 +102,15 @@ pub(super) fn undo_reset_info(
     dx_hat: &[f64],
     inverse_blocks: &[(usize, Matrix3<f64>)],
     relabeling: Option<&RelabelingUndo>,
+    avx2: bool,
 ) {
     let n = array.n;
     if let Some(relabeling) = relabeling {
-        // Each row's R_i K first, four rows at a time (their twelve sums side by side, each
-        // over K's rows in order), then the sun sensor's columns.
+        // Each row's R_i K first, then the sun sensor's columns.
         let rows = CORRECTED_ROWS.min(n);
-        let mut r_k = [[0.0; 3]; CORRECTED_ROWS];
-        for (block, sums) in r_k[..rows].chunks_mut(4).enumerate() {
-            for &(j, k_j) in &relabeling.reset.k_rows {
-                for (r, sum) in sums.iter_mut().enumerate() {
-                    let r_ij = array.info_row(4 * block + r)[j];
-                    for (s, k) in sum.iter_mut().zip(k_j) {
-                        *s += r_ij * k;
-                    }
-                }
-            }
-        }
+        let r_k = sqrt_info_times_k(array, &relabeling.k_rows, rows, avx2);
         for (i, g) in r_k[..rows].iter().enumerate() {
-            let change = nalgebra::RowVector3::from(*g) * relabeling.undo;
+            let change = nalgebra::RowVector3::new(g[0], g[1], g[2]) * relabeling.undo;
             let row = array.info_row_mut(i);
             for c in 0..3 {
                 row[DX_THETA_SUN + c] += change[c];
@@ -152,7 +198,13 @@ pub fn undo_reset(
     }
     let relabeling = relabeling.copied().map(RelabelingUndo::new).transpose()?;
     let mut array = SweepArray::new(r, z, 0);
-    undo_reset_info(&mut array, dx_hat, inverse_blocks, relabeling.as_ref());
+    undo_reset_info(
+        &mut array,
+        dx_hat,
+        inverse_blocks,
+        relabeling.as_ref(),
+        crate::householder::has_avx2(),
+    );
     (*r, *z) = array.to_parts();
     Ok(())
 }
@@ -176,6 +228,63 @@ pub fn estimator_reset_inverse_blocks(
         let theta = Vector3::new(dx_hat[offset], dx_hat[offset + 1], dx_hat[offset + 2]);
         if theta != Vector3::zeros() {
             inverse_blocks.push((offset, reset_block_inverse(&theta)));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimator::relabeling::CORRECTION_ROWS;
+
+    /// Reproducible numbers in [-0.5, 0.5) (a linear congruential sequence from `seed`).
+    fn uniform_numbers(mut seed: u64) -> impl FnMut() -> f64 {
+        move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        }
+    }
+
+    /// `R K` on the corrected rows of a random upper-triangular `R` (with noise columns in
+    /// front, as the sweep's array has them): the AVX2 build against the portable one bit for
+    /// bit, and both against the dense product.
+    #[test]
+    fn the_blocked_r_k_is_the_dense_product() {
+        let mut next = uniform_numbers(11);
+        let r = DMatrix::from_fn(ERROR_LEN, ERROR_LEN, |i, j| match (i, j) {
+            (i, j) if i == j => 1.0 + next().abs(),
+            (i, j) if i < j => next(),
+            _ => 0.0,
+        });
+        let z = DVector::from_fn(ERROR_LEN, |_, _| next());
+        let array = SweepArray::new(&r, &z, 6);
+        let rows = CORRECTION_ROWS
+            .iter()
+            .flat_map(|&(first, count)| first..first + count);
+        let mut k_rows = [(0, [0.0; 4]); CORRECTION_ROW_COUNT];
+        let mut k = DMatrix::<f64>::zeros(ERROR_LEN, 3);
+        for (slot, j) in k_rows.iter_mut().zip(rows) {
+            let values = [next(), next(), next()];
+            *slot = (j, [values[0], values[1], values[2], 0.0]);
+            for c in 0..3 {
+                k[(j, c)] = values[c];
+            }
+        }
+        let dense = &r * &k;
+        let portable = sqrt_info_times_k(&array, &k_rows, CORRECTED_ROWS, false);
+        for (i, got) in portable.iter().enumerate() {
+            for c in 0..3 {
+                assert!((got[c] - dense[(i, c)]).abs() < 1e-14, "({i}, {c})");
+            }
+        }
+        if crate::householder::has_avx2() {
+            let avx2 = sqrt_info_times_k(&array, &k_rows, CORRECTED_ROWS, true);
+            let bits = |m: &[[f64; 4]; CORRECTED_ROWS]| {
+                m.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>()
+            };
+            assert_eq!(bits(&portable), bits(&avx2));
         }
     }
 }

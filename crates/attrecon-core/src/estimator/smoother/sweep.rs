@@ -377,7 +377,13 @@ where
     for k in (0..steps.len()).rev() {
         visit(k + 1, &array)?;
         let dx_hat = steps.reset(k, &mut work.blocks, &mut work.relabeling)?;
-        undo_reset_info(&mut array, dx_hat, &work.blocks, work.relabeling.as_ref());
+        undo_reset_info(
+            &mut array,
+            dx_hat,
+            &work.blocks,
+            work.relabeling.as_ref(),
+            work.avx2,
+        );
         steps.transition(k, &mut work.phi_dyn);
         work.decay = steps.decay(k);
         steps.noise_entries(k, &mut work.entries);
