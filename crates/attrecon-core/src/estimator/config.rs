@@ -253,6 +253,11 @@ pub struct EstimatorConfig {
     /// A gap without measurements longer than this (s) starts the dynamic states again from
     /// the data (the driver of python/attrecon/estimation/segments.py reads it).
     pub reinitialization_gap_s: f64,
+    /// The fold's reset carries the body relabeling's blind direction onto the new
+    /// reference's (estimator::relabeling, docs/design.md §40). Off, the plain first-order
+    /// reset, which lets the spin phase walk along that direction over days; kept to measure
+    /// what the relabeled reset changes.
+    pub relabeled_reset: bool,
 }
 
 impl EstimatorConfig {
@@ -294,6 +299,7 @@ impl EstimatorConfig {
             recovery_probability: DEFAULT_RECOVERY_PROBABILITY,
             lost_filter_s: DEFAULT_LOST_FILTER_S,
             reinitialization_gap_s: DEFAULT_REINITIALIZATION_GAP_S,
+            relabeled_reset: true,
         }
     }
 
