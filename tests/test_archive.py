@@ -214,7 +214,7 @@ def test_a_second_satellite_is_told_apart_by_its_telemetry(data, tmp_path, capsy
 def test_one_ingest_reads_each_orbit_source_once(data, tmp_path, monkeypatch):
     """The field check of every file needs the satellite's orbit: a command reads each stored
     source once, however many files it takes (a month's OEM takes a second to read)."""
-    archive_ingest = importlib.import_module("attrecon.archive.ingest")
+    archive_ingest = importlib.import_module("attrecon.archive.ingestion")
     root = tmp_path / "archive"
     init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], arc_hours=1)
     init(root, data["b"] / "spacecraft.toml", [data["b"] / "orbit.tle"], "dawn", arc_hours=1)
