@@ -62,7 +62,7 @@ import numpy as np
 
 from attrecon import toml_writer
 from attrecon.archive import ingest, init, run, status
-from attrecon.archive.ingest import _field_agreement
+from attrecon.archive.ingestion import _field_agreement
 from attrecon.archive.layout import DEFAULT_FIELD_CHECK_FRACTION
 from attrecon.archive.progress import RunProgress
 from attrecon.errors import ArchiveError, AttreconError

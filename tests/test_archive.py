@@ -214,7 +214,7 @@ def test_a_second_satellite_is_told_apart_by_its_telemetry(data, tmp_path, capsy
 def test_one_ingest_reads_each_orbit_source_once(data, tmp_path, monkeypatch):
     """The field check of every file needs the satellite's orbit: a command reads each stored
     source once, however many files it takes (a month's OEM takes a second to read)."""
-    archive_ingest = importlib.import_module("attrecon.archive.ingest")
+    archive_ingest = importlib.import_module("attrecon.archive.ingestion")
     root = tmp_path / "archive"
     init(root, data["a"] / "spacecraft.toml", [data["a"] / "orbit.tle"], arc_hours=1)
     init(root, data["b"] / "spacecraft.toml", [data["b"] / "orbit.tle"], "dawn", arc_hours=1)
@@ -570,3 +570,17 @@ def test_files_get_the_users_umask(data, tmp_path):
         if path.is_symlink():
             continue
         assert mode == (0o750 if path.is_dir() else 0o640), (path, oct(mode))
+
+
+def test_the_packages_functions_are_not_shadowed_by_its_modules():
+    """``attrecon.archive.ingest`` and ``.status`` stay the functions once the modules behind
+    them are loaded (a module named like a function of its package replaces it on loading)."""
+    import importlib
+
+    import attrecon.archive as archive_package
+
+    for module in ("ingestion", "status_table", "runner"):
+        importlib.import_module(f"attrecon.archive.{module}")
+    for name in ("init", "add_orbit", "ingest", "run", "status"):
+        function = getattr(archive_package, name)
+        assert callable(function) and function.__module__ == "attrecon.archive", name
