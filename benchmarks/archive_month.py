@@ -512,7 +512,7 @@ def scored(root: Path, sims: dict[str, Path], gaps_ns: list[tuple[int, int]]) ->
         t = truth.times.tai_ns
         in_gap = np.zeros(len(t), dtype=bool)
         for first, last in gaps_ns:
-            in_gap |= (t > first) & (t < last)
+            in_gap |= (t >= first) & (t <= last)
         arcs = []
         for a in s["arcs"]:
             row = {k: a[k] for k in a if k not in ("products",)}
