@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from attrecon.errors import ConfigError
+from attrecon.pipeline import reconstitute
 from attrecon.products.evaluate import Truth, evaluate
 from attrecon.products.solution import Solution, read_table
 from attrecon.scenario import load_knowledge, load_scenario
@@ -189,20 +190,65 @@ size_nT = 20000.0
 """
 
 
-def test_a_lost_filter_restarts_from_a_new_fix_and_the_outputs_run_on(tmp_path):
-    # The two readings the start's fixes are made of are 20 000 nT off: the filter starts tens
-    # of degrees from the truth, every sensor's residuals fail, and after lost_filter_s
-    # (shortened to a minute here) the run starts again from a fix of later data.
+def test_the_start_takes_no_reading_a_fault_changed(tmp_path):
+    # The magnetometer's readings at 0 s and 5 s, where the first fixes would be, are 20 000 nT
+    # off: their angle to the Sun disagrees with the models' by far more than the knowledge
+    # allows, and the start takes the first pair of fixes whose readings agree.
     scenario = _scenario(tmp_path, BAD_START)
-    folder = arcs.simulate_and_reconstitute(
-        scenario,
-        tmp_path / "arc",
-        900.0,
-        1,
-        True,
-        lambda spacecraft: _set_ground(spacecraft, "lost_filter_s", 60.0),
-    )
+    folder = arcs.simulate_and_reconstitute(scenario, tmp_path / "arc", 900.0, 1, True)
     summary = json.loads((folder / "rec" / "summary.json").read_text())
+    assert summary["start"]["t_s"] not in (0.0, 5.0)
+    assert 0.0 < summary["start"]["t_s"] < 10.0
+    assert summary["fault_handling"]["restarts"] == []
+    metrics = evaluate(Solution.load(folder / "rec"), Truth.load(folder / "sim"), after_s=100.0)
+    assert metrics["attitude_error_deg"]["rms"] < RESTARTED_RMS_DEG
+
+
+def _turn_about_the_sun(telemetry, times_utc, angle_deg: float) -> None:
+    """The magnetometer's readings at ``times_utc`` turned about the Sun's direction of the
+    same instant (sensor axes; both sensors are mounted along the body axes): the angle to the
+    Sun and the magnitude stay, so nothing but the filter can tell them wrong, and a fix made
+    of them is ``angle_deg`` off about the Sun line."""
+    with telemetry.open(newline="") as f:
+        rows = list(csv.reader(f))
+    header = rows[0]
+    time, kind = header.index("time_utc"), header.index("kind")
+    sun = {r[time]: r for r in rows[1:] if r[kind] == "sun"}
+    columns = [header.index(f"mag_{a}_nT") for a in "xyz"]
+    alpha, beta = header.index("sun_alpha_deg"), header.index("sun_beta_deg")
+    turned = 0
+    for r in rows[1:]:
+        if r[kind] != "mag" or r[time] not in times_utc:
+            continue
+        s = sun[r[time]]
+        axis = np.array(
+            [np.tan(np.radians(float(s[alpha]))), np.tan(np.radians(float(s[beta]))), 1]
+        )
+        axis /= np.linalg.norm(axis)
+        m = np.array([float(r[c]) for c in columns])
+        a = np.radians(angle_deg)
+        m = m * np.cos(a) + np.cross(axis, m) * np.sin(a) + axis * (axis @ m) * (1 - np.cos(a))
+        for c, value in zip(columns, m, strict=True):
+            r[c] = repr(float(value))
+        turned += 1
+    assert turned == len(times_utc)
+    with telemetry.open("w", newline="") as f:
+        csv.writer(f).writerows(rows)
+
+
+def test_a_lost_filter_restarts_from_a_new_fix_and_the_outputs_run_on(tmp_path):
+    # The two readings the start's fixes are made of are turned 90 deg about the Sun: the
+    # filter starts that far from the truth, every sensor's residuals fail, and after
+    # lost_filter_s (shortened to a minute here) the run starts again from a fix of later data.
+    folder = tmp_path / "arc"
+    sim = folder / "sim"
+    simulate(load_scenario("alexis"), sim, duration_s=900.0, seed=1)
+    _set_ground(sim / "spacecraft.toml", "lost_filter_s", 60.0)
+    epoch = read_telemetry(sim / "telemetry.csv").span()[0]
+    _turn_about_the_sun(sim / "telemetry.csv", set((epoch + np.array([0.0, 5.0])).utc_iso(6)), 90.0)
+    reconstitute(sim / "telemetry.csv", sim / "orbit.tle", folder / "rec")
+    summary = json.loads((folder / "rec" / "summary.json").read_text())
+    assert summary["start"]["t_s"] == 0.0
     restarts = summary["fault_handling"]["restarts"]
     assert len(restarts) >= 1
     restart_s = restarts[0]["t_s"]

@@ -4,6 +4,10 @@ filtering, so the filter starts within a few degrees of the truth.
 - With sun and magnetometer: TRIAD (Sun primary) at the first epoch with both, and again
   ``start_fix_separation_s`` later; the rate is the rotation between the two fixes over the
   time between them (their common errors, bias and misalignment, cancel in the difference).
+  An epoch is a candidate only when its two readings agree with the models on the one thing
+  that does not depend on the attitude, the angle between the Sun and the field
+  (:func:`consistent_pairs`): a reading that a fault has changed (a stuck or saturated axis, a
+  spike, a glint) would make a fix tens of degrees off.
 - With no magnetometer: the Sun and the nadir direction that a pair of horizon crossings
   gives (at the middle of an Earth-in/Earth-out pair the line of sight lies in the plane of
   the spin axis and the nadir); the rate from the time between successive pairs.
@@ -12,6 +16,7 @@ filtering, so the filter starts within a few degrees of the truth.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -61,6 +66,48 @@ def _pairs_with_both(stream: MeasurementStream) -> tuple[np.ndarray, np.ndarray]
     return sun[close], mag[best[close]]
 
 
+def consistent_pairs(
+    stream: MeasurementStream, knowledge: Knowledge, sun: np.ndarray, mag: np.ndarray
+) -> np.ndarray:
+    """Which (sun, magnetometer) row pairs agree with the models on the angle between the Sun
+    and the field, to the gate's multiple of that angle's 1-sigma (the gate's probability, for
+    one degree of freedom). The sigma takes what the knowledge allows of each: the sun
+    sensor's noise and the two sensors' misalignment priors (per axis), and the field's
+    direction through its magnitude, from the magnetometer's noise, its bias prior and the
+    field model's error (about 0.8 deg, a 3.8 deg gate, for the default spacecraft on a
+    25 000 nT field)."""
+    if len(sun) == 0:
+        return np.zeros(0, dtype=bool)
+    s_body = sun_body_vector(
+        stream.value[sun, 0], stream.value[sun, 1], knowledge.sun_sensor.q_sensor_body
+    )
+    m_body = _core.quat_rotate(conjugate(knowledge.magnetometer.q_sensor_body), stream.value[mag])
+    b_model = stream.env[mag, :3]
+    measured = _angle(s_body, m_body)
+    modelled = _angle(stream.env[sun, :3], b_model)
+    g = knowledge.ground
+    field_nT = np.hypot.reduce(
+        [
+            knowledge.magnetometer.noise_nT,
+            g.mag_bias_prior_sigma_nT,
+            g.knobs["field_model_error_nT"],
+        ]
+    )
+    sigma_rad = np.sqrt(
+        np.radians(knowledge.sun_sensor.noise_deg) ** 2
+        + np.radians(g.sun_misalignment_prior_deg) ** 2
+        + np.radians(g.mag_misalignment_prior_deg) ** 2
+        + (field_nT / np.linalg.norm(b_model, axis=1)) ** 2
+    )
+    gate = NormalDist().inv_cdf(0.5 + 0.5 * g.knobs["gate_probability"])
+    return np.abs(measured - modelled) <= gate * sigma_rad
+
+
+def _angle(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The angle between the rows of two arrays of vectors [rad]."""
+    return np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.sum(u * v, axis=1))
+
+
 def _fix_sun_mag(stream, knowledge: Knowledge, i_sun: int, i_mag: int) -> np.ndarray:
     s_body = sun_body_vector(
         stream.value[i_sun : i_sun + 1, 0],
@@ -74,6 +121,8 @@ def _fix_sun_mag(stream, knowledge: Knowledge, i_sun: int, i_mag: int) -> np.nda
 
 def start_sun_mag(stream: MeasurementStream, knowledge: Knowledge) -> Start | None:
     sun, mag = _pairs_with_both(stream)
+    keep = consistent_pairs(stream, knowledge, sun, mag)
+    sun, mag = sun[keep], mag[keep]
     if len(sun) == 0:
         return None
     separation = knowledge.ground.start_fix_separation_s
