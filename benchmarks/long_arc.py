@@ -2,10 +2,11 @@
 and the figures day by day (docs/validation.md, *Long arcs*).
 
 Usage: ``python benchmarks/long_arc.py [--scenario alexis] [--days 7] [--seeds 1 2 3 4 5]
-[--out DIR]``. Prints two Markdown tables: the forward filter day by day (rms, mean error about
-body z, median 1-sigma about z, the fraction of epochs outside its 3-sigma), and the whole arc
-(the smoothed rms and its fraction outside 3-sigma, and each final estimate of the constant
-parameters against the truth in its own sigmas, the largest named).
+[--out DIR]``. Prints three Markdown tables: the forward filter day by day (rms, mean error
+about body z, median 1-sigma about z, the fraction of epochs outside its 3-sigma), the whole arc
+(the smoothed rms and its fraction outside 3-sigma, and the largest of the final estimates of
+the constant parameters against the truth in their own sigmas, named), and those final errors
+group by group (the largest of each group).
 """
 
 from __future__ import annotations
@@ -28,6 +29,15 @@ from attrecon.simulation.run import simulate
 DAY_S = 86400.0
 #: The core's order of the inertia error (docs/models/estimator.md).
 INERTIA_NAMES = ("xx", "yy", "zz", "xy", "xz", "yz")
+#: The groups of the final constants' table, by the prefix of their names in final_sigmas.
+GROUPS = (
+    ("inertia", "inertia "),
+    ("sun misalignment", "sun misalignment "),
+    ("mag misalignment", "mag misalignment "),
+    ("hor misalignment", "hor misalignment "),
+    ("mag bias", "mag bias "),
+    ("eddy factor", "eddy factor"),
+)
 
 
 def daily(solution: Solution, truth: Truth, days: int) -> list[dict]:
@@ -98,6 +108,17 @@ def final_sigmas(solution: Solution, truth: Truth) -> dict[str, float]:
     return {name: float(value) for name, value in out.items()}
 
 
+def group_errors(final: dict[str, float]) -> list[str]:
+    """The largest final error of each of GROUPS, in sigmas, with its element or axis."""
+    cells = []
+    for _, prefix in GROUPS:
+        group = {k: v for k, v in final.items() if k.startswith(prefix)}
+        name, value = max(group.items(), key=lambda item: abs(item[1]))
+        which = name.removeprefix(prefix)
+        cells.append(f"{value:+.1f}" + (f" ({which})" if which else ""))
+    return cells
+
+
 def run(scenario_name: str, seed: int, days: int, folder: Path) -> dict:
     simulate(load_scenario(scenario_name), folder / "sim", duration_s=days * DAY_S, seed=seed)
     reconstitute(folder / "sim" / "telemetry.csv", folder / "sim" / "orbit.tle", folder / "rec")
@@ -145,6 +166,11 @@ def main() -> None:
         name, value = max(r["final_sigmas"].items(), key=lambda item: abs(item[1]))
         s = r["smoothed"]
         print(f"| {seed} | {s['rms']:.3f} | {s['outside_3sigma']:.3f} | {value:+.1f} ({name}) |")
+    print()
+    print("| seed | " + " | ".join(f"{group}, σ" for group, _ in GROUPS) + " |")
+    print("|---" * (len(GROUPS) + 1) + "|")
+    for seed, r in results.items():
+        print(f"| {seed} | " + " | ".join(group_errors(r["final_sigmas"])) + " |")
 
 
 if __name__ == "__main__":
