@@ -10,7 +10,7 @@ from support import arcs
 @pytest.fixture(scope="session")
 def one_orbit(tmp_path_factory):
     """One orbit of `alexis`, seed 1, smoothed: the folder with sim/ and rec/. Made once for the
-    session and shared by every module that reads it, so no test may write into it."""
+    test run and shared by every module that reads it, so no test may write into it."""
     return arcs.one_orbit(tmp_path_factory.mktemp("one_orbit"))
 
 
