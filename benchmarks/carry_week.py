@@ -8,8 +8,11 @@ calibration carried").
 Usage: ``python benchmarks/carry_week.py [--scenario alexis] [--days 7] [--seeds 1 2 3 4 5]
 [--out DIR] [--workers N]``. Prints a Markdown table per seed (a row per day: the smoothed rms
 and its fraction outside 3 sigma, the constant phase error, the body phase's sigma at the day's
-end in the forward pass and in the smoothed run, the forward calibration's normalized error)
-and one over the seeds (the means per day).
+end in the forward pass and in the smoothed run, the smoothed sigma about body z (the spin axis
+within 2 deg) as its median over the day, the forward calibration's normalized error) and one
+over the seeds (the means per day). With ``--out``, each seed's rows are kept in
+``DIR/seedN/week.json`` and read back by a later run instead of being computed again, so that
+seeds can be added run by run.
 
 The constants' NEES: the forward calibration's mean ``p`` and square-root information ``R``
 after each day (docs/models/calibration-carry.md), against the truth's constants ``p_true`` in
@@ -20,6 +23,7 @@ information is honest.
 from __future__ import annotations
 
 import argparse
+import json
 import tempfile
 import warnings
 from pathlib import Path
@@ -112,6 +116,9 @@ def one_seed(scenario_name: str, seed: int, days: int, folder: Path, workers) ->
                 "phase_error_deg": figures["body_phase"]["constant_error_deg"],
                 "forward_phase_sigma_deg": calibration.body_phase_sigma_deg,
                 "phase_sigma_deg": arc["body_phase_sigma_deg"],
+                "median_sigma_z_deg": float(
+                    np.median(Solution.load(arc["products"]).sigma_att_body_deg[:, 2])
+                ),
                 "constants_nees_per_dof": float(whitened @ whitened) / len(PARAMETER_NAMES),
             }
         )
@@ -129,41 +136,52 @@ def main() -> None:
     root = args.out or Path(tempfile.mkdtemp(prefix="attrecon-carry-week-"))
     weeks = {}
     for seed in args.seeds:
-        weeks[seed] = one_seed(args.scenario, seed, args.days, root / f"seed{seed}", args.workers)
+        kept = root / f"seed{seed}" / "week.json"
+        if kept.is_file():
+            weeks[seed] = json.loads(kept.read_text())
+        else:
+            weeks[seed] = one_seed(
+                args.scenario, seed, args.days, root / f"seed{seed}", args.workers
+            )
+            kept.write_text(json.dumps(weeks[seed]))
         print(f"\nseed {seed}\n")
         print(
             "| day | smoothed rms | outside 3σ | phase error | phase σ: forward | smoothed | "
-            "constants' NEES / dof |"
+            "median σ about z | constants' NEES / dof |"
         )
-        print("|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|")
         for row in weeks[seed]:
             if row["state"] != "done":
-                print(f"| {row['day']} | {row['state']}: {row['reason']} | | | | | |")
+                print(f"| {row['day']} | {row['state']}: {row['reason']} | | | | | | |")
                 continue
             print(
                 f"| {row['day']} | {row['rms_deg']:.3f} | {row['outside_3sigma']:.4f} | "
                 f"{row['phase_error_deg']:+.3f} | {row['forward_phase_sigma_deg']:.3f} | "
-                f"{row['phase_sigma_deg']:.3f} | "
+                f"{row['phase_sigma_deg']:.3f} | {row['median_sigma_z_deg']:.3f} | "
                 f"{row['constants_nees_per_dof']:.2f} |",
                 flush=True,
             )
-    print("\nover the seeds\n")
+    print(f"\nover the seeds ({len(weeks)})\n")
     print(
         "| day | mean smoothed rms | largest outside 3σ | mean phase σ: forward | smoothed | "
-        "constants' NEES / dof |"
+        "median σ about z | constants' NEES / dof: mean | range |"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for day in range(1, args.days + 1):
         rows = [w[day - 1] for w in weeks.values() if w[day - 1]["state"] == "done"]
         if not rows:
             continue
+        nees = [r["constants_nees_per_dof"] for r in rows]
         print(
             f"| {day} | {np.mean([r['rms_deg'] for r in rows]):.3f} | "
             f"{max(r['outside_3sigma'] for r in rows):.4f} | "
             f"{np.mean([r['forward_phase_sigma_deg'] for r in rows]):.3f} | "
             f"{np.mean([r['phase_sigma_deg'] for r in rows]):.3f} | "
-            f"{np.mean([r['constants_nees_per_dof'] for r in rows]):.2f} |"
+            f"{np.mean([r['median_sigma_z_deg'] for r in rows]):.3f} | "
+            f"{np.mean(nees):.2f} | {min(nees):.2f} – {max(nees):.2f} |"
         )
+    every = [r["constants_nees_per_dof"] for w in weeks.values() for r in w if r["state"] == "done"]
+    print(f"\nconstants' NEES / dof over every seed and day: mean {np.mean(every):.2f}")
 
 
 if __name__ == "__main__":

@@ -10,8 +10,9 @@ import re
 import numpy as np
 import pytest
 
-from attrecon.errors import ConfigError
+from attrecon.errors import AttreconError, ConfigError
 from attrecon.pipeline import reconstitute
+from attrecon.products.aem import read_aem
 from attrecon.products.evaluate import Truth, evaluate
 from attrecon.products.solution import Solution, read_table
 from attrecon.scenario import load_knowledge, load_scenario
@@ -236,10 +237,12 @@ def _turn_about_the_sun(telemetry, times_utc, angle_deg: float) -> None:
         csv.writer(f).writerows(rows)
 
 
-def test_a_lost_filter_restarts_from_a_new_fix_and_the_outputs_run_on(tmp_path):
-    # The two readings the start's fixes are made of are turned 90 deg about the Sun: the
-    # filter starts that far from the truth, every sensor's residuals fail, and after
-    # lost_filter_s (shortened to a minute here) the run starts again from a fix of later data.
+def test_a_filter_lost_from_its_first_fix_restarts_and_keeps_no_outputs_of_it(tmp_path):
+    # The two readings the start's fixes are made of are turned 90 deg about the Sun, which
+    # keeps the angle between the Sun and the field that the start checks: the filter starts
+    # that far from the truth, every sensor's residuals fail, and after lost_filter_s
+    # (shortened to a minute here) the run starts again from a fix of later data. Nothing the
+    # lost segment made was right, so the products begin at the restart's fix.
     folder = tmp_path / "arc"
     sim = folder / "sim"
     simulate(load_scenario("alexis"), sim, duration_s=900.0, seed=1)
@@ -248,22 +251,29 @@ def test_a_lost_filter_restarts_from_a_new_fix_and_the_outputs_run_on(tmp_path):
     _turn_about_the_sun(sim / "telemetry.csv", set((epoch + np.array([0.0, 5.0])).utc_iso(6)), 90.0)
     reconstitute(sim / "telemetry.csv", sim / "orbit.tle", folder / "rec")
     summary = json.loads((folder / "rec" / "summary.json").read_text())
-    assert summary["start"]["t_s"] == 0.0
-    restarts = summary["fault_handling"]["restarts"]
-    assert len(restarts) >= 1
-    restart_s = restarts[0]["t_s"]
-    assert restart_s > summary["start"]["t_s"]
-    # The outputs run on through the restart, one a second, none twice.
+    (restart, *_) = summary["fault_handling"]["restarts"]
+    assert restart["lost_from_start"]
+    assert restart["lost_start"]["t_s"] == 0.0
+    assert restart["t_s"] > 0.0
+    assert restart["outputs_dropped_utc"] == [
+        restart["lost_start"]["time_utc"],
+        restart["time_utc"],
+    ]
+    # The arc's start is the fix that held; the outputs run from it, one a second, none twice.
+    assert summary["start"]["t_s"] == restart["t_s"]
     for name in ("attitude.csv", "attitude_filter.csv"):
         t_s = read_table(folder / "rec" / name)["t_s"]
+        assert t_s[0] == np.ceil(restart["t_s"]), name
         assert np.all(np.diff(t_s) == 1.0) and t_s[-1] == 900.0, name
-    # One record per measurement the stream held.
+    # One record per measurement the stream held; the lost segment's are before the start.
     residuals = read_table(folder / "rec" / "residuals.csv")
     per_measurement = {
         (s, t) for s, t in zip(np.asarray(residuals["sensor"]), residuals["t_s"], strict=True)
     }
     counts = summary["measurements"]
     assert len(per_measurement) == sum(c["available"] for c in counts.values())
+    before = np.asarray(residuals["t_s"]) < restart["t_s"]
+    assert before.any() and set(np.asarray(residuals["reason"])[before]) == {"before start"}
     metrics = evaluate(Solution.load(folder / "rec"), Truth.load(folder / "sim"), after_s=100.0)
     assert metrics["attitude_error_deg"]["rms"] < RESTARTED_RMS_DEG
 
@@ -337,3 +347,44 @@ def test_fault_handling_knobs_outside_their_ranges_are_refused(tmp_path, key, va
     _set_ground(folder / "spacecraft.toml", key, value)
     with pytest.raises(ConfigError, match=message):
         load_knowledge(folder / "spacecraft.toml")
+
+
+def test_a_segment_lost_from_its_fix_inside_the_arc_leaves_a_span_without_a_solution(tmp_path):
+    # The long-gap arc again, with the two readings of the reinitialization's fix turned
+    # 90 deg about the Sun: that segment is lost from its own fix and restarts. The span from
+    # its fix to the restart has no solution: the tables skip it, the AEM has a segment on
+    # each side, and attitude-at refuses a time inside it and answers on both sides.
+    scenario = _scenario(tmp_path, LONG_GAP)
+
+    def shorter_tests(spacecraft):
+        _set_ground(spacecraft, "reinitialization_gap_s", 600.0)
+        _set_ground(spacecraft, "lost_filter_s", 60.0)
+
+    clean = arcs.simulate_and_reconstitute(
+        scenario, tmp_path / "clean", 3600.0, 1, False, shorter_tests
+    )
+    (reinit,) = json.loads((clean / "rec" / "summary.json").read_text())["fault_handling"][
+        "reinitializations"
+    ]
+    sim = clean / "sim"
+    epoch = read_telemetry(sim / "telemetry.csv").span()[0]
+    separation_s = load_knowledge(sim / "spacecraft.toml").ground.start_fix_separation_s
+    fix_s = np.array([reinit["t_s"], reinit["t_s"] + separation_s])
+    _turn_about_the_sun(sim / "telemetry.csv", set((epoch + fix_s).utc_iso(6)), 90.0)
+    rec = tmp_path / "rec"
+    reconstitute(sim / "telemetry.csv", sim / "orbit.tle", rec, smooth=True)
+    summary = json.loads((rec / "summary.json").read_text())
+    (restart,) = [r for r in summary["fault_handling"]["restarts"] if r["lost_from_start"]]
+    from_s, to_s = restart["lost_start"]["t_s"], restart["t_s"]
+    assert from_s == reinit["t_s"] and to_s > from_s
+    t_s = read_table(rec / "attitude.csv")["t_s"]
+    assert not np.any((t_s >= from_s) & (t_s < to_s - 1e-9))
+    segments = read_aem(rec / "attitude.aem")
+    assert len(segments) == 2
+    assert segments[0].times[-1].seconds_since(epoch) < from_s
+    assert abs(segments[1].times[0].seconds_since(epoch) - np.ceil(to_s)) < 1e-6
+    solution = Solution.load(rec)
+    with pytest.raises(AttreconError, match="has no solution: the filter was lost"):
+        solution.attitude_at(epoch + np.array([(from_s + to_s) / 2]))
+    q, _, _ = solution.attitude_at(epoch + np.array([from_s - 10.0, to_s + 10.0]))
+    assert np.all(np.isfinite(q))

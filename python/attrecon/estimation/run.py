@@ -166,7 +166,7 @@ def run_filter(
         except _core.CoreError as exc:
             raise AttreconError(f"the filter cannot run on this input: {exc}") from exc
 
-    result, residuals, handling = run_segments(
+    result, residuals, handling, start = run_segments(
         run_core,
         stream,
         knowledge,

@@ -11,7 +11,10 @@ deterministic fix (docs/models/estimator.md, "Fault handling"):
   profile) from what the segment before knew of them at its end.
 
 Each segment keeps its outputs and residuals up to the next segment's fix, so the outputs run
-on without a gap or an overlap and every measurement has one record. Each segment is smoothed
+on without a gap or an overlap and every measurement has one record; but a segment lost from
+its own first fix (the data that made it were bad) was never right and keeps nothing: its
+measurements go to the next segment as before that one's start, and the outputs have a gap
+there (at the arc's start, the arc's outputs begin at the restart's fix). Each segment is smoothed
 on its own (the smoother's record does not cross a restart). One segment, the usual case, is
 the core's run itself, untouched.
 """
@@ -284,6 +287,7 @@ def run_segments(
         if len(handling.restarts) >= MAX_RESTARTS:
             run_config = {**config, "lost_filter_s": 0.0}
         run = run_core(rows, x0, r0, t0_s, outputs, run_config)
+        residuals = run.take_residuals()
         lost = run.lost
         restart = None
         if lost is not None:
@@ -294,9 +298,19 @@ def run_segments(
             if restart is not None and restart.t_s >= end_s:
                 restart = None
             untested = {**config, "lost_filter_s": 0.0}
+            if restart is not None and _lost_from_own_fix(
+                run, t0_s, knowledge.ground.start_fix_separation_s
+            ):
+                # Nothing of this segment was ever right: it keeps no outputs, and its
+                # measurements go to the next segment as before that one's start.
+                handling.restarts.append(_restart_entry(epoch, restart, lost, start))
+                start = restart
+                x0, r0 = _prior_at(knowledge, restart, calibration, epoch)
+                continue
             if restart is None:
                 # No fix before the segment's end: it runs on without the test.
                 run = run_core(rows, x0, r0, t0_s, outputs, untested)
+                residuals = run.take_residuals()
             elif restart.t_s > lost["detected_s"]:
                 # The lost run stopped before the new fix: it runs again up to the fix,
                 # without the test, so that the outputs reach the fix.
@@ -305,28 +319,17 @@ def run_segments(
                 rows = slice(first_row, end_row)
                 outputs = output_t_s[(output_t_s >= t0_s) & (output_t_s < end_s)]
                 run = run_core(rows, x0, r0, t0_s, outputs, untested)
+                residuals = run.take_residuals()
         if restart is not None:
             end_s = restart.t_s
-        residuals = run.take_residuals()
         piece = Piece(run, start, first_row, end_s, residuals, prior_x=x0, prior_r=r0)
         piece.outputs = slice(0, int(np.searchsorted(np.asarray(run.t_s), end_s, side="left")))
         pieces.append(piece)
         handling.failed_spans += _spans(run, epoch, end_s)
         if restart is not None:
-            handling.restarts.append(
-                {
-                    "time_utc": _utc(epoch, restart.t_s),
-                    "t_s": restart.t_s,
-                    "lost_since_utc": _utc(epoch, lost["since_s"]),
-                    "detected_utc": _utc(epoch, lost["detected_s"]),
-                    "reason": "every reporting sensor's residuals failed together",
-                    "start": _start_entry(restart, epoch),
-                }
-            )
+            handling.restarts.append(_restart_entry(epoch, restart, lost, None))
             start = restart
-            x0, r0 = prior(knowledge, restart)
-            if calibration is not None:
-                x0, r0, _ = prior_from(calibration, x0, r0, knowledge, epoch + restart.t_s)
+            x0, r0 = _prior_at(knowledge, restart, calibration, epoch)
         elif boundary is not None:
             before_s, after_s, fix = boundary
             carried = from_run(
@@ -353,6 +356,48 @@ def run_segments(
             break
         first_row = int(np.searchsorted(stream.t_s, start.t_s, side="left"))
     if len(pieces) == 1:
-        return pieces[0].run, pieces[0].residuals, handling
+        return pieces[0].run, pieces[0].residuals, handling, pieces[0].start
     joined = SegmentedRun(pieces)
-    return joined, joined.take_residuals(), handling
+    return joined, joined.take_residuals(), handling, pieces[0].start
+
+
+def _lost_from_own_fix(run: _core.FilterRun, t0_s: float, fix_window_s: float) -> bool:
+    """Whether a lost run never held the truth: one of the failed spans that made the loss
+    opened within ``fix_window_s`` of the run's first fix (the readings right after a wrong fix
+    disagree with it at once; a sensor consistent with the wrong attitude, such as a sun
+    sensor when the error is a turn about the Sun line, may still pass until the loss). A run
+    that tracked before it was lost opens its spans later."""
+    spans = run.failed_spans
+    lost = run.lost
+    return any(
+        start_s <= t0_s + fix_window_s and end_s >= lost["since_s"]
+        for start_s, end_s in zip(spans["start_s"], spans["end_s"], strict=True)
+    )
+
+
+def _prior_at(knowledge: Knowledge, fix: Start, calibration: Calibration | None, epoch: Time):
+    """A restart's prior: the spacecraft file's, or the carried calibration's, as the arc's
+    first start had."""
+    x0, r0 = prior(knowledge, fix)
+    if calibration is not None:
+        x0, r0, _ = prior_from(calibration, x0, r0, knowledge, epoch + fix.t_s)
+    return x0, r0
+
+
+def _restart_entry(epoch: Time, fix: Start, lost: dict, lost_start: Start | None) -> dict:
+    """A restart as the summary lists it. A segment lost from its own first fix
+    (``lost_start``, the fix it was dropped with) keeps no outputs: ``outputs_dropped_utc``
+    is the span left without a solution."""
+    entry = {
+        "time_utc": _utc(epoch, fix.t_s),
+        "t_s": fix.t_s,
+        "lost_since_utc": _utc(epoch, lost["since_s"]),
+        "detected_utc": _utc(epoch, lost["detected_s"]),
+        "reason": "every reporting sensor's residuals failed together",
+        "lost_from_start": lost_start is not None,
+        "start": _start_entry(fix, epoch),
+    }
+    if lost_start is not None:
+        entry["outputs_dropped_utc"] = [_utc(epoch, lost_start.t_s), _utc(epoch, fix.t_s)]
+        entry["lost_start"] = _start_entry(lost_start, epoch)
+    return entry

@@ -17,6 +17,7 @@ and B = the body; that is the attitude matrix of the CCSDS attitude standards.
 from __future__ import annotations
 
 import datetime
+import itertools
 import re
 from dataclasses import dataclass
 from fractions import Fraction
@@ -101,17 +102,20 @@ def write_aem(
     version: int = 2,
     ref_frame: str = "EME2000",
     comments: tuple[str, ...] = (),
-    useable: tuple[Time, Time] | None = None,
     stamps_utc: np.ndarray | None = None,
+    segment_starts: tuple[int, ...] = (0,),
 ) -> None:
-    """Write one AEM segment (UTC time system). ``stamps_utc`` may pass the ISO strings of
-    ``times`` when the caller has them already."""
+    """Write the epochs as AEM segments (UTC time system), a new one at each index of
+    ``segment_starts`` (a span without a solution lies between two segments; nothing may
+    interpolate across it). ``stamps_utc`` may pass the ISO strings of ``times`` when the
+    caller has them already."""
     if version not in (1, 2):
         raise AttreconError(f"AEM version must be 1 or 2, got {version}")
     if ref_frame not in REF_FRAMES:
         raise AttreconError(f"the AEM reference frame must be one of {REF_FRAMES}, got {ref_frame}")
-    if len(times) < 2:
-        raise AttreconError("an AEM needs at least two epochs")
+    bounds = [*segment_starts, len(times)]
+    if bounds[0] != 0 or any(b - a < 2 for a, b in itertools.pairwise(bounds)):
+        raise AttreconError("an AEM segment needs at least two epochs")
     # q_body_ref = q_body_gcrs ⊗ q_gcrs_ref.
     q_gcrs_ref = _q_frame_gcrs(ref_frame) * np.array([1.0, -1.0, -1.0, -1.0])
     q = compose(q_body_gcrs, q_gcrs_ref)
@@ -121,7 +125,6 @@ def write_aem(
         stamps = _aem_time(times)
     else:
         stamps = np.char.rstrip(np.asarray(stamps_utc).astype("S"), b"Z")
-    useable = useable or (times[0], times[-1])
     created = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%S")
     header = [
         f"CCSDS_AEM_VERS = {version}.0",
@@ -129,50 +132,62 @@ def write_aem(
         f"horizon crossings and magnetometer",
         f"CREATION_DATE = {created}",
         "ORIGINATOR = ATTRECON",
-        "",
-        "META_START",
-        *(f"COMMENT {c}" for c in comments),
-        f"OBJECT_NAME = {object_name}",
-        f"OBJECT_ID = {object_id}",
-        "CENTER_NAME = EARTH",
-        f"REF_FRAME_A = {ref_frame}",
-        "REF_FRAME_B = SC_BODY_1",
     ]
-    if version == 1:
-        header.append("ATTITUDE_DIR = A2B")
-    header += [
-        "TIME_SYSTEM = UTC",
-        f"START_TIME = {stamps[0].decode()}",
-        f"USEABLE_START_TIME = {_aem_time(Time(np.atleast_1d(useable[0].tai_ns)))[0].decode()}",
-        f"USEABLE_STOP_TIME = {_aem_time(Time(np.atleast_1d(useable[1].tai_ns)))[0].decode()}",
-        f"STOP_TIME = {stamps[-1].decode()}",
-    ]
-    if version == 2:
-        header += ["ATTITUDE_TYPE = QUATERNION/ANGVEL", "ANGVEL_FRAME = SC_BODY_1"]
-    else:
-        header += [
-            "ATTITUDE_TYPE = QUATERNION/RATE",
-            "QUATERNION_TYPE = LAST",
-            "RATE_FRAME = REF_FRAME_B",
+
+    def metadata(first: str, last: str) -> list[str]:
+        lines = [
+            "",
+            "META_START",
+            *(f"COMMENT {c}" for c in comments),
+            f"OBJECT_NAME = {object_name}",
+            f"OBJECT_ID = {object_id}",
+            "CENTER_NAME = EARTH",
+            f"REF_FRAME_A = {ref_frame}",
+            "REF_FRAME_B = SC_BODY_1",
         ]
-    header += [
-        "INTERPOLATION_METHOD = HERMITE",
-        "INTERPOLATION_DEGREE = 3",
-        "META_STOP",
-        "",
-        "DATA_START",
-    ]
+        if version == 1:
+            lines.append("ATTITUDE_DIR = A2B")
+        lines += [
+            "TIME_SYSTEM = UTC",
+            f"START_TIME = {first}",
+            f"USEABLE_START_TIME = {first}",
+            f"USEABLE_STOP_TIME = {last}",
+            f"STOP_TIME = {last}",
+        ]
+        if version == 2:
+            lines += ["ATTITUDE_TYPE = QUATERNION/ANGVEL", "ANGVEL_FRAME = SC_BODY_1"]
+        else:
+            lines += [
+                "ATTITUDE_TYPE = QUATERNION/RATE",
+                "QUATERNION_TYPE = LAST",
+                "RATE_FRAME = REF_FRAME_B",
+            ]
+        return [
+            *lines,
+            "INTERPOLATION_METHOD = HERMITE",
+            "INTERPOLATION_DEGREE = 3",
+            "META_STOP",
+            "",
+            "DATA_START",
+        ]
+
     # The data lines are a space-separated table without a header, written by Arrow.
-    lines = {"epoch": stamps}
-    for name, column in (("q1", q[:, 1]), ("q2", q[:, 2]), ("q3", q[:, 3]), ("qc", q[:, 0])):
-        lines[name] = fixed_point(column, _QUATERNION_DIGITS)
-    for axis in range(3):
-        lines[f"rate_{axis}"] = fixed_point(rate_deg_s[:, axis], _RATE_DIGITS)
     options = pa_csv.WriteOptions(include_header=False, delimiter=" ", quoting_style="none")
     with atomic_path(path) as temporary, open(temporary, "wb") as out:
-        out.write("\n".join([*header, ""]).encode())
-        pa_csv.write_csv(table_from_columns(lines), out, options)
-        out.write(b"DATA_STOP\n")
+        out.write("\n".join(header).encode())
+        for a, b in itertools.pairwise(bounds):
+            out.write(
+                (
+                    "\n" + "\n".join(metadata(stamps[a].decode(), stamps[b - 1].decode())) + "\n"
+                ).encode()
+            )
+            lines = {"epoch": stamps[a:b]}
+            for name, k in (("q1", 1), ("q2", 2), ("q3", 3), ("qc", 0)):
+                lines[name] = fixed_point(q[a:b, k], _QUATERNION_DIGITS)
+            for axis in range(3):
+                lines[f"rate_{axis}"] = fixed_point(rate_deg_s[a:b, axis], _RATE_DIGITS)
+            pa_csv.write_csv(table_from_columns(lines), out, options)
+            out.write(b"DATA_STOP\n")
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,12 @@ from attrecon.estimation.layout import (
     X_Q_SUN,
 )
 from attrecon.orbit import load_orbit
-from attrecon.products.solution import ORBIT_COPY, SPACECRAFT_COPY, Solution
+from attrecon.products.solution import (
+    ORBIT_COPY,
+    SPACECRAFT_COPY,
+    Solution,
+    spans_without_solution_s,
+)
 from attrecon.scenario import load_knowledge
 from attrecon.textfiles import read_text
 from attrecon.times import Time
@@ -111,6 +116,16 @@ class AttitudePropagator:
                 f"{bad} is outside the solution's span {(solution.epoch + first).utc_iso(6)} .. "
                 f"{(solution.epoch + last).utc_iso(6)}"
             )
+        for from_s, to_s in spans_without_solution_s(solution.summary):
+            # The last epoch before the span is the lost segment's neighbour, not a solution
+            # to propagate across it.
+            inside = (t_s > from_s - 1e-9) & (t_s < to_s - 1e-9)
+            if inside.any():
+                raise AttreconError(
+                    f"{(solution.epoch + t_s[inside][0]).utc_iso(6)} has no solution: the filter "
+                    f"was lost from its first fix from {(solution.epoch + from_s).utc_iso(6)} to "
+                    f"the restart at {(solution.epoch + to_s).utc_iso(6)}"
+                )
 
     def at(self, times: Time):
         """(q_body_gcrs (N, 4), omega_body_rad_s (N, 3), sigma_att_body_deg (N, 3)) at

@@ -152,6 +152,27 @@ class Solution:
         )
 
 
+def spans_without_solution_s(summary: dict) -> list[tuple[float, float]]:
+    """``(from, to)`` in seconds since the arc's epoch of every span the products hold no
+    solution for: a segment lost from its own first fix, up to the restart's fix
+    (``summary.json: fault_handling.restarts``)."""
+    return [
+        (entry["lost_start"]["t_s"], entry["t_s"])
+        for entry in summary.get("fault_handling", {}).get("restarts", [])
+        if entry.get("lost_from_start")
+    ]
+
+
+def segment_starts(t_s: np.ndarray, summary: dict) -> tuple[int, ...]:
+    """The first output epoch of each stretch the spans without a solution leave (0 first)."""
+    starts = {0}
+    for _, to_s in spans_without_solution_s(summary):
+        first = int(np.searchsorted(t_s, to_s - 1e-9))
+        if 0 < first < len(t_s):
+            starts.add(first)
+    return tuple(sorted(starts))
+
+
 # --------------------------------------------------------------------------------------------
 # Writing
 

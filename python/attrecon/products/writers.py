@@ -23,6 +23,7 @@ from attrecon.products.solution import (
     final_estimates,
     parameter_columns,
     parameter_rows,
+    segment_starts,
 )
 from attrecon.times import Time
 
@@ -155,6 +156,7 @@ def _write_aem(staging, run, times, x, sigma, stamps, smoothed: bool, aem_versio
         object_id=run.summary.get("object_id") or "UNKNOWN",
         version=aem_version,
         stamps_utc=stamps,
+        segment_starts=segment_starts(times.seconds_since(run.epoch), run.summary),
         comments=(
             f"{'smoother' if smoothed else 'filter'} solution; median 1-sigma attitude "
             f"{np.median(np.degrees(sigma_att_rad).max(axis=1)):.3f} deg",

@@ -9,9 +9,13 @@
 //! * **the Moon**: a horizon crossing whose line of sight, with the estimated attitude, passes
 //!   within the Moon's disc (plus the field of view's half-width and the gate's multiple of the
 //!   line of sight's uncertainty) while the Moon stands clear of the Earth is dropped;
-//! * **the lost filter**: when every sensor that reports has been in a failed span for
-//!   `lost_filter_s`, the filter counts as lost from the latest of those spans' starts; the
-//!   driver stops there and the caller restarts from a new deterministic fix.
+//! * **the lost filter**: when every sensor that reports but at most one has been in a failed
+//!   span for `lost_filter_s` (two at least), the filter counts as lost from the latest of
+//!   those spans' starts; the driver stops there and the caller restarts from a new
+//!   deterministic fix. One sensor still passing does not vouch for the attitude: a single
+//!   direction leaves the rotation about it free (an attitude turned about the Sun line keeps
+//!   every sun reading), while two sensors failing together for that long is not what the
+//!   faults of sensors do.
 
 use super::filter::Filter;
 use super::stream::{Measurement, MeasurementData, MeasurementKind, MeasurementStatus};
@@ -41,9 +45,10 @@ pub struct FailedSpan {
     pub recovered: bool,
 }
 
-/// Where the filter was lost: every reporting sensor's residuals failed together, which is
-/// what an estimate, or a covariance, that has lost the truth shows (a sensor failing alone
-/// leaves the others consistent).
+/// Where the filter was lost: the residuals of every reporting sensor but at most one failed
+/// together, which is what an estimate, or a covariance, that has lost the truth shows (a
+/// sensor failing alone leaves the others consistent; the one left passing may be consistent
+/// with a wrong attitude turned about its direction).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LostFilter {
     /// From when the filter is taken as lost (s): the latest start of those sensors' spans; a
@@ -210,14 +215,14 @@ impl FaultMonitor {
         }
     }
 
-    /// Whether the filter counts as lost at `t_s`: at least two sensors reported within the
-    /// last `lost_filter_s`, every one of them is in a failed span, and all have been for that
-    /// long. Returns the latest of their spans' starts.
+    /// Whether the filter counts as lost at `t_s`: of the sensors that reported within the
+    /// last `lost_filter_s`, all but at most one, and two at least, are in failed spans that
+    /// have lasted that long. Returns the latest of those spans' starts.
     pub(super) fn lost(&self, t_s: f64) -> Option<f64> {
         if self.lost_after_s <= 0.0 {
             return None;
         }
-        let mut reporting = 0;
+        let (mut reporting, mut failed) = (0, 0);
         let mut since_s = f64::NEG_INFINITY;
         for sensor in &self.sensors {
             let Some(last_s) = sensor.last_s else {
@@ -227,12 +232,16 @@ impl FaultMonitor {
                 continue;
             }
             reporting += 1;
-            match &sensor.open {
-                Some(span) => since_s = since_s.max(span.start_s),
-                None => return None,
+            if let Some(span) = sensor
+                .open
+                .as_ref()
+                .filter(|s| t_s - s.start_s >= self.lost_after_s)
+            {
+                failed += 1;
+                since_s = since_s.max(span.start_s);
             }
         }
-        (reporting >= 2 && t_s - since_s >= self.lost_after_s).then_some(since_s)
+        (failed >= 2 && failed + 1 >= reporting).then_some(since_s)
     }
 
     /// The spans found, those still open closed at each sensor's last measurement.
@@ -337,6 +346,7 @@ mod tests {
     };
     const MAG: MeasurementKind = MeasurementKind::Magnetometer;
     const SUN: MeasurementKind = MeasurementKind::Sun;
+    const HORIZON: MeasurementKind = MeasurementKind::Horizon;
 
     #[test]
     fn isolated_rejections_open_no_span() {
@@ -460,5 +470,35 @@ mod tests {
             alone.record(MAG, 1.0 + k as f64, REJECTED);
         }
         assert_eq!(alone.lost(1000.0), None);
+    }
+
+    #[test]
+    fn two_failed_sensors_of_three_are_a_lost_filter_and_one_is_not() {
+        let lost_after_s = crate::estimator::config::DEFAULT_LOST_FILTER_S;
+        let mut m = monitor();
+        let mut t = 0.0;
+        // The magnetometer fails from 0 s, the horizon sensor from 50 s; the sun sensor
+        // passes throughout (as it does for an attitude turned about the Sun line).
+        while t < 50.0 + lost_after_s {
+            m.record(MAG, t, REJECTED);
+            m.record(SUN, t, good(1.0));
+            if t >= 50.0 {
+                m.record(HORIZON, t, REJECTED);
+            } else {
+                m.record(HORIZON, t, good(1.0));
+            }
+            assert_eq!(m.lost(t), None, "not yet at {t}");
+            t += 1.0;
+        }
+        assert_eq!(m.lost(t), Some(50.0));
+        // The magnetometer alone failed, for long: the two others hold the attitude.
+        let mut one = monitor();
+        for k in 0..1000 {
+            let t = k as f64;
+            one.record(MAG, t, REJECTED);
+            one.record(SUN, t, good(1.0));
+            one.record(HORIZON, t, good(1.0));
+        }
+        assert_eq!(one.lost(999.0), None);
     }
 }
