@@ -292,8 +292,8 @@ stop_s = 2400.0
 
 def test_after_a_long_gap_the_attitude_starts_again_and_the_constants_are_kept(tmp_path):
     # A 20-minute gap against a threshold of 10 minutes (reinitialization_gap_s): the attitude
-    # and rate start again at the first fix after it (the end of the eclipse that follows, for
-    # the fix needs the Sun), the constants carry what the data before the gap told of them.
+    # and rate start again at the first fix after it (in the eclipse that follows, from the
+    # magnetometer and the limb), the constants carry what the data before the gap told of them.
     scenario = _scenario(tmp_path, LONG_GAP)
     folder = arcs.simulate_and_reconstitute(
         scenario,
@@ -349,12 +349,24 @@ def test_fault_handling_knobs_outside_their_ranges_are_refused(tmp_path, key, va
         load_knowledge(folder / "spacecraft.toml")
 
 
+SUNLIT_GAP = """
+[scenario]
+extends = "alexis"
+name = "alexis-sunlit-gap"
+
+[[truth.faults]]
+kind = "gap"
+start_s = 300.0
+stop_s = 1500.0
+"""
+
+
 def test_a_segment_lost_from_its_fix_inside_the_arc_leaves_a_span_without_a_solution(tmp_path):
-    # The long-gap arc again, with the two readings of the reinitialization's fix turned
-    # 90 deg about the Sun: that segment is lost from its own fix and restarts. The span from
-    # its fix to the restart has no solution: the tables skip it, the AEM has a segment on
-    # each side, and attitude-at refuses a time inside it and answers on both sides.
-    scenario = _scenario(tmp_path, LONG_GAP)
+    # A long gap that ends in sunlight, with the two readings of the reinitialization's fix
+    # turned 90 deg about the Sun: that segment is lost from its own fix and restarts. The
+    # span from its fix to the restart has no solution: the tables skip it, the AEM has a
+    # segment on each side, and attitude-at refuses a time inside it and answers on both sides.
+    scenario = _scenario(tmp_path, SUNLIT_GAP)
 
     def shorter_tests(spacecraft):
         _set_ground(spacecraft, "reinitialization_gap_s", 600.0)

@@ -14,8 +14,8 @@ import pytest
 from attrecon.cli import main
 from attrecon.errors import AttreconError, ConfigError
 from attrecon.pipeline import reconstitute
-from attrecon.products.evaluate import evaluate
-from attrecon.products.solution import read_table
+from attrecon.products.evaluate import Truth, evaluate
+from attrecon.products.solution import Solution, read_table
 from attrecon.scenario import load_scenario
 from attrecon.simulation.run import simulate
 from attrecon.times import Time
@@ -279,3 +279,32 @@ def test_unusable_telemetry_is_a_clear_error_and_writes_nothing(tmp_path, capsys
 def test_missing_spacecraft_file_is_named(tmp_path):
     with pytest.raises(AttreconError, match="spacecraft"):
         reconstitute(tmp_path / "t.csv", tmp_path / "o.tle", tmp_path / "rec")
+
+
+#: Without the sun sensor the attitude rests on the magnetometer and the limb: one orbit of
+#: alexis, seeds 1 - 5, gives 0.11 - 0.21 deg rms smoothed (build ee06a7f); the bound leaves
+#: room for another seed's sky, and is far below a lost filter's tens of degrees.
+NO_SUN_RMS_DEG = 0.35
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_without_the_sun_the_start_takes_the_field_and_the_limb(tmp_path, seed):
+    # The sun sensor disabled in the ground's spacecraft file: the start finds the spin axis
+    # from the field's turn and the horizon crossings, within the attitude prior (3 deg), and
+    # the arc is consistent.
+    sim = tmp_path / "sim"
+    simulate(load_scenario("alexis"), sim, duration_s=5981.0, seed=seed)
+    spacecraft = sim / "spacecraft.toml"
+    text = spacecraft.read_text()
+    spacecraft.write_text(
+        text.replace("[sun_sensor]\navailable = true", "[sun_sensor]\navailable = false", 1)
+    )
+    reconstitute(sim / "telemetry.csv", sim / "orbit.tle", tmp_path / "rec")
+    summary = json.loads((tmp_path / "rec" / "summary.json").read_text())
+    assert summary["start"]["method"].startswith("spin axis from the field and horizon crossings")
+    assert summary["measurements"]["sun"]["available"] == 0
+    metrics = evaluate(Solution.load(tmp_path / "rec"), Truth.load(sim))
+    assert metrics["init_error_deg"] < 3.0
+    assert metrics["attitude_error_deg"]["rms"] < NO_SUN_RMS_DEG
+    assert metrics["fraction_outside_3sigma"] <= 0.01
+    assert summary["fault_handling"]["restarts"] == []
