@@ -41,8 +41,9 @@ pytestmark = pytest.mark.slow
 _AS_WRITTEN = pa_csv.ConvertOptions(
     strings_can_be_null=True, column_types={"time_utc": pa.string(), "horizon_edge": pa.string()}
 )
-#: The passes, in minutes from the scenario's start: the first two overlap by ten minutes.
-PASSES = {"p1": (0, 70), "p2": (60, 130), "p3": (130, 180)}
+#: The passes, in minutes from the scenario's start: the first two overlap by ten minutes; the
+#: second ends 90 s into the third hour, in eclipse.
+PASSES = {"p1": (0, 70), "p2": (60, 121.5), "p3": (130, 180)}
 
 
 def _cut(telemetry: Path, out: Path, first_min: float, last_min: float, shift_days=0.0) -> Path:
@@ -319,8 +320,9 @@ def test_run_on_two_local_workers_then_only_what_changed(data, tmp_path, schedul
     ingest(root, [data["p1"], data["p2"]])
     report = run(root, scheduler=scheduler)
     arcs = _arcs(root)
-    # The third arc holds ten minutes of eclipse: no deterministic start, a failure with its
-    # reason; the others are done.
+    # The third arc holds 90 s of eclipse, too few horizon crossings for a start from the
+    # magnetometer and the limb: no deterministic start, a failure with its reason; the others
+    # are done.
     assert [a["state"] for a in arcs.values()] == ["done", "done", "failed"]
     assert "no deterministic start" in arcs["19930715T020000Z"]["reason"]
     assert (report.forward_computed, report.smoothed) == (2, 2)

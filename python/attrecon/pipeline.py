@@ -31,7 +31,7 @@ from attrecon.products.writers import (
     write_solution,
 )
 from attrecon.progress import Progress
-from attrecon.scenario import load_knowledge
+from attrecon.scenario import Knowledge, load_knowledge
 from attrecon.telemetry import read_telemetry
 
 
@@ -50,32 +50,11 @@ def reconstitute(
     calibration file of an earlier arc (or a leave-one-out prior) that the constants start
     from; ``calibration_out``: where to write this arc's (docs/models/calibration-carry.md)."""
     progress = progress or Progress(enabled=False)
-    telemetry_path = Path(telemetry_path)
-    if spacecraft_path is None:
-        spacecraft_path = telemetry_path.parent / "spacecraft.toml"
-        if not spacecraft_path.is_file():
-            raise AttreconError(
-                f"no spacecraft file given and none beside the telemetry ({spacecraft_path}); "
-                f"pass --spacecraft FILE.toml"
-            )
-    knowledge = load_knowledge(spacecraft_path)
-    calibration = None
-    if calibration_in is not None:
-        calibration = read_calibration(calibration_in)
-        check_compatible(calibration, knowledge)
+    spacecraft_path = _spacecraft_path(telemetry_path, spacecraft_path)
     check_output_folder(out_dir)
-    telemetry = read_telemetry(
-        telemetry_path,
-        raw_field_range_nT=knowledge.magnetometer.raw_field_range_nT,
-        mag_calibration=knowledge.magnetometer.calibration,
+    run, knowledge = _run_filter(
+        telemetry_path, orbit_path, spacecraft_path, smooth, progress, calibration_in
     )
-    dropped = sum(telemetry.rejected.values())
-    progress.stage(
-        f"telemetry: {telemetry.counts()} rows" + (f", {dropped} dropped" if dropped else "")
-    )
-    orbit = load_orbit(orbit_path)
-    run = run_filter(telemetry, orbit, knowledge, progress, smooth, calibration)
-    run.summary.update(orbit_object(orbit))
     # The products are staged beside the folder and moved in when all are complete. The
     # smoother runs on a second thread (the core releases the GIL) while the residuals and the
     # filter's attitude are written.
@@ -99,24 +78,98 @@ def reconstitute(
         )
     progress.stage(f"solution written to {out_dir}")
     if calibration_out is not None:
-        f = run.filter_result
-        carried = from_run(
-            f.final_x,
-            f.final_r,
-            run.constants_prior,
+        _write_calibration(
+            run,
             knowledge,
-            tuple(run.summary["span_utc"]),
-            {
-                "software": run.summary["software"],
-                "telemetry": str(telemetry_path),
-                "orbit": str(orbit_path),
-                "spacecraft_file": str(spacecraft_path),
-                "calibration_in": None if calibration_in is None else str(calibration_in),
-            },
+            calibration_out,
+            (telemetry_path, orbit_path, spacecraft_path),
+            calibration_in,
         )
-        carried = dataclasses.replace(
-            carried, body_phase_sigma_deg=run.summary["body_phase"]["sigma_deg"]
-        )
-        write_calibration(calibration_out, carried)
         progress.stage(f"calibration written to {calibration_out}")
     return run
+
+
+def calibrate(
+    telemetry_path: str | Path,
+    orbit_path: str | Path,
+    calibration_out: str | Path,
+    spacecraft_path: str | Path | None = None,
+    calibration_in: str | Path | None = None,
+) -> Reconstitution:
+    """The forward filter over one arc and its calibration file alone, no products: what a
+    pass that carries the constants from arc to arc needs (``reconstitute`` with
+    ``calibration_out`` writes the same file beside its products)."""
+    spacecraft_path = _spacecraft_path(telemetry_path, spacecraft_path)
+    run, knowledge = _run_filter(
+        telemetry_path, orbit_path, spacecraft_path, False, Progress(enabled=False), calibration_in
+    )
+    _write_calibration(
+        run,
+        knowledge,
+        calibration_out,
+        (telemetry_path, orbit_path, spacecraft_path),
+        calibration_in,
+    )
+    return run
+
+
+def _spacecraft_path(telemetry_path, spacecraft_path) -> Path:
+    if spacecraft_path is not None:
+        return Path(spacecraft_path)
+    beside = Path(telemetry_path).parent / "spacecraft.toml"
+    if not beside.is_file():
+        raise AttreconError(
+            f"no spacecraft file given and none beside the telemetry ({beside}); "
+            f"pass --spacecraft FILE.toml"
+        )
+    return beside
+
+
+def _run_filter(
+    telemetry_path, orbit_path, spacecraft_path, keep_record: bool, progress, calibration_in
+) -> tuple[Reconstitution, Knowledge]:
+    """The inputs read and the forward filter run (with the record the smoother needs when
+    ``keep_record``), and the ground's knowledge."""
+    knowledge = load_knowledge(spacecraft_path)
+    calibration = None
+    if calibration_in is not None:
+        calibration = read_calibration(calibration_in)
+        check_compatible(calibration, knowledge)
+    telemetry = read_telemetry(
+        telemetry_path,
+        raw_field_range_nT=knowledge.magnetometer.raw_field_range_nT,
+        mag_calibration=knowledge.magnetometer.calibration,
+    )
+    dropped = sum(telemetry.rejected.values())
+    progress.stage(
+        f"telemetry: {telemetry.counts()} rows" + (f", {dropped} dropped" if dropped else "")
+    )
+    orbit = load_orbit(orbit_path)
+    run = run_filter(telemetry, orbit, knowledge, progress, keep_record, calibration)
+    run.summary.update(orbit_object(orbit))
+    return run, knowledge
+
+
+def _write_calibration(run, knowledge, calibration_out, inputs, calibration_in) -> None:
+    """The arc's calibration file: the constants' information at its end
+    (docs/models/calibration-carry.md), with the files it came from."""
+    telemetry_path, orbit_path, spacecraft_path = inputs
+    f = run.filter_result
+    carried = from_run(
+        f.final_x,
+        f.final_r,
+        run.constants_prior,
+        knowledge,
+        tuple(run.summary["span_utc"]),
+        {
+            "software": run.summary["software"],
+            "telemetry": str(telemetry_path),
+            "orbit": str(orbit_path),
+            "spacecraft_file": str(spacecraft_path),
+            "calibration_in": None if calibration_in is None else str(calibration_in),
+        },
+    )
+    carried = dataclasses.replace(
+        carried, body_phase_sigma_deg=run.summary["body_phase"]["sigma_deg"]
+    )
+    write_calibration(calibration_out, carried)

@@ -143,20 +143,18 @@ def forward_task(spec: dict, previous: dict) -> dict:
     else:
 
         def compute(spec):
-            from attrecon.pipeline import reconstitute
+            from attrecon.pipeline import calibrate
 
             telemetry = write_arc_input(root, spec)
             work = _work_folder(root, spec, "forward")
             try:
                 calibration = work / "calibration.json"
-                reconstitute(
+                calibrate(
                     telemetry,
                     root / spec["orbit_path"],
-                    work / "filter",
+                    calibration,
                     spacecraft_path=root / spec["spacecraft_path"],
-                    smooth=False,
                     calibration_in=None if incoming_path is None else root / incoming_path,
-                    calibration_out=calibration,
                 )
                 sha = sha256_file(calibration)
                 relative = (
