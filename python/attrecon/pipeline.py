@@ -31,7 +31,7 @@ from attrecon.products.writers import (
     write_solution,
 )
 from attrecon.progress import Progress
-from attrecon.scenario import load_knowledge
+from attrecon.scenario import load_knowledge, sighting_fields_of_view_deg
 from attrecon.telemetry import read_telemetry
 
 
@@ -68,6 +68,7 @@ def reconstitute(
         telemetry_path,
         raw_field_range_nT=knowledge.magnetometer.raw_field_range_nT,
         mag_calibration=knowledge.magnetometer.calibration,
+        sighting_fields_of_view_deg=sighting_fields_of_view_deg(knowledge),
     )
     dropped = sum(telemetry.rejected.values())
     progress.stage(

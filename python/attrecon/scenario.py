@@ -16,6 +16,7 @@ Every key is checked: an unknown key, a missing value or a value out of range is
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -210,9 +211,19 @@ class Section:
             raise ConfigError(f"{self.source}: unknown key {self._key(sorted(self.values)[0])}")
 
 
+def _named_table(name: str) -> str:
+    """A table's name with a sighting frame's own name as ``*`` (``sighting_frames.*``)."""
+    parts = name.split(".")
+    for i, part in enumerate(parts[:-1]):
+        if part == "sighting_frames":
+            parts[i + 1] = "*"
+    return ".".join(parts)
+
+
 def check_tables(data: dict, known: set[str], source: str, prefix: str = "") -> None:
-    """Every nested table name must be one of ``known`` (dotted names), and so must every
-    array of tables and, at the top level, every key."""
+    """Every nested table name must be one of ``known`` (dotted names; a sighting frame's
+    own name is ``*`` there), and so must every array of tables and, at the top level,
+    every key."""
     for key, value in data.items():
         if not prefix and not isinstance(value, dict) and key not in known:
             raise ConfigError(f"{source}: unknown top-level key {key}")
@@ -221,7 +232,8 @@ def check_tables(data: dict, known: set[str], source: str, prefix: str = "") -> 
             raise ConfigError(f"{source}: unknown array of tables [[{prefix}{key}]]")
         if isinstance(value, dict):
             name = f"{prefix}{key}"
-            if name not in known and not any(k.startswith(name + ".") for k in known):
+            pattern = _named_table(name)
+            if pattern not in known and not any(k.startswith(pattern + ".") for k in known):
                 raise ConfigError(f"{source}: unknown table [{name}]")
             check_tables(value, known, source, prefix=f"{name}.")
 
@@ -305,6 +317,28 @@ class HorizonSensorSpec:
     field_of_view_half_deg: float = 0.0
 
 
+#: Frame names that name other frames (``--frame``): a sighting frame may not take them.
+RESERVED_FRAME_NAMES = ("body", "sun", "mag", "hor", "gcrs")
+#: A sighting frame's name: a lower-case identifier.
+FRAME_NAME_PATTERN = r"^[a-z][a-z0-9_]{0,31}$"
+
+
+@dataclass(frozen=True)
+class SightingFrameSpec:
+    """A payload frame that sees point sources (``[sighting_frames.NAME]``): its boresight is
+    its +z, its angles those of the sun sensor."""
+
+    name: str
+    #: The nominal mounting, ``x_frame = A(q) x_body``, scalar first.
+    q_frame_body: np.ndarray
+    #: 1-sigma of the mounting's error about each axis; 0: the mounting is exact and the frame
+    #: defines the body frame's phase.
+    alignment_prior_deg: float
+    #: 1-sigma of each angle.
+    noise_deg: float
+    field_of_view_half_deg: float
+
+
 @dataclass(frozen=True)
 class GroundTuning:
     """Priors (1 sigma) and filter tuning: the ground's choices, read by the estimator."""
@@ -375,6 +409,8 @@ class Knowledge:
     magnetometer: MagnetometerSpec
     horizon_sensor: HorizonSensorSpec
     ground: GroundTuning
+    #: The sighting frames by name, in the file's order.
+    sighting_frames: dict[str, SightingFrameSpec] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -467,6 +503,10 @@ class TruthSpec:
     hor_trigger_delay_s: float
     #: The faults injected into the telemetry (``[[truth.faults]]``), in the file's order.
     faults: tuple[Fault, ...] = ()
+    #: Each sighting frame's truth mounting error (``[truth.sighting_frames.NAME]``), deg.
+    sighting_misalignment_deg: dict[str, float] = field(default_factory=dict)
+    #: The faintest catalogue source the sighting frames see (visual magnitude).
+    sighting_magnitude_limit: float = 6.0
 
 
 @dataclass(frozen=True)
@@ -488,6 +528,7 @@ class Scenario:
     truth: TruthSpec
     source: str
     text: str = field(repr=False, default="")
+    sighting_frames: dict[str, SightingFrameSpec] = field(default_factory=dict)
 
     @property
     def period_s(self) -> float:
@@ -512,6 +553,9 @@ _KNOWN_TABLES = {
     "truth.magnetometer",
     "truth.horizon_sensor",
     "truth.faults",
+    "sighting_frames.*",
+    "truth.sightings",
+    "truth.sighting_frames.*",
 }
 
 
@@ -649,10 +693,48 @@ def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledg
     }
     ground = GroundTuning(**values)
     g.finish()
-    return Knowledge(name, spacecraft, sun_sensor, magnetometer, horizon, ground)
+    frames = _sighting_frames(data, source)
+    return Knowledge(name, spacecraft, sun_sensor, magnetometer, horizon, ground, frames)
+
+
+def _sighting_frames(data: dict, source: str) -> dict[str, SightingFrameSpec]:
+    """The ``[sighting_frames.NAME]`` tables, checked."""
+    tables = data.get("sighting_frames", {})
+    if not isinstance(tables, dict):
+        raise ConfigError(f"{source}: sighting_frames should be a table of frames")
+    frames = {}
+    for name, table in tables.items():
+        if not isinstance(table, dict):
+            raise ConfigError(
+                f"{source}: sighting_frames.{name} should be a table ([sighting_frames.{name}])"
+            )
+        if not re.match(FRAME_NAME_PATTERN, name) or name in RESERVED_FRAME_NAMES:
+            raise ConfigError(
+                f"{source}: [sighting_frames.{name}]: a sighting frame's name is a lower-case "
+                f"identifier of up to 32 characters other than {', '.join(RESERVED_FRAME_NAMES)}"
+            )
+        s = Section(data, f"sighting_frames.{name}", source)
+        frames[name] = SightingFrameSpec(
+            name=name,
+            q_frame_body=_unit_quaternion(s, "q_frame_body"),
+            alignment_prior_deg=s.number("alignment_prior_deg", 0.0, 30.0),
+            noise_deg=s.number("noise_deg", 0.0, 10.0),
+            field_of_view_half_deg=s.number("field_of_view_half_deg", 0.01, 60.0),
+        )
+        s.finish()
+    if len(frames) > 255:
+        raise ConfigError(f"{source}: {len(frames)} sighting frames; at most 255 are supported")
+    return frames
+
+
+def sighting_fields_of_view_deg(knowledge: Knowledge) -> dict[str, float]:
+    """Each sighting frame's field-of-view half-width (deg) by name, as the telemetry reader
+    checks the sightings against."""
+    return {name: f.field_of_view_half_deg for name, f in knowledge.sighting_frames.items()}
 
 
 _KNOWLEDGE_TABLES = {
+    "sighting_frames.*",
     "spacecraft",
     "sun_sensor",
     "magnetometer",
@@ -694,6 +776,12 @@ def load_knowledge(path: str | Path) -> Knowledge:
             raise ConfigError(
                 f"{path}: {table}.{key} = {noise!r}; the estimator needs a positive noise for "
                 f"every sensor it uses (or {table}.available = false)"
+            )
+    for frame in knowledge.sighting_frames.values():
+        if not frame.noise_deg > 0.0:
+            raise ConfigError(
+                f"{path}: sighting_frames.{frame.name}.noise_deg = {frame.noise_deg!r}; the "
+                f"estimator needs a positive noise for every sighting frame"
             )
     return knowledge
 
@@ -781,6 +869,7 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
     )
     t.finish()
     knowledge_sensors = {"sun": sun_sensor, "mag": magnetometer, "horizon": horizon}
+    sighting_truth = _sighting_truth(data, source, knowledge.sighting_frames)
     faults = tuple(
         _faults(data.get("truth", {}).get("faults", []), source, knowledge_sensors, coils)
     )
@@ -795,6 +884,7 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         **mag_truth,
         **hor_truth,
         faults=faults,
+        **sighting_truth,
     )
     return Scenario(
         name=name,
@@ -814,7 +904,30 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         truth=truth,
         source=source,
         text=text,
+        sighting_frames=knowledge.sighting_frames,
     )
+
+
+def _sighting_truth(data: dict, source: str, frames: dict) -> dict:
+    """``[truth.sightings]`` (the catalogue's magnitude limit) and each frame's
+    ``[truth.sighting_frames.NAME]`` (its mounting error), for the declared frames only."""
+    t = Section(data, "truth.sightings", source, required=False)
+    limit = t.number("magnitude_limit", -2.0, 8.0, default=6.0)
+    t.finish()
+    tables = data.get("truth", {}).get("sighting_frames", {})
+    if not isinstance(tables, dict):
+        raise ConfigError(f"{source}: truth.sighting_frames should be a table of frames")
+    unknown = sorted(set(tables) - set(frames))
+    if unknown:
+        raise ConfigError(
+            f"{source}: [truth.sighting_frames.{unknown[0]}] names no [sighting_frames] table"
+        )
+    misalignment = {}
+    for name in frames:
+        t = Section(data, f"truth.sighting_frames.{name}", source, required=False)
+        misalignment[name] = t.number("misalignment_deg", 0.0, 10.0, default=0.0)
+        t.finish()
+    return {"sighting_misalignment_deg": misalignment, "sighting_magnitude_limit": limit}
 
 
 def _array_of_tables(value, name: str, source: str) -> list[Section]:

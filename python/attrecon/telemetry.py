@@ -11,7 +11,15 @@ and value columns whose names carry their units:
 ``mag_x_nT`` ...   magnetometer reading, sensor axes
 ``horizon_edge``   ``in`` (Earth-in) or ``out`` (Earth-out) for a horizon crossing event
 ``coil_x_A_m2``..  commanded coil dipole in body axes, in force from this time on
+``frame``          a sighting's frame: the name of a ``[sighting_frames.NAME]`` table
+``ref_ra_deg``     the sighted source's ICRS right ascension and declination
+``ref_dec_deg``
+``sight_alpha_deg`` the source's angles in the frame, the sun sensor's convention (boresight
+``sight_beta_deg``  the frame's +z)
 =================  ===========================================================================
+
+The five sighting columns are there when the file has ``sighting`` rows (a file without
+them may leave them out).
 
 Cells that do not apply to a row's kind are empty (CSV) or null (Parquet). The reader never
 stops at a bad row: it drops it and counts it under a reason, so that a run can report what it
@@ -37,12 +45,14 @@ from attrecon.errors import TelemetryError
 from attrecon.io import atomic_path, csv_write_options
 from attrecon.times import Time, parse_utc_lenient, tai_ns_of_plain_utc
 
-KINDS = ("sun", "mag", "horizon", "coil")
+KINDS = ("sun", "mag", "horizon", "coil", "sighting")
 VALUE_COLUMNS = {
     "sun": ("sun_alpha_deg", "sun_beta_deg"),
     "mag": ("mag_x_nT", "mag_y_nT", "mag_z_nT"),
     "coil": ("coil_x_A_m2", "coil_y_A_m2", "coil_z_A_m2"),
+    "sighting": ("ref_ra_deg", "ref_dec_deg", "sight_alpha_deg", "sight_beta_deg"),
 }
+#: The columns of a file without sightings (ALL_COLUMNS adds the sightings').
 COLUMNS = (
     "time_utc",
     "kind",
@@ -51,6 +61,10 @@ COLUMNS = (
     "horizon_edge",
     *VALUE_COLUMNS["coil"],
 )
+SIGHTING_COLUMNS = ("frame", *VALUE_COLUMNS["sighting"])
+ALL_COLUMNS = (*COLUMNS, *SIGHTING_COLUMNS)
+#: The text columns.
+TEXT_COLUMNS = ("time_utc", "kind", "horizon_edge", "frame")
 #: Plausibility bounds: a reading outside them is corrupt, not a measurement. The raw
 #: field's range is the spacecraft file's (``magnetometer.raw_field_range_nT``).
 MAX_SUN_ANGLE_DEG = 90.0
@@ -74,6 +88,13 @@ class Telemetry:
     rejected: Counter = field(default_factory=Counter)
     """Rows dropped, by reason."""
     reordered_rows: int = 0
+    sighting_time: Time = field(default_factory=lambda: Time(np.zeros(0, dtype=np.int64)))
+    sighting_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=object))
+    """The frame's name per sighting."""
+    sighting_ref_ra_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sighting_ref_dec_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sighting_alpha_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sighting_beta_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @classmethod
     def empty(cls) -> Telemetry:
@@ -91,18 +112,21 @@ class Telemetry:
         )
 
     def counts(self) -> dict[str, int]:
-        return {
+        """Rows per kind (sightings only when there are any)."""
+        counts = {
             "sun": len(self.sun_time),
             "mag": len(self.mag_time),
             "horizon": len(self.horizon_time),
             "coil": len(self.coil_time),
         }
+        if len(self.sighting_time):
+            counts["sighting"] = len(self.sighting_time)
+        return counts
 
     def span(self) -> tuple[Time, Time]:
         """First and last measurement time over all sensors."""
-        stamps = np.concatenate(
-            [t.tai_ns for t in (self.sun_time, self.mag_time, self.horizon_time, self.coil_time)]
-        )
+        times = (self.sun_time, self.mag_time, self.horizon_time, self.coil_time)
+        stamps = np.concatenate([t.tai_ns for t in (*times, self.sighting_time)])
         if stamps.size == 0:
             raise TelemetryError("the telemetry holds no usable measurement")
         return Time(stamps.min()), Time(stamps.max())
@@ -114,7 +138,17 @@ class Telemetry:
 
 def telemetry_rows(telemetry: Telemetry) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The rows of all sensors merged in time order (stable: at equal times, KINDS order):
-    their TAI nanoseconds, and every column but ``time_utc``."""
+    their TAI nanoseconds, and every column but ``time_utc`` (the sighting columns only when
+    there are sightings)."""
+    columns = ALL_COLUMNS if len(telemetry.sighting_time) else COLUMNS
+    sightings = np.column_stack(
+        [
+            telemetry.sighting_ref_ra_deg,
+            telemetry.sighting_ref_dec_deg,
+            telemetry.sighting_alpha_deg,
+            telemetry.sighting_beta_deg,
+        ]
+    ).reshape(-1, 4)
     blocks = []
     for kind, time, values in (
         (
@@ -125,15 +159,23 @@ def telemetry_rows(telemetry: Telemetry) -> tuple[np.ndarray, dict[str, np.ndarr
         ("mag", telemetry.mag_time, telemetry.mag_sensor_nT),
         ("horizon", telemetry.horizon_time, None),
         ("coil", telemetry.coil_time, telemetry.coil_dipole_body_A_m2),
+        ("sighting", telemetry.sighting_time, sightings),
     ):
         n = len(np.atleast_1d(time.tai_ns))
         block = {
-            name: np.full(n, np.nan) for name in COLUMNS if name.endswith(("_deg", "nT", "m2"))
+            name: np.full(n, np.nan) for name in columns if name.endswith(("_deg", "nT", "m2"))
         }
         block["tai_ns"] = np.atleast_1d(time.tai_ns)
         block["kind"] = np.full(n, kind, dtype=object)
         block["horizon_edge"] = np.full(n, None, dtype=object)
-        if kind == "horizon":
+        if "frame" in columns:
+            block["frame"] = np.full(n, None, dtype=object)
+        if kind == "sighting":
+            if n:
+                block["frame"][:] = telemetry.sighting_frame
+                for i, name in enumerate(VALUE_COLUMNS[kind]):
+                    block[name] = np.asarray(values[:, i], dtype=float)
+        elif kind == "horizon":
             block["horizon_edge"][:] = np.where(telemetry.horizon_earth_in, "in", "out")
         else:
             for i, name in enumerate(VALUE_COLUMNS[kind]):
@@ -142,7 +184,7 @@ def telemetry_rows(telemetry: Telemetry) -> tuple[np.ndarray, dict[str, np.ndarr
     merged = {name: np.concatenate([b[name] for b in blocks]) for name in blocks[0]}
     order = np.argsort(merged.pop("tai_ns"), kind="stable")
     tai = np.concatenate([b["tai_ns"] for b in blocks])[order]
-    return tai, {name: merged[name][order] for name in COLUMNS[1:]}
+    return tai, {name: merged[name][order] for name in columns[1:]}
 
 
 def telemetry_columns(telemetry: Telemetry) -> dict[str, np.ndarray]:
@@ -153,9 +195,9 @@ def telemetry_columns(telemetry: Telemetry) -> dict[str, np.ndarray]:
 
 def _arrow_table(columns: dict[str, np.ndarray]) -> pa.Table:
     arrays = {}
-    for name in COLUMNS:
+    for name in ALL_COLUMNS if "frame" in columns else COLUMNS:
         values = columns[name]
-        if name in ("time_utc", "kind", "horizon_edge"):
+        if name in TEXT_COLUMNS:
             arrays[name] = pa.array(list(values), type=pa.string())
         else:
             arrays[name] = pa.array(values, mask=np.isnan(values), type=pa.float64())
@@ -229,7 +271,7 @@ def _read_table(path: Path, rejected: Counter) -> pa.Table:
             skipped["unreadable row (wrong number of fields)"] += 1
             return "skip"
 
-        types = {name: pa.string() for name in COLUMNS}
+        types = {name: pa.string() for name in ALL_COLUMNS}
         types.update({name: numbers for names in VALUE_COLUMNS.values() for name in names})
         table = pa_csv.read_csv(
             pa.BufferReader(data),
@@ -365,27 +407,32 @@ def read_telemetry(
     path: str | Path,
     raw_field_range_nT: tuple[float, float] = DEFAULT_RAW_FIELD_RANGE_NT,
     mag_calibration: MagnetometerCalibration | None = None,
+    sighting_fields_of_view_deg: dict[str, float] | None = None,
 ) -> Telemetry:
     """Read a telemetry file; bad rows are dropped and counted in ``Telemetry.rejected``.
     A magnetometer reading is kept when its components lie below the range's top and its
-    |B| in ``[low, high)``; ``mag_calibration`` is then applied to the kept readings."""
+    |B| in ``[low, high)``; ``mag_calibration`` is then applied to the kept readings. A
+    sighting is kept when its frame is one of ``sighting_fields_of_view_deg`` (the spacecraft
+    file's frames by name, each with its field of view's half-width) and its angles lie
+    inside that field of view; without the frames (None) every sighting is dropped and
+    counted."""
     path = Path(path)
     rejected: Counter = Counter()
     table = _read_table(path, rejected)
     named = Counter(table.column_names)
-    twice = [name for name in COLUMNS if named[name] > 1]
+    twice = [name for name in ALL_COLUMNS if named[name] > 1]
     if twice:
         raise TelemetryError(
             f"{path} has {named[twice[0]]} columns named {twice[0]}; each telemetry column "
-            f"appears once ({', '.join(COLUMNS)})"
+            f"appears once ({', '.join(ALL_COLUMNS)})"
         )
     missing = [name for name in ("time_utc", "kind") if name not in table.column_names]
     if missing:
         raise TelemetryError(
-            f"{path} has no {missing[0]} column; the telemetry columns are {', '.join(COLUMNS)}"
+            f"{path} has no {missing[0]} column; the telemetry columns are {', '.join(ALL_COLUMNS)}"
         )
     header = set(table.column_names)
-    for name in COLUMNS:
+    for name in ALL_COLUMNS:
         if name not in table.column_names:
             table = table.append_column(name, pa.nulls(table.num_rows, type=pa.string()))
     if table.num_rows == 0:
@@ -395,13 +442,18 @@ def read_telemetry(
     kinds = _codes(table.column("kind"), KINDS)
     # Rows of a kind whose value columns the header lacks (a misspelt name): not a bad row
     # each, but a file that does not follow the format.
-    for kind, names in {**VALUE_COLUMNS, "horizon": ("horizon_edge",)}.items():
+    needed = {
+        **VALUE_COLUMNS,
+        "horizon": ("horizon_edge",),
+        "sighting": SIGHTING_COLUMNS,
+    }
+    for kind, names in needed.items():
         absent = [name for name in names if name not in header]
         if absent and np.any(kinds == KINDS.index(kind)):
             raise TelemetryError(
                 f"{path} has {kind} rows but no {absent[0]} column (its header: "
                 f"{', '.join(table.column_names[: len(header)])}); the telemetry columns are "
-                f"{', '.join(COLUMNS)}"
+                f"{', '.join(ALL_COLUMNS)}"
             )
     known_kind = kinds >= 0
     early = _before_utc(table.column("time_utc"), ~time_ok)
@@ -425,11 +477,16 @@ def read_telemetry(
     order_violations = int(np.sum(np.diff(tai_ns[usable]) < 0)) if usable.sum() > 1 else 0
     telemetry.reordered_rows = order_violations
 
-    def select(kind: str, values: np.ndarray, valid: np.ndarray, reason: str):
+    def select(kind: str, values: np.ndarray, valid: np.ndarray, reason: str | tuple):
+        """The valid rows of ``kind``; the others counted under ``reason``, or under the first
+        of ``reason``'s ``(passed, reason)`` pairs each fails."""
         rows = usable & (kinds == KINDS.index(kind))
-        bad = rows & ~valid
-        if bad.any():
-            rejected[f"{kind}: {reason}"] += int(bad.sum())
+        checks = ((valid, reason),) if isinstance(reason, str) else reason
+        for passed, why in checks:
+            bad = rows & ~passed
+            if bad.any():
+                rejected[f"{kind}: {why}"] += int(bad.sum())
+            rows &= passed
         rows &= valid
         index = np.flatnonzero(rows)
         order = np.argsort(tai_ns[index], kind="stable")
@@ -476,6 +533,8 @@ def read_telemetry(
     telemetry.coil_time, telemetry.coil_dipole_body_A_m2 = select(
         "coil", coil, coil_ok, "dipole missing, not a number or implausibly large"
     )
+    if np.any(usable & (kinds == KINDS.index("sighting"))):
+        _read_sightings(table, telemetry, select, sighting_fields_of_view_deg or {})
     if sum(telemetry.counts().values()) == 0:
         reasons = "; ".join(f"{n} {reason}" for reason, n in rejected.most_common())
         raise TelemetryError(f"{path} holds no usable measurement ({reasons or 'no rows'})")
@@ -484,3 +543,45 @@ def read_telemetry(
     del table
     pa.default_memory_pool().release_unused()
     return telemetry
+
+
+def off_boresight_deg(alpha_deg: np.ndarray, beta_deg: np.ndarray) -> np.ndarray:
+    """The angle from the boresight (+z) of the direction with the sun sensor's angles
+    ``α = atan2(s_x, s_z)``, ``β = atan2(s_y, s_z)`` (both below 90 deg), deg."""
+    tangents = np.hypot(np.tan(np.radians(alpha_deg)), np.tan(np.radians(beta_deg)))
+    return np.degrees(np.arctan(tangents))
+
+
+def _read_sightings(table: pa.Table, telemetry: Telemetry, select, frames: dict) -> None:
+    """The sighting rows: a declared frame, a source direction and angles inside the frame's
+    field of view (each failure dropped and counted under its reason)."""
+    names = np.array(table.column("frame").cast(pa.string()).to_pylist(), dtype=object)
+    values = np.column_stack([_fast_numbers(table, n) for n in VALUE_COLUMNS["sighting"]])
+    ra, dec, alpha, beta = values.T
+    declared = np.array([name in frames for name in names], dtype=bool)
+    with np.errstate(invalid="ignore"):
+        source_ok = (ra >= 0.0) & (ra < 360.0) & (np.abs(dec) <= 90.0)
+        angles_ok = (np.abs(alpha) < MAX_SUN_ANGLE_DEG) & (np.abs(beta) < MAX_SUN_ANGLE_DEG)
+    half_deg = np.array([frames.get(name, 0.0) for name in names], dtype=float)
+    inside = np.zeros(len(names), dtype=bool)
+    inside[angles_ok] = off_boresight_deg(alpha[angles_ok], beta[angles_ok]) <= half_deg[angles_ok]
+    # Each row under its first failure, in this order.
+    checks = (
+        (declared, "frame not declared in the spacecraft file's [sighting_frames]"),
+        (
+            source_ok,
+            "ref_ra_deg or ref_dec_deg missing, not a number or outside 0 .. 360, -90 .. 90 deg",
+        ),
+        (
+            angles_ok,
+            f"sight_alpha_deg or sight_beta_deg missing, not a number or beyond "
+            f"{MAX_SUN_ANGLE_DEG:g} deg",
+        ),
+        (inside, "angles outside the frame's field of view"),
+    )
+    valid = declared & source_ok & angles_ok & inside
+    rows = np.column_stack([values, np.arange(len(names))])
+    telemetry.sighting_time, kept = select("sighting", rows, valid, checks)
+    telemetry.sighting_ref_ra_deg, telemetry.sighting_ref_dec_deg = kept[:, 0], kept[:, 1]
+    telemetry.sighting_alpha_deg, telemetry.sighting_beta_deg = kept[:, 2], kept[:, 3]
+    telemetry.sighting_frame = names[kept[:, 4].astype(int)]

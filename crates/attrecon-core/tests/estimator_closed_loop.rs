@@ -187,7 +187,7 @@ fn measurements_before_the_start_are_recorded_and_outputs_come_between_measureme
         .iter()
         .filter(|m| m.t_s < 10.0)
         .map(|m| match m.kind() {
-            MeasurementKind::Sun => 2,
+            MeasurementKind::Sun | MeasurementKind::Sighting => 2,
             MeasurementKind::Magnetometer => 3,
             MeasurementKind::Horizon => 1,
         })

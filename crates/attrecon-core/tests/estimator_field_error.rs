@@ -110,6 +110,15 @@ fn draw(
                     *gcrs_to_itrs = scenario::gcrs_to_itrs(m.t_s);
                     *r_itrs_km = *gcrs_to_itrs * scenario::orbit(m.t_s).0;
                 }
+                MeasurementData::Sighting {
+                    alpha_rad,
+                    beta_rad,
+                    sigma_rad,
+                    ..
+                } => {
+                    *alpha_rad += *sigma_rad * rng.normal();
+                    *beta_rad += *sigma_rad * rng.normal();
+                }
             }
             m
         })

@@ -13,7 +13,8 @@ mod scenario;
 
 use attrecon_core::estimator::dynamics::PropagationStats;
 use attrecon_core::estimator::measurements::{
-    horizon_model, line_of_sight_angle_model, magnetometer_model, sun_sensor_model, HorizonGeometry,
+    horizon_model, line_of_sight_angle_model, magnetometer_model, sighting_model, sun_sensor_model,
+    HorizonGeometry,
 };
 use attrecon_core::estimator::state::*;
 use attrecon_core::estimator::{error_state_transition, FieldErrorModel, FilterDynamics};
@@ -190,6 +191,51 @@ fn sun_sensor_jacobian_matches_finite_differences() {
     }
     println!("sun sensor Jacobian: worst relative difference {worst:.2e}");
     assert!(worst < JACOBIAN_REL_TOL, "{worst:e}");
+}
+
+#[test]
+fn sighting_jacobian_matches_finite_differences_and_is_on_the_attitude_alone() {
+    let mut rng = SplitMix64::new(22);
+    let q_frame_body = rng.unit_quaternion();
+    let mut worst: f64 = 0.0;
+    for _ in 0..40 {
+        let x = random_state(&mut rng);
+        // A source inside a 15 deg cone about the boresight, expressed in GCRS.
+        let a_frame_gcrs = q_frame_body.multiply(&x.q_body_gcrs);
+        let s_frame = (Vector3::z() + rng.vector3() * 0.12).normalize();
+        let source = a_frame_gcrs.conjugate().rotate(&s_frame);
+        let analytic = sighting_model(&x, &source, &q_frame_body).unwrap();
+        let fd = finite_differences(&x, |x| {
+            sighting_model(x, &source, &q_frame_body)
+                .unwrap()
+                .value
+                .as_slice()
+                .to_vec()
+        });
+        let value = analytic.value;
+        assert!((value[0] - s_frame.x.atan2(s_frame.z)).abs() < 1e-14);
+        assert!((value[1] - s_frame.y.atan2(s_frame.z)).abs() < 1e-14);
+        // The mounting is known: every column but the attitude's is zero, exactly.
+        for column in 0..analytic.jacobian.ncols() {
+            if !(DX_THETA..DX_THETA + 3).contains(&column) {
+                assert_eq!(
+                    analytic.jacobian.column(column).amax(),
+                    0.0,
+                    "column {column}"
+                );
+            }
+        }
+        worst = worst.max(row_relative_error(&to_dmatrix(&analytic.jacobian), &fd));
+    }
+    println!("sighting Jacobian: worst relative difference {worst:.2e}");
+    assert!(worst < JACOBIAN_REL_TOL, "{worst:e}");
+    // A source behind the frame has no angles.
+    let x = random_state(&mut rng);
+    let behind = q_frame_body
+        .multiply(&x.q_body_gcrs)
+        .conjugate()
+        .rotate(&-Vector3::z());
+    assert!(sighting_model(&x, &behind, &q_frame_body).is_err());
 }
 
 #[test]

@@ -398,6 +398,15 @@ pub fn add_noise(case: &mut Case, mut normal: impl FnMut() -> f64) {
                     *m_itrs = gcrs_to_itrs(m.t_s);
                     *r_itrs_km = *m_itrs * orbit(m.t_s).0;
                 }
+                MeasurementData::Sighting {
+                    alpha_rad,
+                    beta_rad,
+                    sigma_rad,
+                    ..
+                } => {
+                    *alpha_rad += *sigma_rad * normal();
+                    *beta_rad += *sigma_rad * normal();
+                }
             }
             m
         })

@@ -378,6 +378,16 @@ class EnvironmentTable:
         )
         return apparent_direction(sun_km - r, earth_velocity + v)
 
+    def observer_velocity_bcrs_at(self, t_s) -> np.ndarray:
+        """The spacecraft's barycentric velocity (km/s, GCRS axes) at ``t_s``: the Earth's
+        plus the orbit's, the velocity the aberration of a distant source's direction uses."""
+        k, basis = self._basis(np.atleast_1d(t_s))
+        v = self._hermite(self.v_gcrs_km_s, self.a_gcrs_km_s2, k, basis)
+        earth_velocity = self._hermite(
+            self.earth_velocity_bcrs_km_s, self.earth_acceleration_bcrs_km_s2, k, basis
+        )
+        return earth_velocity + v
+
     def moon_direction_at(self, t_s) -> tuple[np.ndarray, np.ndarray]:
         """The Moon's geometric direction from the spacecraft (GCRS unit vectors) and the
         angular radius of its disc [rad] at ``t_s``, as the measurement stream gives them to

@@ -11,7 +11,7 @@ import numpy as np
 
 from attrecon import __version__, _core
 from attrecon.environment.table import EnvironmentTable
-from attrecon.errors import AttreconError, AttreconWarning, TelemetryError
+from attrecon.errors import AttreconError, AttreconWarning, ConfigError, TelemetryError
 from attrecon.estimation.calibration import Calibration, Gaussian, constants_prior, prior_from
 from attrecon.estimation.config import filter_config, prior
 from attrecon.estimation.layout import ERROR_NAMES, KIND_NAMES, REJECTION_REASONS
@@ -76,11 +76,28 @@ class Reconstitution:
 
 
 def _usable(telemetry: Telemetry, knowledge: Knowledge) -> dict[str, bool]:
-    return {
+    usable = {
         "sun": knowledge.sun_sensor.available and len(telemetry.sun_time) > 0,
         "mag": knowledge.magnetometer.available and len(telemetry.mag_time) > 0,
         "horizon": knowledge.horizon_sensor.available and len(telemetry.horizon_time) > 0,
     }
+    if knowledge.sighting_frames:
+        usable["sighting"] = len(telemetry.sighting_time) > 0
+    return usable
+
+
+def check_sighting_frames(knowledge: Knowledge) -> None:
+    """The estimator takes a sighting frame's mounting as known: a frame whose alignment is
+    uncertain (a prior above 0) is refused, rather than used as if it were exact."""
+    for frame in knowledge.sighting_frames.values():
+        if frame.alignment_prior_deg > 0.0:
+            raise ConfigError(
+                f"sighting_frames.{frame.name}.alignment_prior_deg = "
+                f"{frame.alignment_prior_deg:g}: the estimator uses sightings only in frames "
+                f"whose mounting is known exactly (alignment_prior_deg = 0, the frame then "
+                f"defines the body frame's phase); estimating a frame's alignment is not "
+                f"supported yet"
+            )
 
 
 def run_filter(
@@ -94,6 +111,8 @@ def run_filter(
     """The filter over the telemetry; with ``calibration``, the constants start from it (aged
     to this arc's start) instead of the spacecraft file's priors."""
     usable = _usable(telemetry, knowledge)
+    if usable.get("sighting"):
+        check_sighting_frames(knowledge)
     if not any(usable.values()):
         disabled = [
             name
@@ -129,6 +148,7 @@ def run_filter(
         use_sun=usable["sun"],
         use_mag=usable["mag"],
         use_horizon=usable["horizon"],
+        sighting_frames=knowledge.sighting_frames if usable.get("sighting") else None,
     )
     start = deterministic_start(stream, knowledge)
     progress.stage(f"start: {start.method} at {(epoch + start.t_s).utc_iso(3)}")
@@ -245,6 +265,8 @@ def _measurement_counts(stream: MeasurementStream, residuals) -> dict:
     status_of = status[first_rows]
     for kind, name in enumerate(KIND_NAMES):
         available = int(np.count_nonzero(stream.kind == kind))
+        if name == "sighting" and not available:
+            continue
         by_status = np.bincount(status_of[kind_of == kind], minlength=len(REJECTION_REASONS))
         reasons = {REJECTION_REASONS[s]: int(n) for s, n in enumerate(by_status) if s and n}
         counts[name] = {

@@ -40,9 +40,14 @@ SOLUTION_PRODUCTS = (
     f"{ORBIT_COPY}.*",
     SPACECRAFT_COPY,
 )
-#: Component names by measurement kind (sun: two angles, magnetometer: three axes, horizon:
-#: the crossing's angle).
-COMPONENT_NAMES = {"sun": ("alpha", "beta"), "mag": ("x", "y", "z"), "horizon": ("g",)}
+#: Component names by measurement kind (sun and sightings: two angles, magnetometer: three
+#: axes, horizon: the crossing's angle).
+COMPONENT_NAMES = {
+    "sun": ("alpha", "beta"),
+    "mag": ("x", "y", "z"),
+    "horizon": ("g",),
+    "sighting": ("alpha", "beta"),
+}
 
 
 # Text columns are built as numpy bytes (``S``), which the writer hands to Arrow without

@@ -41,10 +41,14 @@ from attrecon.scenario import Fault, Scenario
 from attrecon.simulation.sensors import find_crossings, horizon_crossing_function
 from attrecon.simulation.truth import Truth
 from attrecon.telemetry import (
+    ALL_COLUMNS,
     COLUMNS,
     KINDS,
+    SIGHTING_COLUMNS,
+    TEXT_COLUMNS,
     VALUE_COLUMNS,
     Telemetry,
+    telemetry_columns,
     telemetry_rows,
     write_telemetry_columns,
 )
@@ -54,6 +58,8 @@ from attrecon.times import Time
 VALUE_NAMES = (*VALUE_COLUMNS["sun"], *VALUE_COLUMNS["mag"], *VALUE_COLUMNS["coil"])
 _SUN, _MAG, _COIL = slice(0, 2), slice(2, 5), slice(5, 8)
 _KIND = {name: code for code, name in enumerate(KINDS)}
+#: The kinds the faults act on: the sightings pass by them (FaultedTelemetry.sightings).
+_SENSOR_KINDS = ("sun", "mag", "horizon", "coil")
 _STAGES = (
     ("mag_spike", "mag_stuck_axis", "mag_saturation", "mag_coil_offset", "sun_glint"),
     ("moon_in_horizon", "spurious_horizon"),
@@ -148,7 +154,7 @@ class _Rows:
         """The rows by sensor, in time order (as a reader without duplicate checks sees them)."""
         rows = self.take(np.argsort(self.tai_ns, kind="stable"))
         out = Telemetry.empty()
-        for name in KINDS:
+        for name in KINDS[: len(_SENSOR_KINDS)]:
             mine = rows.kind == _KIND[name]
             time, values = Time(rows.tai_ns[mine]), rows.values[mine]
             if name == "sun":
@@ -199,15 +205,51 @@ class FaultedTelemetry:
 
     rows: _Rows
     truth_list: dict[str, np.ndarray]
+    #: The sightings (Telemetry.sighting_*), which no fault touches.
+    sightings: Telemetry | None = None
 
     @cached_property
     def telemetry(self) -> Telemetry:
         """The rows by sensor, in time order."""
-        return self.rows.telemetry()
+        telemetry = self.rows.telemetry()
+        if self.sightings is not None:
+            for name in _SIGHTING_FIELDS:
+                setattr(telemetry, name, getattr(self.sightings, name))
+        return telemetry
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The rows as written: the faults' rows and the sightings merged in time order."""
+        columns = self.rows.columns()
+        if self.sightings is None or not len(self.sightings.sighting_time):
+            return columns
+        extra = telemetry_columns(self.sightings)
+        n = len(self.rows)
+        for name in SIGHTING_COLUMNS:
+            columns[name] = (
+                np.full(n, None, dtype=object) if name == "frame" else np.full(n, np.nan)
+            )
+        tai = np.concatenate([self.rows.tai_ns, self.sightings.sighting_time.tai_ns])
+        order = np.argsort(tai, kind="stable")
+        return {
+            name: np.concatenate([np.asarray(columns[name], dtype=object), extra[name]])[order]
+            if name in TEXT_COLUMNS
+            else np.concatenate([columns[name], extra[name]])[order]
+            for name in ALL_COLUMNS
+        }
 
     def write(self, folder: Path, telemetry_format: str) -> None:
-        write_telemetry_columns(folder / f"telemetry.{telemetry_format}", self.rows.columns())
+        write_telemetry_columns(folder / f"telemetry.{telemetry_format}", self.columns())
         _write_truth_list(folder / TRUTH_FAULTS_FILE, self.truth_list)
+
+
+_SIGHTING_FIELDS = (
+    "sighting_time",
+    "sighting_frame",
+    "sighting_ref_ra_deg",
+    "sighting_ref_dec_deg",
+    "sighting_alpha_deg",
+    "sighting_beta_deg",
+)
 
 
 def check_faults(scenario: Scenario, duration_s: float, packets: bool) -> None:

@@ -34,11 +34,12 @@ from attrecon.errors import ConfigError
 from attrecon.io import check_output_folder, staged_folder, write_csv
 from attrecon.orbit.tle import TleOrbit
 from attrecon.progress import Progress
-from attrecon.rotations import conjugate
+from attrecon.rotations import compose, conjugate
 from attrecon.scenario import Scenario, read_scenario_toml
 from attrecon.simulation.faults import Trajectory, check_faults, inject_faults
 from attrecon.simulation.packets import PACKET_PRODUCTS, write_packets
-from attrecon.simulation.sensors import find_crossings
+from attrecon.simulation.sensors import find_crossings, random_misalignment
+from attrecon.simulation.sightings import SightingFrameTruth, load_catalog, truth_sightings
 from attrecon.simulation.truth import Truth, draw_truth, random_streams
 from attrecon.telemetry import Telemetry
 from attrecon.times import Time
@@ -258,6 +259,17 @@ def simulate(
         epoch, duration_s, omega, lambda t: _hermite_quaternion(out_t, q, q_rate, t), table
     )
     faulty = inject_faults(scenario, truth, telemetry, trajectory, rng["faults"])
+    sighting_frames = _sighting_frame_truth(scenario, rng["sighting_misalignment"])
+    if sighting_frames:
+        faulty.sightings = truth_sightings(
+            [frame for frame, _ in sighting_frames],
+            load_catalog(scenario.truth.sighting_magnitude_limit),
+            table,
+            record.t_s,
+            q[record.rows],
+            trajectory.q_body_gcrs_at,
+            rng["sighting_noise"],
+        )
     telemetry = faulty.telemetry
     progress.stage("sensor outputs made")
 
@@ -286,6 +298,7 @@ def simulate(
         torques,
         epoch,
         packets,
+        sighting_frames,
     )
     progress.stage("outputs written")
     return result
@@ -486,6 +499,7 @@ def spacecraft_knowledge(scenario: Scenario) -> dict:
             **s.ground.knobs,
             **s.ground.calibration_drift,
         },
+        **_sighting_frames_table(s),
     }
 
 
@@ -532,6 +546,7 @@ def _write_outputs(
     torques,
     epoch,
     packets=False,
+    sighting_frames=(),
 ) -> None:
     """Write every product into a staging folder beside ``out_dir``, then move them in; a
     failure leaves ``out_dir`` as it was."""
@@ -543,6 +558,15 @@ def _write_outputs(
         (staging / "orbit.tle").write_text(f"{name}\n{ground_lines[0]}\n{ground_lines[1]}\n")
         write_csv(staging / "truth.csv", _truth_columns(epoch, record, q, omega, torques, truth))
         parameters = truth.parameters_json(scenario)
+        if sighting_frames:
+            parameters["sighting_frames"] = {
+                frame.name: {
+                    "convention": "A_frame_body = A(dq) A_frame_body_nominal; [w, x, y, z]",
+                    "dq": dq.tolist(),
+                    "q_frame_body": frame.q_frame_body.tolist(),
+                }
+                for frame, dq in sighting_frames
+            }
         parameters["seed"] = seed
         (staging / "truth_parameters.json").write_text(json.dumps(parameters, indent=2) + "\n")
         knowledge = spacecraft_knowledge(scenario)
@@ -559,6 +583,40 @@ def _write_outputs(
         (staging / "scenario.toml").write_text(
             "# The scenario as simulated, variants resolved.\n" + toml_writer.dumps(resolved)
         )
+
+
+def _sighting_frames_table(scenario: Scenario) -> dict:
+    """The ``[sighting_frames.NAME]`` tables of the spacecraft file (none without frames)."""
+    if not scenario.sighting_frames:
+        return {}
+    return {
+        "sighting_frames": {
+            name: {
+                "q_frame_body": frame.q_frame_body.tolist(),
+                "alignment_prior_deg": frame.alignment_prior_deg,
+                "noise_deg": frame.noise_deg,
+                "field_of_view_half_deg": frame.field_of_view_half_deg,
+            }
+            for name, frame in scenario.sighting_frames.items()
+        }
+    }
+
+
+def _sighting_frame_truth(scenario: Scenario, rng) -> list:
+    """Each declared sighting frame's truth, in the spacecraft file's order, with its alignment
+    error ``dq``: its nominal mounting turned by a random rotation of the scenario's
+    ``truth.sighting_frames.NAME.misalignment_deg``."""
+    frames = []
+    for name, spec in scenario.sighting_frames.items():
+        dq = random_misalignment(rng, scenario.truth.sighting_misalignment_deg.get(name, 0.0))
+        truth = SightingFrameTruth(
+            name=name,
+            q_frame_body=compose(dq, spec.q_frame_body),
+            noise_deg=spec.noise_deg,
+            field_of_view_half_deg=spec.field_of_view_half_deg,
+        )
+        frames.append((truth, dq))
+    return frames
 
 
 def _source_name(scenario: Scenario) -> str:

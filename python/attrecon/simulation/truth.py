@@ -39,6 +39,9 @@ STREAMS = (
     "horizon_noise",
     # Each fault's own stream is a child of this one (simulation/faults.py).
     "faults",
+    # Appended: a child's draws depend on its position only, so the streams above keep theirs.
+    "sighting_misalignment",
+    "sighting_noise",
 )
 
 

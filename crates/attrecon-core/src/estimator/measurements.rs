@@ -7,6 +7,8 @@
 //!
 //! * Fine sun sensor: `s = A(q_sun ⊗ q_sun_nom) A(q) sun_gcrs`, `α = atan2(s_x, s_z)`,
 //!   `β = atan2(s_y, s_z)`.
+//! * Sighting: the sun sensor's angles of a point source in a sighting frame of known
+//!   mounting, `s = A(q_frame_body) A(q) u_gcrs`; its Jacobian is on the attitude alone.
 //! * Magnetometer: `y = A(q_mag ⊗ q_mag_nom) A(q) (B_gcrs + b_err_gcrs) + b_mag`, `B_gcrs`
 //!   the model field (IGRF) and `b_err_gcrs` the estimated field-model error.
 //! * Horizon crossing indicator: the smooth crossing function `g` of docs/models/estimator.md
@@ -45,6 +47,8 @@ pub enum GeometryError {
     InsideHorizon { scaled_distance: f64 },
     /// The horizon sensor looks straight at the nadir or the zenith.
     LineOfSightAlongVertical,
+    /// A sighted source is behind its frame's plane (`s_z <= 0`).
+    SourceBehindFrame { s_z: f64 },
 }
 
 impl fmt::Display for GeometryError {
@@ -59,6 +63,11 @@ impl fmt::Display for GeometryError {
                 f,
                 "the spacecraft is inside the infrared horizon (scaled distance \
                  {scaled_distance}); expected a scaled distance above 1"
+            ),
+            GeometryError::SourceBehindFrame { s_z } => write!(
+                f,
+                "the sighted source is behind its frame (boresight component {s_z}); expected \
+                 a positive component along the boresight"
             ),
             GeometryError::LineOfSightAlongVertical => f.write_str(
                 "the horizon sensor's line of sight is along the local vertical; expected it \
@@ -111,6 +120,40 @@ pub fn sun_sensor_model(
     jacobian
         .fixed_view_mut::<2, 3>(0, DX_THETA_SUN)
         .copy_from(&(d_angles_ds * skew(&s)));
+    Ok(Prediction {
+        value: Vector2::new(s.x.atan2(s.z), s.y.atan2(s.z)),
+        jacobian,
+    })
+}
+
+/// A point source's angles `[α, β]` (rad) in a sighting frame, for its apparent direction
+/// `direction_gcrs` (unit, GCRS) and the frame's mounting `q_frame_body`, taken as known: the
+/// Jacobian is `∂[α, β]/∂s A_frame_body [s_body x]` on the attitude error and zero elsewhere.
+pub fn sighting_model(
+    x: &ReferenceState,
+    direction_gcrs: &Vector3<f64>,
+    q_frame_body: &Quaternion,
+) -> Result<Prediction<2>, GeometryError> {
+    let a_frame_body = q_frame_body.to_dcm();
+    let s_body = x.q_body_gcrs.rotate(direction_gcrs);
+    let s = a_frame_body * s_body;
+    if s.z.is_nan() || s.z <= 0.0 {
+        return Err(GeometryError::SourceBehindFrame { s_z: s.z });
+    }
+    let xz = s.x * s.x + s.z * s.z;
+    let yz = s.y * s.y + s.z * s.z;
+    let d_angles_ds = SMatrix::<f64, 2, 3>::new(
+        s.z / xz,
+        0.0,
+        -s.x / xz, //
+        0.0,
+        s.z / yz,
+        -s.y / yz,
+    );
+    let mut jacobian = SMatrix::<f64, 2, ERROR_LEN>::zeros();
+    jacobian
+        .fixed_view_mut::<2, 3>(0, DX_THETA)
+        .copy_from(&(d_angles_ds * a_frame_body * skew(&s_body)));
     Ok(Prediction {
         value: Vector2::new(s.x.atan2(s.z), s.y.atan2(s.z)),
         jacobian,

@@ -43,7 +43,7 @@ pub use record::{RecordView, SmootherRecord};
 pub use run::{
     assemble_stream, run_filter, FailedSpan, FilterRun, HorizonEdge, LostFilter, Measurement,
     MeasurementData, MeasurementKind, MeasurementStatus, MoonSight, ResidualRecord, SensorRows,
-    StreamColumns, StreamEnvironment,
+    SightingFrame, StreamColumns, StreamEnvironment,
 };
 pub use smoother::{smooth_record, smooth_run, SmoothedRun};
 pub use state::{ErrorVector, ReferenceState, SqrtInfo};

@@ -311,7 +311,7 @@ pub fn apply(
 
 /// Names of the measurement kinds, by [`super::MeasurementKind`] code: the `sensor` column of
 /// the residual table and the binding's `meas_kind` codes.
-pub const MEASUREMENT_KINDS: [&str; 3] = ["sun", "mag", "horizon"];
+pub const MEASUREMENT_KINDS: [&str; 4] = ["sun", "mag", "horizon", "sighting"];
 
 /// Why a measurement was not used, by [`super::MeasurementStatus`] code (`""`: used): the
 /// `reason` column of the residual table and the summary's counts.

@@ -10,6 +10,7 @@ use attrecon_core::estimator::{
 };
 use attrecon_core::interp::UniformGrid;
 use attrecon_core::nalgebra::{Matrix3, Vector3};
+use attrecon_core::Quaternion;
 use numpy::ndarray::ArrayView2;
 use pyo3::prelude::*;
 
@@ -54,7 +55,8 @@ pub(crate) fn filter_coils(
     .map_err(estimator_error)
 }
 
-/// Columns of `meas_env`: 12, or 16 with the Moon for the horizon rows.
+/// Columns of `meas_env`: 12, or 16 with the Moon for the horizon rows (a sighting's need
+/// 12: the source's direction, the frame's `q_frame_body` and the angles' sigma in rad).
 pub(crate) const ENV_COLUMNS: usize = 12;
 pub(crate) const ENV_COLUMNS_WITH_MOON: usize = 16;
 
@@ -70,7 +72,7 @@ pub(crate) fn measurement_stream(
     let kind = flat(
         "meas_kind",
         meas_kind,
-        "(N,) of kinds (0 sun, 1 mag, 2 horizon)",
+        "(N,) of kinds (0 sun, 1 mag, 2 horizon, 3 sighting)",
     )?;
     let value = matrix_2d("meas_value", meas_value.as_array(), "(N, 3)")?;
     let env = matrix_2d("meas_env", meas_env.as_array(), "(N, 12) or (N, 16)")?;
@@ -131,9 +133,32 @@ pub(crate) fn measurement_stream(
                     moon,
                 }
             }
+            3.0 => {
+                let frame = value[[i, 2]];
+                if !(0.0..=255.0).contains(&frame) || frame.fract() != 0.0 {
+                    return Err(value_error(format!(
+                        "meas_value[{i}, 2] is {frame} for a sighting; expected its frame's \
+                         index, a whole number from 0 to 255"
+                    )));
+                }
+                MeasurementData::Sighting {
+                    alpha_rad: value[[i, 0]],
+                    beta_rad: value[[i, 1]],
+                    direction_gcrs: v3(&env, 0),
+                    q_frame_body: Quaternion::new(
+                        env[[i, 3]],
+                        env[[i, 4]],
+                        env[[i, 5]],
+                        env[[i, 6]],
+                    ),
+                    sigma_rad: env[[i, 7]],
+                    frame: frame as u8,
+                }
+            }
             k => {
                 return Err(value_error(format!(
-                    "meas_kind[{i}] is {k}; expected 0 (sun), 1 (magnetometer) or 2 (horizon)"
+                    "meas_kind[{i}] is {k}; expected 0 (sun), 1 (magnetometer), 2 (horizon) or \
+                     3 (sighting)"
                 )))
             }
         };

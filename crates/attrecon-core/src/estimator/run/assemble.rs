@@ -10,6 +10,7 @@
 use super::stream::{HorizonEdge, Measurement, MeasurementData, MeasurementKind, MoonSight};
 use crate::estimator::EstimatorError;
 use crate::interp::{GridPoint, HermiteColumn, InterpError, UniformGrid};
+use crate::quaternion::Quaternion;
 use nalgebra::{Matrix3, Vector3};
 
 /// The speed of light (km/s), for the aberration of the Sun's direction.
@@ -127,6 +128,21 @@ impl StreamEnvironment {
         Vector3::from_fn(|i, _| shifted[i] / length)
     }
 
+    /// The apparent direction of a distant source (GCRS unit vector) whose catalogue
+    /// direction is `u_icrs` (unit; the ICRS and GCRS axes coincide): the aberration of the
+    /// spacecraft's barycentric velocity to first order in v/c, as for the Sun.
+    fn source_direction_gcrs(&self, p: &GridPoint, u_icrs: &[f64; 3]) -> Vector3<f64> {
+        let v = self.velocity.at(p);
+        let earth_velocity = self.earth_velocity.at(p);
+        let beta: [f64; 3] =
+            std::array::from_fn(|i| (earth_velocity[i] + v[i]) / SPEED_OF_LIGHT_KM_S);
+        let u = u_icrs;
+        let along = u[0] * beta[0] + u[1] * beta[1] + u[2] * beta[2];
+        let shifted: [f64; 3] = std::array::from_fn(|i| u[i] + beta[i] - u[i] * along);
+        let length = norm(&shifted);
+        Vector3::from_fn(|i, _| shifted[i] / length)
+    }
+
     fn horizon(&self, p: &GridPoint, edge: HorizonEdge) -> MeasurementData {
         let r = self.position.at(p);
         let m = self.gcrs_to_itrs.at(p);
@@ -159,8 +175,18 @@ fn norm(v: &[f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
+/// A sighting frame as the measurement stream needs it: its known mounting and its noise.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SightingFrame {
+    /// `x_frame = A(q) x_body` (unit).
+    pub q_frame_body: Quaternion,
+    /// 1-sigma of each angle (rad).
+    pub sigma_rad: f64,
+}
+
 /// Each sensor's rows, in time order within the sensor (α, β in rad; the magnetometer in nT,
-/// sensor axes; a crossing's edge as `true` for Earth-in).
+/// sensor axes; a crossing's edge as `true` for Earth-in; a sighting's angles in rad, its
+/// source's catalogue direction as an ICRS unit vector and its frame's index in `frames`).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct SensorRows<'a> {
     pub sun_t_s: &'a [f64],
@@ -169,10 +195,16 @@ pub struct SensorRows<'a> {
     pub mag_sensor_nT: &'a [[f64; 3]],
     pub horizon_t_s: &'a [f64],
     pub horizon_earth_in: &'a [bool],
+    pub sighting_t_s: &'a [f64],
+    pub sighting_angles_rad: &'a [[f64; 2]],
+    pub sighting_source_icrs: &'a [[f64; 3]],
+    pub sighting_frame: &'a [u8],
+    pub sighting_frames: &'a [SightingFrame],
 }
 
 /// The stream of every row of `rows` with its environment, sorted by time and, within one
-/// time stamp, by kind (sun, magnetometer, horizon); equal keys keep their given order.
+/// time stamp, by kind (sun, magnetometer, horizon, sighting); equal keys keep their given
+/// order.
 pub fn assemble_stream(
     environment: &StreamEnvironment,
     rows: &SensorRows<'_>,
@@ -193,6 +225,21 @@ pub fn assemble_stream(
             rows.horizon_t_s.len(),
             rows.horizon_earth_in.len(),
         ),
+        (
+            "sighting_angles_rad",
+            rows.sighting_t_s.len(),
+            rows.sighting_angles_rad.len(),
+        ),
+        (
+            "sighting_source_icrs",
+            rows.sighting_t_s.len(),
+            rows.sighting_source_icrs.len(),
+        ),
+        (
+            "sighting_frame",
+            rows.sighting_t_s.len(),
+            rows.sighting_frame.len(),
+        ),
     ];
     for (name, times, values) in pairs {
         if times != values {
@@ -201,14 +248,27 @@ pub fn assemble_stream(
             )));
         }
     }
+    if let Some(i) = rows
+        .sighting_frame
+        .iter()
+        .position(|f| *f as usize >= rows.sighting_frames.len())
+    {
+        return Err(EstimatorError::Input(format!(
+            "sighting_frame[{i}] is {}; expected the index of one of the {} sighting frames",
+            rows.sighting_frame[i],
+            rows.sighting_frames.len()
+        )));
+    }
     // The order first, on small keys (a stable sort: each sensor's rows are a run already
     // in order, which it merges), then each measurement made in its place.
-    let mut order: Vec<(f64, MeasurementKind, u32)> =
-        Vec::with_capacity(rows.sun_t_s.len() + rows.mag_t_s.len() + rows.horizon_t_s.len());
+    let mut order: Vec<(f64, MeasurementKind, u32)> = Vec::with_capacity(
+        rows.sun_t_s.len() + rows.mag_t_s.len() + rows.horizon_t_s.len() + rows.sighting_t_s.len(),
+    );
     for (times, kind) in [
         (rows.sun_t_s, MeasurementKind::Sun),
         (rows.mag_t_s, MeasurementKind::Magnetometer),
         (rows.horizon_t_s, MeasurementKind::Horizon),
+        (rows.sighting_t_s, MeasurementKind::Sighting),
     ] {
         order.extend(times.iter().enumerate().map(|(i, &t)| (t, kind, i as u32)));
     }
@@ -238,6 +298,19 @@ pub fn assemble_stream(
                         HorizonEdge::EarthOut
                     };
                     environment.horizon(&p, edge)
+                }
+                MeasurementKind::Sighting => {
+                    let frame = rows.sighting_frame[i];
+                    let spec = rows.sighting_frames[frame as usize];
+                    MeasurementData::Sighting {
+                        alpha_rad: rows.sighting_angles_rad[i][0],
+                        beta_rad: rows.sighting_angles_rad[i][1],
+                        direction_gcrs: environment
+                            .source_direction_gcrs(&p, &rows.sighting_source_icrs[i]),
+                        q_frame_body: spec.q_frame_body,
+                        sigma_rad: spec.sigma_rad,
+                        frame,
+                    }
                 }
             };
             Ok(Measurement { t_s, data })
@@ -294,6 +367,7 @@ mod tests {
             mag_sensor_nT: &[[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]],
             horizon_t_s: &[0.0, 1.5],
             horizon_earth_in: &[false, true],
+            ..SensorRows::default()
         };
         let stream = assemble_stream(&environment, &rows).unwrap();
         let order: Vec<(f64, MeasurementKind)> = stream.iter().map(|m| (m.t_s, m.kind())).collect();

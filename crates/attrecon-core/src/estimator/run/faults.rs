@@ -94,9 +94,9 @@ struct SensorMonitor {
     last_s: Option<f64>,
 }
 
-/// The failed-span state of the three sensors, the spans found, and the lost-filter test.
+/// The failed-span state of the sensors (the sightings of every frame as one), the spans found, and the lost-filter test.
 pub(super) struct FaultMonitor {
-    sensors: [SensorMonitor; 3],
+    sensors: [SensorMonitor; 4],
     spans: Vec<FailedSpan>,
     rejections: usize,
     window: usize,
@@ -244,6 +244,7 @@ impl FaultMonitor {
                         MeasurementKind::Sun,
                         MeasurementKind::Magnetometer,
                         MeasurementKind::Horizon,
+                        MeasurementKind::Sighting,
                     ][code],
                     start_s: span.start_s,
                     end_s: sensor.last_s.unwrap_or(span.start_s),

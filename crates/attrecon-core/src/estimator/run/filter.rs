@@ -15,7 +15,7 @@ use super::RunStats;
 use crate::estimator::config::EstimatorConfig;
 use crate::estimator::dynamics::{invert_dynamic_transition, FilterDynamics};
 use crate::estimator::measurements::{
-    horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry,
+    horizon_model, magnetometer_model, sighting_model, sun_sensor_model, HorizonGeometry,
 };
 use crate::estimator::record::SmootherRecord;
 use crate::estimator::relabeling::BodyRelabeling;
@@ -94,6 +94,7 @@ pub(super) enum Prediction {
     Sun(Predicted<2>),
     Magnetometer(Predicted<3>),
     Horizon(Predicted<1>),
+    Sighting(Predicted<2>),
     Refused(MeasurementStatus, usize),
 }
 
@@ -166,6 +167,23 @@ impl<'a> Filter<'a> {
                     Err(_) => Prediction::Refused(MeasurementStatus::RejectedGeometry, 1),
                 }
             }
+            MeasurementData::Sighting {
+                alpha_rad,
+                beta_rad,
+                direction_gcrs,
+                q_frame_body,
+                sigma_rad,
+                ..
+            } => match sighting_model(x, &direction_gcrs, &q_frame_body) {
+                Ok(p) => Prediction::Sighting(Predicted {
+                    observed: SVector::<f64, 2>::new(alpha_rad, beta_rad),
+                    predicted: p.value,
+                    jacobian: p.jacobian,
+                    sigma: SVector::<f64, 2>::repeat(sigma_rad),
+                    horizon_rate_rad_s: f64::NAN,
+                }),
+                Err(_) => Prediction::Refused(MeasurementStatus::RejectedGeometry, 2),
+            },
         })
     }
 
@@ -359,6 +377,7 @@ fn residual_values(prediction: &Prediction) -> [f64; 3] {
         Prediction::Sun(p) => put(p.observed.as_slice(), p.predicted.as_slice()),
         Prediction::Magnetometer(p) => put(p.observed.as_slice(), p.predicted.as_slice()),
         Prediction::Horizon(p) => put(p.observed.as_slice(), p.predicted.as_slice()),
+        Prediction::Sighting(p) => put(p.observed.as_slice(), p.predicted.as_slice()),
         Prediction::Refused(..) => {}
     }
     out

@@ -32,7 +32,9 @@ mod stream;
 pub use super::propagate::{propagate_from_epochs, propagate_states};
 pub use super::record::SmootherRecord;
 pub use super::state::rate_error_columns;
-pub use assemble::{assemble_stream, SensorRows, StreamColumns, StreamEnvironment, MOON_RADIUS_KM};
+pub use assemble::{
+    assemble_stream, SensorRows, SightingFrame, StreamColumns, StreamEnvironment, MOON_RADIUS_KM,
+};
 pub use faults::{FailedSpan, LostFilter};
 pub use stream::{
     HorizonEdge, Measurement, MeasurementData, MeasurementKind, MeasurementStatus, MoonSight,
@@ -428,6 +430,7 @@ fn run_epochs(
                         (filter.update(index, m, &p, residuals, apply)?, 3)
                     }
                     Prediction::Horizon(p) => (filter.update(index, m, &p, residuals, apply)?, 1),
+                    Prediction::Sighting(p) => (filter.update(index, m, &p, residuals, apply)?, 2),
                     Prediction::Refused(status, components) => {
                         filter.stats.measurements_rejected += 1;
                         let wrong_edge = status == MeasurementStatus::RejectedEdge;

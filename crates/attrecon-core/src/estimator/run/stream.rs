@@ -8,7 +8,9 @@
 #![allow(non_snake_case)]
 
 use crate::estimator::EstimatorError;
-use crate::quaternion::{is_rotation_matrix, ROTATION_MATRIX_TOLERANCE};
+use crate::quaternion::{
+    is_rotation_matrix, Quaternion, ROTATION_MATRIX_TOLERANCE, UNIT_NORM_TOLERANCE,
+};
 use nalgebra::{Matrix3, Vector3};
 
 /// How far (1e-6) a direction given as a unit vector may be from unit length.
@@ -21,6 +23,8 @@ pub enum MeasurementKind {
     Sun = 0,
     Magnetometer = 1,
     Horizon = 2,
+    /// A point source seen in a sighting frame of the spacecraft file.
+    Sighting = 3,
 }
 
 /// The edge of a horizon crossing.
@@ -54,6 +58,21 @@ pub enum MeasurementData {
         /// dropped rather than used (docs/models/estimator.md, "Fault handling").
         moon: Option<MoonSight>,
     },
+    Sighting {
+        /// The angles of the sun sensor's convention in the sighting frame, boresight +z:
+        /// `α = atan2(s_x, s_z)`, `β = atan2(s_y, s_z)`.
+        alpha_rad: f64,
+        beta_rad: f64,
+        /// The source's apparent direction from the spacecraft (GCRS, unit): its catalogue
+        /// direction with the aberration of the spacecraft's barycentric velocity.
+        direction_gcrs: Vector3<f64>,
+        /// The frame's mounting `x_frame = A(q) x_body`, taken as known.
+        q_frame_body: Quaternion,
+        /// 1-sigma of each angle (rad).
+        sigma_rad: f64,
+        /// The frame's position among the spacecraft file's sighting frames.
+        frame: u8,
+    },
 }
 
 /// The Moon as the spacecraft sees it at a measurement's time.
@@ -77,6 +96,7 @@ impl Measurement {
             MeasurementData::Sun { .. } => MeasurementKind::Sun,
             MeasurementData::Magnetometer { .. } => MeasurementKind::Magnetometer,
             MeasurementData::Horizon { .. } => MeasurementKind::Horizon,
+            MeasurementData::Sighting { .. } => MeasurementKind::Sighting,
         }
     }
 }
@@ -109,7 +129,8 @@ pub struct ResidualRecord {
     pub measurement_index: usize,
     pub t_s: f64,
     pub kind: MeasurementKind,
-    /// 0, 1 for α, β; 0, 1, 2 for the magnetometer axes; 0 for a horizon crossing.
+    /// 0, 1 for α, β (sun sensor and sightings); 0, 1, 2 for the magnetometer axes; 0 for a
+    /// horizon crossing.
     pub component: u8,
     /// 1-sigma of the measurement noise (rad, nT, or rad of g).
     pub sigma: f64,
@@ -203,6 +224,33 @@ pub(super) fn check_measurements(measurements: &[Measurement]) -> Result<(), Est
                     )));
                 }
             }
+            MeasurementData::Sighting {
+                alpha_rad,
+                beta_rad,
+                direction_gcrs,
+                q_frame_body,
+                sigma_rad,
+                ..
+            } => {
+                finite("sighting angles (rad)", &[*alpha_rad, *beta_rad])?;
+                check_unit(
+                    format!("the source direction of measurement {i}"),
+                    direction_gcrs,
+                )?;
+                if !q_frame_body.is_unit(UNIT_NORM_TOLERANCE) {
+                    return Err(EstimatorError::Input(format!(
+                        "the sighting frame's q_frame_body of measurement {i} has norm {:.9}; \
+                         expected a unit quaternion (norm within {UNIT_NORM_TOLERANCE:e} of 1)",
+                        q_frame_body.norm()
+                    )));
+                }
+                if !(*sigma_rad > 0.0 && sigma_rad.is_finite()) {
+                    return Err(EstimatorError::Input(format!(
+                        "the sighting noise of measurement {i} is {sigma_rad} rad; expected a \
+                         positive finite number"
+                    )));
+                }
+            }
         }
     }
     Ok(())
@@ -238,5 +286,6 @@ pub(super) fn component_count(kind: MeasurementKind) -> usize {
         MeasurementKind::Sun => 2,
         MeasurementKind::Magnetometer => 3,
         MeasurementKind::Horizon => 1,
+        MeasurementKind::Sighting => 2,
     }
 }

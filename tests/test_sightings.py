@@ -1,0 +1,187 @@
+"""Payload sightings: the telemetry kind and its checks, the spacecraft file's sighting frames,
+the simulator's truth sightings and their use by the filter."""
+
+import csv
+import json
+import re
+
+import numpy as np
+import pytest
+
+from attrecon import _core
+from attrecon.errors import ConfigError
+from attrecon.pipeline import reconstitute
+from attrecon.rotations import compose, from_rotation_vector
+from attrecon.scenario import load_knowledge, load_scenario
+from attrecon.simulation.run import simulate
+from attrecon.simulation.sightings import load_catalog, radec_unit_vectors
+from attrecon.telemetry import ALL_COLUMNS, COLUMNS, off_boresight_deg, read_telemetry
+from attrecon.times import Time
+
+HEADER = ",".join(ALL_COLUMNS)
+FRAMES = {"payload": 4.0}
+
+
+def _sighting(time, frame="payload", ra=10.0, dec=-20.0, alpha=0.001, beta=-1.5):
+    return ",".join(
+        [time, "sighting", *[""] * (len(COLUMNS) - 2), frame, *map(str, (ra, dec, alpha, beta))]
+    )
+
+
+def _mag(time):
+    return ",".join([time, "mag", "", "", "1.0", "2.0", "3.0", "", "", "", "", "", "", "", "", ""])
+
+
+def _write(tmp_path, rows):
+    path = tmp_path / "t.csv"
+    path.write_text("\n".join([HEADER, *rows]) + "\n")
+    return path
+
+
+def test_sightings_are_read_with_their_frame_and_source(tmp_path):
+    path = _write(
+        tmp_path,
+        [_mag("1993-07-15T00:00:00Z"), _sighting("1993-07-15T00:00:01.25Z", alpha=0.5, beta=-1.5)],
+    )
+    t = read_telemetry(path, sighting_fields_of_view_deg=FRAMES)
+    assert t.counts() == {"sun": 0, "mag": 1, "horizon": 0, "coil": 0, "sighting": 1}
+    assert list(t.sighting_frame) == ["payload"]
+    assert t.sighting_alpha_deg[0] == 0.5 and t.sighting_beta_deg[0] == -1.5
+    assert t.sighting_ref_ra_deg[0] == 10.0 and t.sighting_ref_dec_deg[0] == -20.0
+    assert t.sighting_time[0].utc_iso(6) == "1993-07-15T00:00:01.250000Z"
+    assert not t.rejected
+
+
+def test_bad_sightings_are_dropped_and_counted_by_reason(tmp_path):
+    rows = [_mag(f"1993-07-15T00:00:{s:02d}Z") for s in range(5)]
+    rows += [
+        _sighting("1993-07-15T00:00:01.5Z", frame="camera"),
+        _sighting("1993-07-15T00:00:02.5Z", alpha=3.5, beta=3.5),  # 4.9 deg off the boresight
+        _sighting("1993-07-15T00:00:03.5Z", ra=360.0),
+        _sighting("1993-07-15T00:00:03.6Z", dec=-91.0),
+        _sighting("1993-07-15T00:00:03.7Z", alpha="nan"),
+        _sighting("1993-07-15T00:00:04.5Z", alpha=2.0, beta=-3.0),  # 3.6 deg: inside
+    ]
+    t = read_telemetry(_write(tmp_path, rows), sighting_fields_of_view_deg=FRAMES)
+    assert len(t.sighting_time) == 1 and t.sighting_alpha_deg[0] == 2.0
+    r = t.rejected
+    assert r["sighting: frame not declared in the spacecraft file's [sighting_frames]"] == 1
+    assert r["sighting: angles outside the frame's field of view"] == 1
+    assert sum(n for k, n in r.items() if k.startswith("sighting: ref_ra_deg")) == 2
+    assert (
+        r["sighting: sight_alpha_deg or sight_beta_deg missing, not a number or beyond 90 deg"] == 1
+    )
+    # Without the spacecraft file's frames no sighting is used, and every one is counted.
+    t = read_telemetry(_write(tmp_path, rows))
+    assert len(t.sighting_time) == 0
+    assert t.rejected.total() == r.total() + 1
+
+
+def test_sighting_rows_without_their_columns_are_refused(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_text(",".join(COLUMNS) + "\n1993-07-15T00:00:00Z,sighting" + "," * 9 + "\n")
+    with pytest.raises(Exception, match="sighting rows but no frame column"):
+        read_telemetry(path, sighting_fields_of_view_deg=FRAMES)
+
+
+def test_off_boresight_angle():
+    np.testing.assert_allclose(off_boresight_deg(np.array([3.0]), np.array([0.0])), [3.0])
+    # s = (tan a, tan b, 1): 45 deg both ways is atan(sqrt 2) off the boresight.
+    np.testing.assert_allclose(
+        off_boresight_deg(np.array([45.0]), np.array([45.0])), np.degrees(np.arctan(np.sqrt(2)))
+    )
+
+
+@pytest.fixture(scope="module")
+def nominal_arc(tmp_path_factory):
+    """Ten minutes of alexis-sightings-nominal, seed 3, reconstituted."""
+    folder = tmp_path_factory.mktemp("sightings")
+    simulate(load_scenario("alexis-sightings-nominal"), folder / "sim", duration_s=600.0, seed=3)
+    reconstitute(folder / "sim" / "telemetry.csv", folder / "sim" / "orbit.tle", folder / "rec")
+    return folder
+
+
+def test_simulated_sightings_cross_the_frames_centre_line_inside_its_field_of_view(nominal_arc):
+    scenario = load_scenario("alexis-sightings-nominal")
+    t = read_telemetry(nominal_arc / "sim" / "telemetry.csv", sighting_fields_of_view_deg=FRAMES)
+    assert not t.rejected
+    # About four stars a spin of 50 s in a band of +-4 deg.
+    assert 20 < len(t.sighting_time) < 120
+    noise = scenario.sighting_frames["payload"].noise_deg
+    # At the crossing the scan angle is the noise alone.
+    assert np.std(t.sighting_alpha_deg) < 2.0 * noise
+    assert np.all(off_boresight_deg(t.sighting_alpha_deg, t.sighting_beta_deg) <= 4.0)
+    catalog = load_catalog()
+    sources = set(zip(catalog.ra_deg, catalog.dec_deg, strict=True))
+    assert all(
+        pair in sources for pair in zip(t.sighting_ref_ra_deg, t.sighting_ref_dec_deg, strict=True)
+    )
+    # The truth attitude puts each source on the frame's y-z plane at its time, to the
+    # aberration (< 0.006 deg) and the truth record's interpolation.
+    truth = np.genfromtxt(nominal_arc / "sim" / "truth.csv", delimiter=",", names=True)
+    epoch = Time.from_utc(scenario.epoch.utc_iso(9))
+    t_s = t.sighting_time.seconds_since(epoch)
+    second = np.round(t_s).astype(int)
+    q = np.column_stack([truth[f"q_{c}_body_gcrs"][second] for c in "wxyz"])
+    omega = np.column_stack([truth[f"omega_{c}_body_rad_s"][second] for c in "xyz"])
+    # Turn each sampled attitude to the sighting's time about the body rate (first order).
+    q = compose(from_rotation_vector(omega * (t_s - second)[:, None]), q)
+    q_frame = compose(np.array([0.5, 0.5, 0.5, 0.5]), q)
+    u = radec_unit_vectors(t.sighting_ref_ra_deg, t.sighting_ref_dec_deg)
+    s = np.einsum("nij,nj->ni", _core.quat_to_dcm(q_frame), u)
+    scan_deg = np.degrees(np.arctan2(s[:, 0], s[:, 2]))
+    assert np.max(np.abs(scan_deg - t.sighting_alpha_deg)) < 0.05
+
+
+def test_the_filter_uses_the_sightings_and_reports_them(nominal_arc):
+    summary = json.loads((nominal_arc / "rec" / "summary.json").read_text())
+    counts = summary["measurements"]["sighting"]
+    assert counts["available"] > 20 and counts["used"] >= 0.95 * counts["available"]
+    assert summary["sensors_used"]["sighting"] is True
+    with open(nominal_arc / "rec" / "residuals.csv", encoding="utf-8") as handle:
+        rows = [r for r in csv.DictReader(handle) if r["sensor"] == "sighting"]
+    used = [r for r in rows if r["used"] == "true"]
+    assert {r["component"] for r in used} == {"alpha", "beta"}
+    normalized = np.array([float(r["prefit"]) / float(r["innovation_sigma"]) for r in used])
+    # Each prefit residual against its own 1-sigma: unit scatter when the models hold.
+    assert 0.5 < np.sqrt(np.mean(normalized**2)) < 2.0
+
+
+def test_a_frame_with_an_uncertain_mounting_is_refused_clearly(nominal_arc, tmp_path):
+    spacecraft = (nominal_arc / "sim" / "spacecraft.toml").read_text()
+    path = tmp_path / "spacecraft.toml"
+    path.write_text(spacecraft.replace("alignment_prior_deg = 0.0", "alignment_prior_deg = 0.1"))
+    with pytest.raises(
+        ConfigError, match=re.escape("alignment_prior_deg = 0.1: the estimator uses")
+    ):
+        reconstitute(
+            nominal_arc / "sim" / "telemetry.csv",
+            nominal_arc / "sim" / "orbit.tle",
+            tmp_path / "rec",
+            spacecraft_path=path,
+        )
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ("[sighting_frames.sun]\n", "a sighting frame's name is a lower-case identifier"),
+        ("[sighting_frames.Payload]\n", "a sighting frame's name is a lower-case identifier"),
+        (
+            "[sighting_frames.payload]\nq_frame_body = [1, 0, 0, 0]\nalignment_prior_deg = 0\n"
+            "noise_deg = 0\nfield_of_view_half_deg = 4\n",
+            "needs a positive noise for every sighting frame",
+        ),
+        (
+            "[sighting_frames.payload]\nq_frame_body = [1, 0, 0, 0]\nalignment_prior_deg = 0\n"
+            "noise_deg = 0.01\nfield_of_view_half_deg = 4\nextra = 1\n",
+            "unknown key sighting_frames.payload.extra",
+        ),
+    ],
+)
+def test_bad_sighting_frames_are_refused(nominal_arc, tmp_path, table, message):
+    spacecraft = (nominal_arc / "sim" / "spacecraft.toml").read_text()
+    path = tmp_path / "spacecraft.toml"
+    path.write_text(spacecraft.split("[sighting_frames.payload]")[0] + table)
+    with pytest.raises(ConfigError, match=message):
+        load_knowledge(path)
