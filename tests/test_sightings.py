@@ -94,10 +94,16 @@ def test_off_boresight_angle():
 
 @pytest.fixture(scope="module")
 def nominal_arc(tmp_path_factory):
-    """Ten minutes of alexis-sightings-nominal, seed 3, reconstituted."""
+    """Ten minutes of alexis-sightings-nominal, seed 3, reconstituted with the payload's
+    tables."""
     folder = tmp_path_factory.mktemp("sightings")
     simulate(load_scenario("alexis-sightings-nominal"), folder / "sim", duration_s=600.0, seed=3)
-    reconstitute(folder / "sim" / "telemetry.csv", folder / "sim" / "orbit.tle", folder / "rec")
+    reconstitute(
+        folder / "sim" / "telemetry.csv",
+        folder / "sim" / "orbit.tle",
+        folder / "rec",
+        frame="payload",
+    )
     return folder
 
 
@@ -185,3 +191,41 @@ def test_bad_sighting_frames_are_refused(nominal_arc, tmp_path, table, message):
     path.write_text(spacecraft.split("[sighting_frames.payload]")[0] + table)
     with pytest.raises(ConfigError, match=message):
         load_knowledge(path)
+
+
+def test_the_payload_frames_tables_are_the_body_turned_by_its_mounting(nominal_arc):
+    from attrecon.products.solution import Solution, read_table
+
+    solution = Solution.load(nominal_arc / "rec")
+    table = read_table(nominal_arc / "rec" / "attitude_payload.csv")
+    q_payload = np.column_stack([table[f"q_{c}_payload_gcrs"] for c in "wxyz"])
+    expected = compose(np.array([0.5, 0.5, 0.5, 0.5]), solution.q_body_gcrs)
+    expected = np.where(expected[:, :1] < 0, -expected, expected)
+    np.testing.assert_allclose(q_payload, expected, atol=1e-15)
+    # The payload's z is body x, its x body y: the sigmas are the body's, permuted.
+    sigma = np.column_stack([table[f"sigma_att_{a}_payload_deg"] for a in "xyz"])
+    np.testing.assert_allclose(sigma, solution.sigma_att_body_deg[:, [1, 2, 0]], rtol=1e-12)
+    omega = np.column_stack([table[f"omega_{a}_payload_rad_s"] for a in "xyz"])
+    np.testing.assert_allclose(omega, solution.omega_body_rad_s[:, [1, 2, 0]], atol=1e-18)
+    aem = (nominal_arc / "rec" / "attitude_payload.aem").read_text()
+    assert "REF_FRAME_B = PAYLOAD" in aem
+    assert (nominal_arc / "rec" / "attitude_filter_payload.csv").is_file()
+
+
+def test_attitude_at_in_a_named_frame(nominal_arc, tmp_path):
+    from attrecon.cli import main
+    from attrecon.products.solution import read_table
+
+    out = tmp_path / "at.csv"
+    arguments = ["attitude-at", str(nominal_arc / "rec"), "--step", "60", "--frame", "payload"]
+    assert main([*arguments, "--out", str(out)]) == 0
+    at = read_table(out)
+    table = read_table(nominal_arc / "rec" / "attitude_payload.csv")
+    # At the solution's own epochs attitude-at gives the epoch's attitude.
+    for c in "wxyz":
+        np.testing.assert_allclose(
+            at[f"q_{c}_payload_gcrs"][:3], table[f"q_{c}_payload_gcrs"][:121:60][:3], atol=1e-9
+        )
+    bad = ["attitude-at", str(nominal_arc / "rec"), "--step", "60", "--frame", "camera"]
+    assert main([*bad, "--out", str(tmp_path / "x.csv")]) == 2
+    assert not (tmp_path / "x.csv").exists()

@@ -126,6 +126,13 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="FILE.json",
         help="write what this arc knows of the constant parameters, for the next arc",
     )
+    rec.add_argument(
+        "--frame",
+        default="body",
+        metavar="NAME",
+        help="also write the attitude tables and the AEM of this frame: sun, mag, hor or a "
+        "sighting frame of the spacecraft file (default body: the body's alone)",
+    )
     rec.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
     cal = commands.add_parser(
@@ -164,6 +171,13 @@ def _build_parser() -> argparse.ArgumentParser:
     when = at.add_mutually_exclusive_group(required=True)
     when.add_argument("--times", metavar="FILE", help="one ISO 8601 UTC time per line")
     when.add_argument("--step", type=float, metavar="SECONDS", help="every SECONDS over the span")
+    at.add_argument(
+        "--frame",
+        default="body",
+        metavar="NAME",
+        help="the frame whose attitude to write: body (default), sun, mag, hor or a sighting "
+        "frame of the solution's spacecraft file",
+    )
     at.add_argument("--out", required=True, metavar="FILE.csv")
 
     rep = commands.add_parser(
@@ -324,6 +338,7 @@ def _command_reconstitute(args) -> None:
         aem_version=args.aem_version,
         calibration_in=args.calibration_in,
         calibration_out=args.calibration_out,
+        frame=args.frame,
     )
     for line in _solution_lines(run.summary):
         print(line)
@@ -416,6 +431,18 @@ def _command_attitude_at(args) -> None:
             solution.epoch + float(solution.t_s[-1]),
             args.step,
         )
+    frame = None
+    if args.frame != "body":
+        from attrecon.products.frame_output import (
+            frame_columns,
+            frame_mounting,
+            parameter_misalignment,
+        )
+        from attrecon.products.solution import SPACECRAFT_COPY
+        from attrecon.scenario import load_knowledge
+
+        knowledge = load_knowledge(Path(args.solution) / SPACECRAFT_COPY)
+        frame = frame_mounting(knowledge, args.frame, parameter_misalignment(solution.parameters))
     propagator = AttitudePropagator(solution)
     propagator.check_span(times)
     # In chunks: a day at a payload's event rate is millions of rows.
@@ -423,6 +450,8 @@ def _command_attitude_at(args) -> None:
         for first in range(0, len(times), ATTITUDE_AT_CHUNK):
             chunk = times[first : first + ATTITUDE_AT_CHUNK]
             columns = attitude_at_columns(chunk, *propagator.at(chunk))
+            if frame is not None:
+                columns = frame_columns(args.frame, columns, frame)
             append_csv(temporary, columns, header=first == 0)
     print(f"wrote     {len(times)} attitudes to {args.out}")
 

@@ -24,6 +24,7 @@ from attrecon.estimation.calibration import (
 from attrecon.estimation.run import Reconstitution, run_filter, smooth_run
 from attrecon.io import check_output_folder, staged_folder
 from attrecon.orbit import load_orbit, orbit_object
+from attrecon.products.frame_output import check_frame
 from attrecon.products.writers import (
     SOLUTION_PRODUCTS,
     write_filter_attitude,
@@ -45,6 +46,7 @@ def reconstitute(
     aem_version: int = 2,
     calibration_in: str | Path | None = None,
     calibration_out: str | Path | None = None,
+    frame: str = "body",
 ) -> Reconstitution:
     """Reconstitute one arc into ``out_dir`` (docs/products.md). ``calibration_in``: a
     calibration file of an earlier arc (or a leave-one-out prior) that the constants start
@@ -59,6 +61,7 @@ def reconstitute(
                 f"pass --spacecraft FILE.toml"
             )
     knowledge = load_knowledge(spacecraft_path)
+    check_frame(knowledge, frame)
     calibration = None
     if calibration_in is not None:
         calibration = read_calibration(calibration_in)
@@ -97,6 +100,7 @@ def reconstitute(
             smoothed,
             {"orbit": Path(orbit_path), "spacecraft": Path(spacecraft_path)},
             aem_version=aem_version,
+            frame=frame,
         )
     progress.stage(f"solution written to {out_dir}")
     if calibration_out is not None:

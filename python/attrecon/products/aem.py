@@ -103,6 +103,7 @@ def write_aem(
     comments: tuple[str, ...] = (),
     useable: tuple[Time, Time] | None = None,
     stamps_utc: np.ndarray | None = None,
+    frame_b: str = "SC_BODY_1",
 ) -> None:
     """Write one AEM segment (UTC time system). ``stamps_utc`` may pass the ISO strings of
     ``times`` when the caller has them already."""
@@ -136,7 +137,7 @@ def write_aem(
         f"OBJECT_ID = {object_id}",
         "CENTER_NAME = EARTH",
         f"REF_FRAME_A = {ref_frame}",
-        "REF_FRAME_B = SC_BODY_1",
+        f"REF_FRAME_B = {frame_b}",
     ]
     if version == 1:
         header.append("ATTITUDE_DIR = A2B")
@@ -148,7 +149,7 @@ def write_aem(
         f"STOP_TIME = {stamps[-1].decode()}",
     ]
     if version == 2:
-        header += ["ATTITUDE_TYPE = QUATERNION/ANGVEL", "ANGVEL_FRAME = SC_BODY_1"]
+        header += ["ATTITUDE_TYPE = QUATERNION/ANGVEL", f"ANGVEL_FRAME = {frame_b}"]
     else:
         header += [
             "ATTITUDE_TYPE = QUATERNION/RATE",

@@ -16,6 +16,7 @@ from attrecon.estimation.layout import DX_THETA, KIND_NAMES, REJECTION_REASONS, 
 from attrecon.estimation.run import Reconstitution
 from attrecon.io import write_csv, write_parquet
 from attrecon.products.aem import write_aem
+from attrecon.products.frame_output import BODY, frame_columns, frame_mounting, state_misalignment
 from attrecon.products.solution import (
     ORBIT_COPY,
     SPACECRAFT_COPY,
@@ -24,6 +25,7 @@ from attrecon.products.solution import (
     parameter_columns,
     parameter_rows,
 )
+from attrecon.scenario import load_knowledge
 from attrecon.times import Time
 
 #: What a solution folder holds (docs/products.md): a rerun into the folder removes those of
@@ -34,6 +36,10 @@ SOLUTION_PRODUCTS = (
     "attitude.parquet",
     "attitude.aem",
     "attitude_filter.csv",
+    # The tables in a named frame (--frame NAME): attitude_NAME.*, attitude_filter_NAME.csv.
+    "attitude_*.csv",
+    "attitude_*.parquet",
+    "attitude_*.aem",
     "parameters.csv",
     "residuals.csv",
     "summary.json",
@@ -111,6 +117,7 @@ def write_solution(
     smoothed: _core.SmoothedFilterRun | None,
     inputs: dict[str, Path],
     aem_version: int = 2,
+    frame: str = BODY,
 ) -> None:
     """Every product but the residuals into the staging folder (see :func:`reconstitute`).
     The orbit and spacecraft files are copied in, so that the folder alone serves
@@ -119,7 +126,9 @@ def write_solution(
     Each table is made just before it is written and dropped after, so that a day's run
     holds few at a time; the epochs' ISO strings are formatted once for all of them. The
     parameter table and the AEM are written on a second thread (the core's CSV writer and
-    Arrow's release the GIL) while this one writes the attitude tables."""
+    Arrow's release the GIL) while this one writes the attitude tables. With ``frame`` other
+    than ``body``, the tables and the AEM are also written in that frame (attitude_NAME.csv,
+    .parquet, .aem and, smoothed, attitude_filter_NAME.csv: docs/products.md)."""
     f = run.filter_result
     main = smoothed if smoothed is not None else f
     t_s, x, sigma = main.t_s, main.x, main.sigma
@@ -137,6 +146,8 @@ def write_solution(
         attitude = attitude_columns(stamps, t_s, x, sigma)
         write_csv(staging / "attitude.csv", attitude)
         write_parquet(staging / "attitude.parquet", attitude)
+        if frame != BODY:
+            _write_frame_tables(staging, run, smoothed, attitude, inputs, frame, aem_version)
         del attitude
         others.result()
     summary = dict(run.summary)
@@ -149,13 +160,63 @@ def write_solution(
     shutil.copyfile(inputs["spacecraft"], staging / SPACECRAFT_COPY)
 
 
-def _write_aem(staging, run, times, x, sigma, stamps, smoothed: bool, aem_version: int) -> None:
-    sigma_att_rad = sigma[:, DX_THETA]
-    write_aem(
-        staging / "attitude.aem",
+def _write_frame_tables(staging, run, smoothed, attitude, inputs, frame, aem_version) -> None:
+    """The attitude tables and the AEM in the frame ``frame`` (products.frame_output)."""
+    knowledge = load_knowledge(inputs["spacecraft"])
+    main = smoothed if smoothed is not None else run.filter_result
+    q_frame_body = frame_mounting(knowledge, frame, state_misalignment(main.x[-1]))
+    columns = frame_columns(frame, attitude, q_frame_body)
+    write_csv(staging / f"attitude_{frame}.csv", columns)
+    write_parquet(staging / f"attitude_{frame}.parquet", columns)
+    q = np.column_stack([columns[f"q_{c}_{frame}_gcrs"] for c in "wxyz"])
+    omega = np.column_stack([columns[f"omega_{a}_{frame}_rad_s"] for a in "xyz"])
+    sigma_deg = np.column_stack([columns[f"sigma_att_{a}_{frame}_deg"] for a in "xyz"])
+    times = run.epoch + main.t_s
+    _write_aem(
+        staging,
+        run,
         times,
-        x[:, X_Q],
-        x[:, X_OMEGA],
+        None,
+        np.radians(sigma_deg),
+        attitude["time_utc"],
+        smoothed is not None,
+        aem_version,
+        name=f"attitude_{frame}.aem",
+        frame=(frame, q, omega),
+    )
+    if smoothed is not None:
+        f = run.filter_result
+        body = attitude_columns((run.epoch + f.t_s).utc_iso_bytes(6), f.t_s, f.x, f.sigma)
+        write_csv(
+            staging / f"attitude_filter_{frame}.csv", frame_columns(frame, body, q_frame_body)
+        )
+
+
+def _write_aem(
+    staging,
+    run,
+    times,
+    x,
+    sigma,
+    stamps,
+    smoothed: bool,
+    aem_version: int,
+    name: str = "attitude.aem",
+    frame=None,
+) -> None:
+    """The AEM of the body frame, or with ``frame = (name, q_frame_gcrs, omega_frame_rad_s)``
+    (``sigma`` then the frame's attitude sigmas, rad) of that frame."""
+    if frame is None:
+        sigma_att_rad = sigma[:, DX_THETA]
+        q, omega, frame_b = x[:, X_Q], x[:, X_OMEGA], "SC_BODY_1"
+    else:
+        sigma_att_rad = sigma
+        frame_b, q, omega = frame[0].upper(), frame[1], frame[2]
+    write_aem(
+        staging / name,
+        times,
+        q,
+        omega,
         object_name=run.summary.get("object_name") or run.summary["spacecraft"].upper(),
         object_id=run.summary.get("object_id") or "UNKNOWN",
         version=aem_version,
@@ -166,4 +227,5 @@ def _write_aem(staging, run, times, x, sigma, stamps, smoothed: bool, aem_versio
             "Attitude between epochs: propagate with attrecon attitude-at (the body spins",
             "about 7 deg/s; interpolation over long steps is inaccurate).",
         ),
+        frame_b=frame_b,
     )
