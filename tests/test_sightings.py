@@ -153,12 +153,17 @@ def test_the_filter_uses_the_sightings_and_reports_them(nominal_arc):
     assert 0.5 < np.sqrt(np.mean(normalized**2)) < 2.0
 
 
-def test_a_frame_with_an_uncertain_mounting_is_refused_clearly(nominal_arc, tmp_path):
+def test_an_uncertain_frame_beside_another_is_refused_clearly(nominal_arc, tmp_path):
     spacecraft = (nominal_arc / "sim" / "spacecraft.toml").read_text()
     path = tmp_path / "spacecraft.toml"
-    path.write_text(spacecraft.replace("alignment_prior_deg = 0.0", "alignment_prior_deg = 0.1"))
+    second = spacecraft.split("[sighting_frames.payload]")[1].replace("= 0.0", "= 0.1", 1)
+    path.write_text(
+        spacecraft.replace("alignment_prior_deg = 0.0", "alignment_prior_deg = 0.1")
+        + "\n[sighting_frames.camera]"
+        + second
+    )
     with pytest.raises(
-        ConfigError, match=re.escape("alignment_prior_deg = 0.1: the estimator uses")
+        ConfigError, match=re.escape("or a single sighting frame with an uncertain")
     ):
         reconstitute(
             nominal_arc / "sim" / "telemetry.csv",
@@ -166,6 +171,66 @@ def test_a_frame_with_an_uncertain_mounting_is_refused_clearly(nominal_arc, tmp_
             tmp_path / "rec",
             spacecraft_path=path,
         )
+
+
+def test_a_rotation_of_the_body_frame_moves_the_inertia_and_the_misalignments():
+    from attrecon.estimation.config import frame_coupling, inertia_coupling, inertia_elements
+
+    knowledge = load_scenario("alexis-sightings")
+    inertia = knowledge.spacecraft.inertia_kg_m2
+    epsilon = np.array([2e-6, -1e-6, 3e-6])
+    a = _core.quat_to_dcm(from_rotation_vector(epsilon[None, :]))[0]
+    moved = inertia_elements(a @ inertia @ a.T) - inertia_elements(inertia)
+    np.testing.assert_allclose(inertia_coupling(inertia) @ epsilon, moved, rtol=1e-4, atol=1e-14)
+    # A sensor's misalignment relative to the turned body: θ' = θ − A_s ε.
+    coupling = frame_coupling(knowledge)
+    q_sun = knowledge.sun_sensor.q_sensor_body
+    a_sun = _core.quat_to_dcm(np.asarray(q_sun)[None, :])[0]
+    np.testing.assert_allclose(coupling[9:12], -a_sun)
+
+
+def test_an_uncertain_payload_mounting_is_estimated_with_the_body(tmp_path):
+    from attrecon.estimation.config import aligning_frame
+    from attrecon.products.solution import Solution, read_table
+
+    scenario = load_scenario("alexis-sightings")
+    assert aligning_frame(scenario).name == "payload"
+    simulate(scenario, tmp_path / "sim", duration_s=600.0, seed=2)
+    reconstitute(
+        tmp_path / "sim" / "telemetry.csv",
+        tmp_path / "sim" / "orbit.tle",
+        tmp_path / "rec",
+        frame="payload",
+    )
+    summary = json.loads((tmp_path / "rec" / "summary.json").read_text())
+    turn = summary["body_from_sighting_frame"]
+    assert turn["frame"] == "payload"
+    # The body frame's turn is known no better than the payload's mounting prior (0.1 deg).
+    sigma_deg = np.degrees(np.sqrt(np.diag(turn["covariance_body_rad2"])))
+    assert np.all(sigma_deg <= 0.1 + 1e-9) and np.all(sigma_deg > 0.01)
+    # The payload's table is the filter's own body with the nominal mounting: the body's table
+    # turned back by ε.
+    body = Solution.load(tmp_path / "rec")
+    payload = read_table(tmp_path / "rec" / "attitude_payload.csv")
+    q_payload = np.column_stack([payload[f"q_{c}_payload_gcrs"] for c in "wxyz"])
+    epsilon = np.asarray(turn["rotation_vector_body_rad"])
+    q_filter_body = compose(from_rotation_vector(epsilon[None, :]), body.q_body_gcrs)
+    expected = compose(np.array([0.5, 0.5, 0.5, 0.5]), q_filter_body)
+    expected = np.where(expected[:, :1] < 0, -expected, expected)
+    np.testing.assert_allclose(q_payload, expected, atol=1e-12)
+    # attitude-at in the payload frame: the body's turned by the payload's estimated mounting.
+    from attrecon.cli import main
+
+    out = tmp_path / "at.csv"
+    arguments = ["attitude-at", str(tmp_path / "rec"), "--step", "60", "--frame", "payload"]
+    assert main([*arguments, "--out", str(out)]) == 0
+    at = read_table(out)
+    q_at = np.column_stack([at[f"q_{c}_payload_gcrs"] for c in "wxyz"])[:3]
+    np.testing.assert_allclose(q_at, q_payload[:121:60][:3], atol=1e-9)
+    # The body's sigma holds the turn's, the payload's does not.
+    sigma_body = body.sigma_att_body_deg
+    sigma_payload = np.column_stack([payload[f"sigma_att_{a}_payload_deg"] for a in "xyz"])
+    assert np.all(sigma_body[:, [1, 2, 0]] > sigma_payload)
 
 
 @pytest.mark.parametrize(

@@ -442,7 +442,12 @@ def _command_attitude_at(args) -> None:
         from attrecon.scenario import load_knowledge
 
         knowledge = load_knowledge(Path(args.solution) / SPACECRAFT_COPY)
-        frame = frame_mounting(knowledge, args.frame, parameter_misalignment(solution.parameters))
+        frame = frame_mounting(
+            knowledge,
+            args.frame,
+            parameter_misalignment(solution.parameters),
+            solution.summary.get("body_from_sighting_frame"),
+        )
     propagator = AttitudePropagator(solution)
     propagator.check_span(times)
     # In chunks: a day at a payload's event rate is millions of rows.

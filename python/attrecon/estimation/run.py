@@ -13,7 +13,7 @@ from attrecon import __version__, _core
 from attrecon.environment.table import EnvironmentTable
 from attrecon.errors import AttreconError, AttreconWarning, ConfigError, TelemetryError
 from attrecon.estimation.calibration import Calibration, Gaussian, constants_prior, prior_from
-from attrecon.estimation.config import filter_config, prior
+from attrecon.estimation.config import aligning_frame, body_from_frame, filter_config, prior
 from attrecon.estimation.layout import ERROR_NAMES, KIND_NAMES, REJECTION_REASONS
 from attrecon.estimation.phase import phase_budget
 from attrecon.estimation.segments import SegmentedRun, run_segments
@@ -87,17 +87,21 @@ def _usable(telemetry: Telemetry, knowledge: Knowledge) -> dict[str, bool]:
 
 
 def check_sighting_frames(knowledge: Knowledge) -> None:
-    """The estimator takes a sighting frame's mounting as known: a frame whose alignment is
-    uncertain (a prior above 0) is refused, rather than used as if it were exact."""
-    for frame in knowledge.sighting_frames.values():
-        if frame.alignment_prior_deg > 0.0:
-            raise ConfigError(
-                f"sighting_frames.{frame.name}.alignment_prior_deg = "
-                f"{frame.alignment_prior_deg:g}: the estimator uses sightings only in frames "
-                f"whose mounting is known exactly (alignment_prior_deg = 0, the frame then "
-                f"defines the body frame's phase); estimating a frame's alignment is not "
-                f"supported yet"
-            )
+    """Sighting frames the estimator supports: any number whose mountings are exact
+    (``alignment_prior_deg = 0``), or one frame alone with an uncertain mounting (the body
+    frame is then tied to it: docs/models/estimator.md, "Sightings"). Others are refused,
+    rather than used as if their mountings were exact."""
+    frames = list(knowledge.sighting_frames.values())
+    uncertain = [f for f in frames if f.alignment_prior_deg > 0.0]
+    if uncertain and len(frames) > 1:
+        frame = uncertain[0]
+        raise ConfigError(
+            f"sighting_frames.{frame.name}.alignment_prior_deg = "
+            f"{frame.alignment_prior_deg:g} beside {len(frames) - 1} other sighting frame(s): "
+            f"the estimator supports sighting frames whose mountings are exact "
+            f"(alignment_prior_deg = 0), or a single sighting frame with an uncertain mounting; "
+            f"estimating several frames' alignments is not supported"
+        )
 
 
 def run_filter(
@@ -245,6 +249,13 @@ def run_filter(
     else:
         final_prior = (x0, r0)
     summary["body_phase"] = phase_budget(result.final_x, result.final_r, *final_prior)
+    if aligning_frame(knowledge) is not None:
+        summary["body_from_sighting_frame"] = body_from_frame(
+            knowledge,
+            np.asarray(final_prior[1]),
+            np.asarray(result.final_x),
+            np.asarray(result.final_r),
+        )
     # The measurement stream (about 25 MB a day) is not kept: only its counts are needed.
     if calibration is not None:
         summary["calibration_in"] = {

@@ -18,7 +18,7 @@ import numpy as np
 from attrecon import _core
 from attrecon.errors import AttreconError
 from attrecon.estimation.layout import X_Q_HOR, X_Q_MAG, X_Q_SUN
-from attrecon.rotations import compose, sensor_frame_from_line_of_sight
+from attrecon.rotations import compose, from_rotation_vector, sensor_frame_from_line_of_sight
 from attrecon.scenario import Knowledge
 
 BODY = "body"
@@ -39,14 +39,22 @@ def check_frame(knowledge: Knowledge, name: str) -> None:
         )
 
 
-def frame_mounting(knowledge: Knowledge, name: str, misalignment) -> np.ndarray:
+def frame_mounting(
+    knowledge: Knowledge, name: str, misalignment, body_turn: dict | None = None
+) -> np.ndarray:
     """``q_frame_body`` of the frame ``name`` (scalar first). ``misalignment(sensor)``: the
-    solution's final misalignment quaternion of a sensor frame (``sun``, ``mag``, ``hor``)."""
+    solution's final misalignment quaternion of a sensor frame (``sun``, ``mag``, ``hor``).
+    ``body_turn``: the solution's ``body_from_sighting_frame``, whose frame is mounted at its
+    nominal mounting turned by the estimated ``ε``, ``q_frame_body = q_nominal ⊗ δq(ε)``."""
     check_frame(knowledge, name)
     if name == BODY:
         return np.array([1.0, 0.0, 0.0, 0.0])
     if name in knowledge.sighting_frames:
-        return np.asarray(knowledge.sighting_frames[name].q_frame_body, dtype=float)
+        q = np.asarray(knowledge.sighting_frames[name].q_frame_body, dtype=float)
+        if body_turn is not None and body_turn["frame"] == name:
+            epsilon = np.asarray(body_turn["rotation_vector_body_rad"], dtype=float)
+            q = compose(q, from_rotation_vector(epsilon[None, :]))[0]
+        return q
     if name in SENSOR_FRAMES:
         nominal = {
             "sun": knowledge.sun_sensor.q_sensor_body,

@@ -12,7 +12,17 @@ from pathlib import Path
 import numpy as np
 
 from attrecon import _core
-from attrecon.estimation.layout import DX_THETA, KIND_NAMES, REJECTION_REASONS, X_OMEGA, X_Q
+from attrecon.estimation.layout import (
+    DX_THETA,
+    KIND_NAMES,
+    REJECTION_REASONS,
+    X_D_INERTIA,
+    X_OMEGA,
+    X_Q,
+    X_Q_HOR,
+    X_Q_MAG,
+    X_Q_SUN,
+)
 from attrecon.estimation.run import Reconstitution
 from attrecon.io import write_csv, write_parquet
 from attrecon.products.aem import write_aem
@@ -25,6 +35,7 @@ from attrecon.products.solution import (
     parameter_columns,
     parameter_rows,
 )
+from attrecon.rotations import compose, from_rotation_vector
 from attrecon.scenario import load_knowledge
 from attrecon.times import Time
 
@@ -101,13 +112,39 @@ def write_residuals(staging: Path, run: Reconstitution) -> None:
     write_csv(staging / "residuals.csv", residual_columns(run.epoch, residuals))
 
 
+def as_body(run: Reconstitution, x: np.ndarray, sigma: np.ndarray):
+    """The states in the spacecraft file's body frame: the filter's own unless the body frame
+    was tied to a sighting frame (``summary.body_from_sighting_frame``, docs/models/
+    estimator.md, "Sightings"), which turns the attitude and the rate by ``ε``, the sensors'
+    misalignments and the inertia error back onto the body, and adds the variance of ``ε`` to
+    the attitude's."""
+    turn = run.summary.get("body_from_sighting_frame")
+    if turn is None:
+        return x, sigma
+    epsilon = np.asarray(turn["rotation_vector_body_rad"])
+    variance = np.diag(np.asarray(turn["covariance_body_rad2"]))
+    x, sigma = np.array(x), np.array(sigma)
+    back = from_rotation_vector(-epsilon[None, :])
+    x[:, X_Q] = compose(np.repeat(back, len(x), axis=0), x[:, X_Q])
+    x[:, X_OMEGA] = x[:, X_OMEGA] @ _core.quat_to_dcm(back)[0].T
+    for block, sensor in ((X_Q_MAG, "mag"), (X_Q_SUN, "sun"), (X_Q_HOR, "hor")):
+        q_nominal = turn["q_sensor_body_nominal"][sensor]
+        a = _core.quat_to_dcm(np.asarray(q_nominal, float)[None, :])[0]
+        turn_s = from_rotation_vector((a @ epsilon)[None, :])
+        x[:, block] = compose(x[:, block], np.repeat(turn_s, len(x), axis=0))
+    x[:, X_D_INERTIA] -= np.asarray(turn["inertia_coupling_kg_m2_per_rad"]) @ epsilon
+    sigma[:, DX_THETA] = np.sqrt(sigma[:, DX_THETA] ** 2 + variance)
+    return x, sigma
+
+
 def write_filter_attitude(staging: Path, run: Reconstitution) -> None:
     """``attitude_filter.csv``, the forward filter's attitude beside the smoothed one; it is
     written while the smoother runs."""
     f = run.filter_result
+    x, sigma = as_body(run, f.x, f.sigma)
     write_csv(
         staging / "attitude_filter.csv",
-        attitude_columns((run.epoch + f.t_s).utc_iso_bytes(6), f.t_s, f.x, f.sigma),
+        attitude_columns((run.epoch + f.t_s).utc_iso_bytes(6), f.t_s, x, sigma),
     )
 
 
@@ -131,7 +168,8 @@ def write_solution(
     .parquet, .aem and, smoothed, attitude_filter_NAME.csv: docs/products.md)."""
     f = run.filter_result
     main = smoothed if smoothed is not None else f
-    t_s, x, sigma = main.t_s, main.x, main.sigma
+    t_s = main.t_s
+    x, sigma = as_body(run, main.x, main.sigma)
     times = run.epoch + t_s
     stamps = times.utc_iso_bytes(6)
     rows = parameter_rows(t_s, run.summary["settings"]["parameter_step_s"])
@@ -147,25 +185,35 @@ def write_solution(
         write_csv(staging / "attitude.csv", attitude)
         write_parquet(staging / "attitude.parquet", attitude)
         if frame != BODY:
-            _write_frame_tables(staging, run, smoothed, attitude, inputs, frame, aem_version)
+            _write_frame_tables(staging, run, smoothed, (x, sigma), inputs, frame, aem_version)
         del attitude
         others.result()
     summary = dict(run.summary)
     summary["kind"] = "smoother" if smoothed is not None else "filter"
     summary["final"] = final_estimates(x[-1], sigma[-1])
-    summary["filter_final"] = final_estimates(f.x[-1], f.sigma[-1])
+    f_x, f_sigma = as_body(run, f.x[-1:], f.sigma[-1:])
+    summary["filter_final"] = final_estimates(f_x[-1], f_sigma[-1])
     (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     orbit = Path(inputs["orbit"])
     shutil.copyfile(orbit, staging / f"{ORBIT_COPY}{orbit.suffix or '.tle'}")
     shutil.copyfile(inputs["spacecraft"], staging / SPACECRAFT_COPY)
 
 
-def _write_frame_tables(staging, run, smoothed, attitude, inputs, frame, aem_version) -> None:
-    """The attitude tables and the AEM in the frame ``frame`` (products.frame_output)."""
+def _write_frame_tables(staging, run, smoothed, body, inputs, frame, aem_version) -> None:
+    """The attitude tables and the AEM in the frame ``frame`` (products.frame_output), from
+    the body's states ``body = (x, sigma)``; the frame the body was tied to from the filter's
+    own (in which it sits at its nominal mounting, known to the filter's sigma)."""
     knowledge = load_knowledge(inputs["spacecraft"])
     main = smoothed if smoothed is not None else run.filter_result
-    q_frame_body = frame_mounting(knowledge, frame, state_misalignment(main.x[-1]))
-    columns = frame_columns(frame, attitude, q_frame_body)
+    aligning = run.summary.get("body_from_sighting_frame", {}).get("frame")
+
+    def states(result, body_states):
+        return (result.x, result.sigma) if frame == aligning else body_states
+
+    x, sigma = states(main, body)
+    q_frame_body = frame_mounting(knowledge, frame, state_misalignment(x[-1]))
+    stamps = (run.epoch + main.t_s).utc_iso_bytes(6)
+    columns = frame_columns(frame, attitude_columns(stamps, main.t_s, x, sigma), q_frame_body)
     write_csv(staging / f"attitude_{frame}.csv", columns)
     write_parquet(staging / f"attitude_{frame}.parquet", columns)
     q = np.column_stack([columns[f"q_{c}_{frame}_gcrs"] for c in "wxyz"])
@@ -178,7 +226,7 @@ def _write_frame_tables(staging, run, smoothed, attitude, inputs, frame, aem_ver
         times,
         None,
         np.radians(sigma_deg),
-        attitude["time_utc"],
+        stamps,
         smoothed is not None,
         aem_version,
         name=f"attitude_{frame}.aem",
