@@ -88,9 +88,12 @@ def _sorted(rows: Rows) -> Rows:
 
 
 def rows_of(telemetry: Telemetry) -> Rows:
-    """The reader's clean rows as archive rows (time, kind order)."""
+    """The reader's clean rows as archive rows (time, kind order). Sightings are not among
+    them: the archive's day files carry the four sensor kinds only (docs/archive.md)."""
     blocks = []
     for code, kind in enumerate(KINDS):
+        if kind == "sighting":
+            continue
         time = getattr(telemetry, f"{kind}_time")
         n = len(np.atleast_1d(time.tai_ns))
         block = {name: np.full(n, np.nan) for name in VALUE_NAMES}
