@@ -733,7 +733,7 @@ def test_layout_names():
     assert layout["state_names"][3] == "q_w_body_gcrs"
     assert layout["error_names"][DX_B_MAG] == "b_mag_x_nT"
     assert layout["rejection_reasons"][:2] == ["", "gate"]
-    assert layout["measurement_kinds"] == ["sun", "mag", "horizon"]
+    assert layout["measurement_kinds"] == ["sun", "mag", "horizon", "sighting"]
 
 
 def test_the_gil_is_released_while_the_filter_runs(scenario):

@@ -294,3 +294,21 @@ def test_attitude_at_in_a_named_frame(nominal_arc, tmp_path):
     bad = ["attitude-at", str(nominal_arc / "rec"), "--step", "60", "--frame", "camera"]
     assert main([*bad, "--out", str(tmp_path / "x.csv")]) == 2
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_sightings_round_trip_through_csv_and_parquet(nominal_arc, tmp_path):
+    from attrecon.telemetry import write_telemetry
+
+    t = read_telemetry(nominal_arc / "sim" / "telemetry.csv", sighting_fields_of_view_deg=FRAMES)
+    for name in ("t.parquet", "t.csv"):
+        write_telemetry(tmp_path / name, t)
+        back = read_telemetry(tmp_path / name, sighting_fields_of_view_deg=FRAMES)
+        assert back.counts() == t.counts()
+        np.testing.assert_array_equal(back.sighting_time.tai_ns, t.sighting_time.tai_ns)
+        np.testing.assert_array_equal(back.sighting_alpha_deg, t.sighting_alpha_deg)
+        np.testing.assert_array_equal(back.sighting_ref_dec_deg, t.sighting_ref_dec_deg)
+        assert list(back.sighting_frame) == list(t.sighting_frame)
+    # A file without sightings keeps the columns it always had.
+    t.sighting_time = t.sighting_time[:0]
+    write_telemetry(tmp_path / "plain.csv", t)
+    assert (tmp_path / "plain.csv").read_text().splitlines()[0] == ",".join(COLUMNS)
