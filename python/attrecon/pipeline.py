@@ -24,6 +24,7 @@ from attrecon.estimation.calibration import (
 from attrecon.estimation.run import Reconstitution, run_filter, smooth_run
 from attrecon.io import check_output_folder, staged_folder
 from attrecon.orbit import load_orbit, orbit_object
+from attrecon.products.frame_output import check_frame
 from attrecon.products.writers import (
     SOLUTION_PRODUCTS,
     write_filter_attitude,
@@ -31,7 +32,7 @@ from attrecon.products.writers import (
     write_solution,
 )
 from attrecon.progress import Progress
-from attrecon.scenario import Knowledge, load_knowledge
+from attrecon.scenario import Knowledge, load_knowledge, sighting_fields_of_view_deg
 from attrecon.telemetry import read_telemetry
 
 
@@ -45,16 +46,19 @@ def reconstitute(
     aem_version: int = 2,
     calibration_in: str | Path | None = None,
     calibration_out: str | Path | None = None,
+    frame: str = "body",
 ) -> Reconstitution:
     """Reconstitute one arc into ``out_dir`` (docs/products.md). ``calibration_in``: a
     calibration file of an earlier arc (or a leave-one-out prior) that the constants start
-    from; ``calibration_out``: where to write this arc's (docs/models/calibration-carry.md)."""
+    from; ``calibration_out``: where to write this arc's (docs/models/calibration-carry.md);
+    ``frame``: the frame the attitude tables and the AEM are in (body, a sensor's, a sighting
+    frame's)."""
     progress = progress or Progress(enabled=False)
     spacecraft_path = _spacecraft_path(telemetry_path, spacecraft_path)
+    knowledge = load_knowledge(spacecraft_path)
+    check_frame(knowledge, frame)
     check_output_folder(out_dir)
-    run, knowledge = _run_filter(
-        telemetry_path, orbit_path, spacecraft_path, smooth, progress, calibration_in
-    )
+    run = _run_filter(telemetry_path, orbit_path, knowledge, smooth, progress, calibration_in)
     # The products are staged beside the folder and moved in when all are complete. The
     # smoother runs on a second thread (the core releases the GIL) while the residuals and the
     # filter's attitude are written.
@@ -75,6 +79,7 @@ def reconstitute(
             smoothed,
             {"orbit": Path(orbit_path), "spacecraft": Path(spacecraft_path)},
             aem_version=aem_version,
+            frame=frame,
         )
     progress.stage(f"solution written to {out_dir}")
     if calibration_out is not None:
@@ -100,8 +105,9 @@ def calibrate(
     pass that carries the constants from arc to arc needs (``reconstitute`` with
     ``calibration_out`` writes the same file beside its products)."""
     spacecraft_path = _spacecraft_path(telemetry_path, spacecraft_path)
-    run, knowledge = _run_filter(
-        telemetry_path, orbit_path, spacecraft_path, False, Progress(enabled=False), calibration_in
+    knowledge = load_knowledge(spacecraft_path)
+    run = _run_filter(
+        telemetry_path, orbit_path, knowledge, False, Progress(enabled=False), calibration_in
     )
     _write_calibration(
         run,
@@ -126,11 +132,10 @@ def _spacecraft_path(telemetry_path, spacecraft_path) -> Path:
 
 
 def _run_filter(
-    telemetry_path, orbit_path, spacecraft_path, keep_record: bool, progress, calibration_in
-) -> tuple[Reconstitution, Knowledge]:
+    telemetry_path, orbit_path, knowledge: Knowledge, keep_record: bool, progress, calibration_in
+) -> Reconstitution:
     """The inputs read and the forward filter run (with the record the smoother needs when
-    ``keep_record``), and the ground's knowledge."""
-    knowledge = load_knowledge(spacecraft_path)
+    ``keep_record``)."""
     calibration = None
     if calibration_in is not None:
         calibration = read_calibration(calibration_in)
@@ -139,6 +144,7 @@ def _run_filter(
         telemetry_path,
         raw_field_range_nT=knowledge.magnetometer.raw_field_range_nT,
         mag_calibration=knowledge.magnetometer.calibration,
+        sighting_fields_of_view_deg=sighting_fields_of_view_deg(knowledge),
     )
     dropped = sum(telemetry.rejected.values())
     progress.stage(
@@ -147,7 +153,7 @@ def _run_filter(
     orbit = load_orbit(orbit_path)
     run = run_filter(telemetry, orbit, knowledge, progress, keep_record, calibration)
     run.summary.update(orbit_object(orbit))
-    return run, knowledge
+    return run
 
 
 def _write_calibration(run, knowledge, calibration_out, inputs, calibration_in) -> None:

@@ -104,6 +104,7 @@ def write_aem(
     comments: tuple[str, ...] = (),
     stamps_utc: np.ndarray | None = None,
     segment_starts: tuple[int, ...] = (0,),
+    frame_b: str = "SC_BODY_1",
 ) -> None:
     """Write the epochs as AEM segments (UTC time system), a new one at each index of
     ``segment_starts`` (a span without a solution lies between two segments; nothing may
@@ -143,7 +144,7 @@ def write_aem(
             f"OBJECT_ID = {object_id}",
             "CENTER_NAME = EARTH",
             f"REF_FRAME_A = {ref_frame}",
-            "REF_FRAME_B = SC_BODY_1",
+            f"REF_FRAME_B = {frame_b}",
         ]
         if version == 1:
             lines.append("ATTITUDE_DIR = A2B")
@@ -155,7 +156,7 @@ def write_aem(
             f"STOP_TIME = {last}",
         ]
         if version == 2:
-            lines += ["ATTITUDE_TYPE = QUATERNION/ANGVEL", "ANGVEL_FRAME = SC_BODY_1"]
+            lines += ["ATTITUDE_TYPE = QUATERNION/ANGVEL", f"ANGVEL_FRAME = {frame_b}"]
         else:
             lines += [
                 "ATTITUDE_TYPE = QUATERNION/RATE",
