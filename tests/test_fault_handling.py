@@ -356,16 +356,17 @@ name = "alexis-sunlit-gap"
 
 [[truth.faults]]
 kind = "gap"
-start_s = 300.0
-stop_s = 1500.0
+start_s = 1600.0
+stop_s = 2900.0
 """
 
 
 def test_a_segment_lost_from_its_fix_inside_the_arc_leaves_a_span_without_a_solution(tmp_path):
-    # A long gap that ends in sunlight, with the two readings of the reinitialization's fix
-    # turned 90 deg about the Sun: that segment is lost from its own fix and restarts. The
-    # span from its fix to the restart has no solution: the tables skip it, the AEM has a
-    # segment on each side, and attitude-at refuses a time inside it and answers on both sides.
+    # A long gap that ends in sunlight (the eclipse of alexis's first orbit ends at 2861 s),
+    # with the two readings of the reinitialization's fix turned 90 deg about the Sun: that
+    # segment is lost from its own fix and restarts. The span from its fix to the restart has
+    # no solution: the tables skip it, the AEM has a segment on each side, and attitude-at
+    # refuses a time inside it and answers on both sides.
     scenario = _scenario(tmp_path, SUNLIT_GAP)
 
     def shorter_tests(spacecraft):

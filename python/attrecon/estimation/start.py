@@ -203,13 +203,16 @@ def start_sun_horizon(stream: MeasurementStream, knowledge: Knowledge) -> Start 
 
 
 #: The no-Sun start looks at the data of this long from the first magnetometer reading [s]:
-#: several spins, and the field's direction in GCRS turns by some 10 deg along the orbit.
+#: several spins, and the field's direction in GCRS turns by some 10 deg along the orbit;
+#: longer, up to ``MAG_HORIZON_LONGEST_S``, until it holds ``MAG_HORIZON_CROSSINGS`` horizon
+#: crossings (three turns; a slow spin needs more time for them).
 MAG_HORIZON_WINDOW_S = 300.0
+MAG_HORIZON_LONGEST_S = 1200.0
 #: It needs this many horizon crossings in the window and consecutive readings this close [s].
 MAG_HORIZON_CROSSINGS = 6
 MAG_HORIZON_STEP_S = 2.0
-#: The spin axis must lie this far from the field in body axes, or the field's turn tells
-#: nothing of it [rad].
+#: The spin axis must lie this far from the field in body axes (the median over the readings),
+#: or the field's turn tells little of it [rad].
 MAG_HORIZON_MIN_CONE_RAD = np.radians(10.0)
 #: The crossings of the chosen spin axis must fit the limb to this rms [rad]: the grid's
 #: spacing and the spin axis's error from the field's own turn along the orbit.
@@ -312,9 +315,13 @@ class _MagHorizonWindow:
         if len(mag) < 10:
             return None
         t0 = stream.t_s[mag[0]]
-        mag = mag[stream.t_s[mag] <= t0 + MAG_HORIZON_WINDOW_S]
         t_h = stream.t_s[horizon]
-        horizon = horizon[(t_h >= t0) & (t_h <= t0 + MAG_HORIZON_WINDOW_S)]
+        later = t_h[t_h >= t0]
+        end = t0 + MAG_HORIZON_WINDOW_S
+        if len(later) >= MAG_HORIZON_CROSSINGS:
+            end = min(max(end, later[MAG_HORIZON_CROSSINGS - 1]), t0 + MAG_HORIZON_LONGEST_S)
+        mag = mag[stream.t_s[mag] <= end]
+        horizon = horizon[(t_h >= t0) & (t_h <= end)]
         t_m = stream.t_s[mag]
         steady = np.diff(t_m) <= MAG_HORIZON_STEP_S
         if len(horizon) < MAG_HORIZON_CROSSINGS or np.count_nonzero(steady) < 5:
@@ -372,7 +379,7 @@ class _MagHorizonWindow:
         turn about the spin axis in body axes, backwards: ``b_k × b_k+1`` along ``-ω``; a bias
         fixed in the body cancels in a step); with ``attitudes`` (A per reading), the model
         field's own step along the orbit taken out first. None when the field lies too near
-        the spin axis to show it."""
+        the spin axis to show it (most of the time)."""
         steps = self.b_nT[1:] - self.b_nT[:-1]
         if attitudes is not None:
             steps -= np.einsum("kij,kj->ki", attitudes[:-1], self.field_nT[1:] - self.field_nT[:-1])
@@ -383,7 +390,7 @@ class _MagHorizonWindow:
         if np.sum(turn @ axis) > 0.0:
             axis = -axis
         cone = np.arccos(np.clip(np.abs(b @ axis), 0.0, 1.0))
-        return axis if np.min(cone) >= MAG_HORIZON_MIN_CONE_RAD else None
+        return axis if np.median(cone) >= MAG_HORIZON_MIN_CONE_RAD else None
 
     def spin_rate(self, axis_body: np.ndarray) -> float:
         """The field's median turn rate across the spin axis [rad/s]."""
@@ -467,6 +474,6 @@ def deterministic_start(stream: MeasurementStream, knowledge: Knowledge) -> Star
             "no deterministic start: the telemetry has neither a sun and magnetometer reading at "
             "the same time (twice, a few seconds apart), nor two horizon crossing pairs with a "
             f"sun reading, nor {MAG_HORIZON_CROSSINGS} horizon crossings and steady magnetometer "
-            f"readings within {MAG_HORIZON_WINDOW_S:g} s that fix the spin axis"
+            f"readings within {MAG_HORIZON_LONGEST_S:g} s that fix the spin axis"
         )
     return start
