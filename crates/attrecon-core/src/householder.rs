@@ -10,14 +10,15 @@
 //!   the structured forms.
 //! * [`triangularize_row_major`]: the same on a row-major array, bit for bit, touching only
 //!   the rows that are non-zero in the pivot's column, in register-held column blocks. Used
-//!   for the time update and the filter's reset.
+//!   for the time update; [`retriangularize_rows_fixed`], the same reflections in place on a
+//!   few rows of a column-major factor, for the filter's reset.
 //! * [`srif_measurement_update`]: `[R z; H y] -> [R' z'; 0 e]` with `R` already triangular.
 //!   The reflection for column j only meets row j of `R` and the `p` measurement rows, so the
 //!   cost is `(p + 1) n (n + 1)` multiply-adds, against `p n^2 + 2 n^3 / 3` for
 //!   [`triangularize`] on the stacked `(n + p) x (n + 1)` array, which spends the `n^3` term
 //!   on zeros below the diagonal of `R`. For the 33-state filter with 3 rows: ~4.5k vs ~27k.
 //! * [`srif_measurement_update_fixed`]: the same for fixed sizes, bit for bit, without checked
-//!   indexing (the filter's updates).
+//!   indexing and four columns at a time (the filter's updates).
 //!
 //! All keep the diagonal of the triangular factor non-negative (Parlett's choice of the
 //! Householder vector avoids the cancellation this would otherwise cause), so the factor of a
@@ -330,6 +331,54 @@ fn row_major_reflections(
     }
 }
 
+/// Restores the upper-triangular form of the column-major `r` when its `COUNT` rows from
+/// `first` alone have entries below the diagonal (in the columns `first..first + COUNT`): the
+/// reflections [`triangularize_row_major`] makes of those rows, in place on the contiguous
+/// pieces of `r`'s columns instead of a row-major copy (for the few rows of a reset's rotation
+/// block, where the copy out and back cost more than the reflections). Each number is the
+/// row-major kernel's, made by the same multiplications and additions in the same order, but
+/// for the sign of a zero: the kernel leaves out the rows whose entry in the pivot's column is
+/// zero, and here every reflection runs over all `COUNT` rows (a fixed length the loops unroll
+/// for), those above its pivot with a zero in its vector: the products left out are zeros.
+pub fn retriangularize_rows_fixed<const N: usize, const COUNT: usize>(
+    r: &mut SMatrix<f64, N, N>,
+    first: usize,
+) {
+    let end = first + COUNT;
+    assert!(end <= N, "rows {first}..{end} of a {N} x {N} matrix");
+    let data = r.as_mut_slice();
+    for p in 0..COUNT {
+        let j = first + p;
+        let (left, right) = data.split_at_mut((j + 1) * N);
+        let column: &mut [f64; COUNT] = (&mut left[j * N + first..j * N + end])
+            .try_into()
+            .expect("COUNT rows");
+        // The reflection's vector below the pivot, zeros at and above it.
+        let mut u = [0.0; COUNT];
+        u[p + 1..].copy_from_slice(&column[p + 1..]);
+        let mut tail_sq = 0.0;
+        for u_i in &u[p + 1..] {
+            tail_sq += u_i * u_i;
+        }
+        if let Some(refl) = Reflector::new(column[p], tail_sq) {
+            for other in right.chunks_exact_mut(N) {
+                let v: &mut [f64; COUNT] = (&mut other[first..end]).try_into().expect("COUNT rows");
+                let mut dot = refl.u0 * v[p];
+                for (u_i, v_i) in u.iter().zip(v.iter()) {
+                    dot += u_i * v_i;
+                }
+                let s = dot / refl.denom;
+                v[p] += s * refl.u0;
+                for (v_i, u_i) in v.iter_mut().zip(&u) {
+                    *v_i += s * u_i;
+                }
+            }
+            column[p] = refl.sigma;
+        }
+        column[p + 1..].fill(0.0);
+    }
+}
+
 /// Applies `refl` to the `K` column blocks from `c` on of the pivot row and the `tail` rows.
 #[inline(always)]
 fn reflect_blocks<const K: usize>(
@@ -452,23 +501,71 @@ where
 
 /// [`srif_measurement_update`] for fixed sizes (`n = N` states, `p = P` rows): the same
 /// reflections with every product and sum in the same order, so the same result bit for bit,
-/// without the generic version's checked indexing. Walks `R` by columns (its storage) and `H`
-/// by its `P`-number columns, so every access is a slice element and the loops over the `P`
-/// rows unroll.
+/// without the generic version's checked indexing. `H` is copied into rows first, so that
+/// the columns right of each pivot are reflected [`MEASUREMENT_LANES`] at a time, their sums
+/// side by side (each column's over the `P` rows in order, as the generic version sums).
 pub fn srif_measurement_update_fixed<const N: usize, const P: usize>(
     r: &mut SMatrix<f64, N, N>,
     z: &mut SVector<f64, N>,
     h: &mut SMatrix<f64, P, N>,
     y: &mut SVector<f64, P>,
 ) -> f64 {
-    let (h_columns, _) = h.as_mut_slice().as_chunks_mut::<P>();
+    measurement_update_lanes(r, z, h, y)
+}
+
+/// [`srif_measurement_update_fixed`] run by the build `simd` selects (the same numbers, bit
+/// for bit).
+pub fn srif_measurement_update_fixed_with<const N: usize, const P: usize>(
+    simd: Simd,
+    r: &mut SMatrix<f64, N, N>,
+    z: &mut SVector<f64, N>,
+    h: &mut SMatrix<f64, P, N>,
+    y: &mut SVector<f64, P>,
+) -> f64 {
+    #[cfg(target_arch = "x86_64")]
+    if simd.avx2 {
+        // SAFETY: a `Simd` with `avx2` set is made only where the CPU has AVX2.
+        return unsafe { measurement_update_lanes_avx2(r, z, h, y) };
+    }
+    let _ = simd;
+    measurement_update_lanes(r, z, h, y)
+}
+
+/// Columns reflected together in [`srif_measurement_update_fixed`].
+pub const MEASUREMENT_LANES: usize = 4;
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn measurement_update_lanes_avx2<const N: usize, const P: usize>(
+    r: &mut SMatrix<f64, N, N>,
+    z: &mut SVector<f64, N>,
+    h: &mut SMatrix<f64, P, N>,
+    y: &mut SVector<f64, P>,
+) -> f64 {
+    measurement_update_lanes(r, z, h, y)
+}
+
+#[inline(always)]
+fn measurement_update_lanes<const N: usize, const P: usize>(
+    r: &mut SMatrix<f64, N, N>,
+    z: &mut SVector<f64, N>,
+    h: &mut SMatrix<f64, P, N>,
+    y: &mut SVector<f64, P>,
+) -> f64 {
+    const L: usize = MEASUREMENT_LANES;
+    // H row by row: a row's entries in neighbouring columns side by side.
+    let mut h_rows = [[0.0; N]; P];
+    for (c, column) in h.as_slice().chunks_exact(P).enumerate() {
+        for (row, value) in h_rows.iter_mut().zip(column) {
+            row[c] = *value;
+        }
+    }
     let r_columns = r.as_mut_slice();
     let z = z.as_mut_slice();
     let y: &mut [f64; P] = y.as_mut_slice().try_into().unwrap();
     for j in 0..N {
         // Rows j+1..n of column j of R are zero, so the reflection vector is (u0, h[:, j]).
-        let (done, rest) = h_columns.split_at_mut(j + 1);
-        let u = &mut done[j];
+        let u: [f64; P] = std::array::from_fn(|i| h_rows[i][j]);
         let mut tail_sq = 0.0;
         for u_i in u.iter() {
             tail_sq += u_i * u_i;
@@ -476,15 +573,42 @@ pub fn srif_measurement_update_fixed<const N: usize, const P: usize>(
         let (left, right) = r_columns.split_at_mut((j + 1) * N);
         let column_j = &mut left[j * N..];
         if let Some(refl) = Reflector::new(column_j[j], tail_sq) {
-            for (r_column, h_column) in right.chunks_exact_mut(N).zip(rest.iter_mut()) {
-                refl.apply_to_column(u, &mut r_column[j], h_column);
+            let mut c = j + 1;
+            while c + L <= N {
+                // Row j of R in columns c..c+L, and the rows of H there.
+                let top: [f64; L] = std::array::from_fn(|l| right[(c + l - j - 1) * N + j]);
+                let mut dot = top.map(|t| refl.u0 * t);
+                for (u_i, row) in u.iter().zip(&h_rows) {
+                    let below: &[f64; L] = row[c..c + L].try_into().unwrap();
+                    for (d, b) in dot.iter_mut().zip(below) {
+                        *d += u_i * b;
+                    }
+                }
+                let s = dot.map(|d| d / refl.denom);
+                for l in 0..L {
+                    right[(c + l - j - 1) * N + j] = top[l] + s[l] * refl.u0;
+                }
+                for (u_i, row) in u.iter().zip(h_rows.iter_mut()) {
+                    let below: &mut [f64; L] = (&mut row[c..c + L]).try_into().unwrap();
+                    for (b, s_l) in below.iter_mut().zip(&s) {
+                        *b += s_l * u_i;
+                    }
+                }
+                c += L;
             }
-            refl.apply_to_column(u, &mut z[j], y);
+            for c in c..N {
+                let mut below: [f64; P] = std::array::from_fn(|i| h_rows[i][c]);
+                refl.apply_to_column(&u, &mut right[(c - j - 1) * N + j], &mut below);
+                for (row, b) in h_rows.iter_mut().zip(below) {
+                    row[c] = b;
+                }
+            }
+            refl.apply_to_column(&u, &mut z[j], y);
             column_j[j] = refl.sigma;
         }
-        *u = [0.0; P];
         column_j[j + 1..].fill(0.0);
     }
+    h.fill(0.0);
     y.iter().fold(0.0, |sum, e| sum + e * e)
 }
 

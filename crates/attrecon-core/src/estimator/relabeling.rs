@@ -247,6 +247,29 @@ impl BodyRelabeling {
     }
 }
 
+/// The generator of the parts a fold last ended with. Only a fold changes the parts, so the
+/// next fold starts from them and takes `V(x⁻)` from here instead of computing it again; parts
+/// that differ from the kept ones (a reference set from outside) are computed anew.
+#[derive(Clone, Debug, Default)]
+pub struct GeneratorCache {
+    kept: Option<(RelabelingParts, Generator)>,
+}
+
+impl GeneratorCache {
+    /// `V` of `parts`: the kept one when they are the kept parts, else `relabeling`'s.
+    pub fn generator(&self, relabeling: &BodyRelabeling, parts: &RelabelingParts) -> Generator {
+        match &self.kept {
+            Some((kept_parts, v)) if kept_parts == parts => *v,
+            _ => relabeling.generator(parts),
+        }
+    }
+
+    /// Keeps `v`, the generator of `parts`.
+    pub fn keep(&mut self, parts: RelabelingParts, v: Generator) {
+        self.kept = Some((parts, v));
+    }
+}
+
 /// The relabeled reset's change for one fold: `K` on its [`CORRECTION_ROWS`] and the sun
 /// sensor's rotation after the fold, `S_sun(x⁺)` (`Wᵀ = −S_sun(x⁺)ᵀ` on its columns).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -279,39 +302,9 @@ const PADDED_ROWS: usize = CORRECTED_ROWS.next_multiple_of(4);
 /// for `G₁` and `G₂` non-zero in [`CORRECTION_ROWS`] only and `R` upper triangular but inside
 /// those blocks (zero below them): six columns, `R G₁`'s then `R G₂`'s. Four rows at a time,
 /// their 24 sums held in registers across the columns of `R` (contiguous in its storage), each
-/// sum over the columns upwards. Compiled a second time for AVX2, chosen by `simd` (the same
-/// operations in the same order: the same numbers, bit for bit).
-fn sqrt_info_times(
-    simd: Simd,
-    r: &SqrtInfo,
-    g1: &Generator,
-    g2: &Generator,
-) -> [[f64; PADDED_ROWS]; 6] {
-    #[cfg(target_arch = "x86_64")]
-    if simd.is_avx2() {
-        // SAFETY: a `Simd` that says AVX2 is made only where the CPU has it.
-        return unsafe { sqrt_info_times_avx2(r, g1, g2) };
-    }
-    let _ = simd;
-    sqrt_info_times_portable(r, g1, g2)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn sqrt_info_times_avx2(
-    r: &SqrtInfo,
-    g1: &Generator,
-    g2: &Generator,
-) -> [[f64; PADDED_ROWS]; 6] {
-    sqrt_info_times_portable(r, g1, g2)
-}
-
+/// sum over the columns upwards.
 #[inline(always)]
-fn sqrt_info_times_portable(
-    r: &SqrtInfo,
-    g1: &Generator,
-    g2: &Generator,
-) -> [[f64; PADDED_ROWS]; 6] {
+fn sqrt_info_times(r: &SqrtInfo, g1: &Generator, g2: &Generator) -> [[f64; PADDED_ROWS]; 6] {
     let mut out = [[0.0; PADDED_ROWS]; 6];
     let data = r.as_slice();
     for first_row in (0..PADDED_ROWS).step_by(4) {
@@ -363,9 +356,38 @@ pub fn apply_relabeled_reset(
     v_after: &Generator,
     dx_hat: &[f64],
 ) -> Option<Matrix3<f64>> {
+    #[cfg(target_arch = "x86_64")]
+    if simd.is_avx2() {
+        // SAFETY: a `Simd` that says AVX2 is made only where the CPU has AVX2.
+        return unsafe { apply_relabeled_reset_avx2(r, v_before, v_after, dx_hat) };
+    }
+    let _ = simd;
+    apply_relabeled_reset_portable(r, v_before, v_after, dx_hat)
+}
+
+/// [`apply_relabeled_reset_portable`] compiled for AVX2 (the same operations in the same
+/// order: the same numbers, bit for bit).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn apply_relabeled_reset_avx2(
+    r: &mut SqrtInfo,
+    v_before: &Generator,
+    v_after: &Generator,
+    dx_hat: &[f64],
+) -> Option<Matrix3<f64>> {
+    apply_relabeled_reset_portable(r, v_before, v_after, dx_hat)
+}
+
+#[inline(always)]
+fn apply_relabeled_reset_portable(
+    r: &mut SqrtInfo,
+    v_before: &Generator,
+    v_after: &Generator,
+    dx_hat: &[f64],
+) -> Option<Matrix3<f64>> {
     let b = reset_inverse_times(v_before, dx_hat);
     // A = R B in the first three columns, Y = R V(x⁺) in the last three.
-    let products = sqrt_info_times(simd, r, &b, v_after);
+    let products = sqrt_info_times(r, &b, v_after);
     // Aᵀ A and Aᵀ Y, their 18 sums side by side (each over the rows upwards).
     let (mut normal, mut right) = (Matrix3::zeros(), Matrix3::zeros());
     let row = |i: usize, first: usize| {

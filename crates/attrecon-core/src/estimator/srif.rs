@@ -23,7 +23,7 @@
 //! row-major and reduced by [`householder::triangularize_row_major`], which skips the rows
 //! that are zero in a pivot's column (the noise rows below the diagonal of `R_w`).
 
-use super::relabeling::{apply_relabeled_reset, BodyRelabeling, RelabelingParts};
+use super::relabeling::{apply_relabeled_reset, BodyRelabeling, GeneratorCache, RelabelingParts};
 use super::state::{
     ErrorVector, ReferenceState, SqrtInfo, DX_OMEGA, DX_THETA, DX_THETA_HOR, DX_THETA_SUN,
     ERROR_LEN, MULTIPLICATIVE_BLOCKS,
@@ -502,8 +502,9 @@ pub fn fold_and_reset(
     fold_and_reset_with(householder::Simd::PORTABLE, x, r, z)
 }
 
-/// [`fold_and_reset`] with its triangularizations run by the build `simd` selects (the same
-/// numbers, bit for bit).
+/// [`fold_and_reset`] with the build `simd` selects for the relabeled reset's products (the
+/// same numbers, bit for bit); each rotation block's rows are re-triangularized in place
+/// ([`householder::retriangularize_rows_fixed`]).
 pub fn fold_and_reset_with(
     simd: householder::Simd,
     x: &mut ReferenceState,
@@ -539,16 +540,33 @@ pub fn fold_and_reset_relabeled_with(
     z: &mut ErrorVector,
     relabeling: Option<&BodyRelabeling>,
 ) -> Result<(ErrorVector, Option<Matrix3<f64>>), LinalgError> {
+    let mut cache = GeneratorCache::default();
+    fold_and_reset_relabeled_cached(simd, x, r, z, relabeling.map(|g| (g, &mut cache)))
+}
+
+/// [`fold_and_reset_relabeled_with`] taking `V(x⁻)` from `cache` where the previous fold
+/// left it, and leaving `V(x⁺)` there for the next (the same numbers as computing both).
+pub fn fold_and_reset_relabeled_cached(
+    simd: householder::Simd,
+    x: &mut ReferenceState,
+    r: &mut SqrtInfo,
+    z: &mut ErrorVector,
+    relabeling: Option<(&BodyRelabeling, &mut GeneratorCache)>,
+) -> Result<(ErrorVector, Option<Matrix3<f64>>), LinalgError> {
     let mut dx_hat = *z;
     householder::solve_upper_triangular_fixed(r, &mut dx_hat)?;
-    let v_before = relabeling.map(|g| g.generator(&RelabelingParts::of(x)));
+    let v_before = relabeling
+        .as_ref()
+        .map(|(g, cache)| cache.generator(g, &RelabelingParts::of(x)));
     *x = x.plus(&dx_hat);
     z.fill(0.0);
-    let generators = relabeling
-        .zip(v_before)
-        .map(|(g, v_before)| (v_before, g.generator(&RelabelingParts::of(x))));
+    let generators = relabeling.zip(v_before).map(|((g, cache), v_before)| {
+        let parts = RelabelingParts::of(x);
+        let v_after = g.generator(&parts);
+        cache.keep(parts, v_after);
+        (v_before, v_after)
+    });
     let mut c_used = None;
-    let mut tail = [(0, 0.0); 6];
     let block_vector = |i: usize| Vector3::new(dx_hat[i], dx_hat[i + 1], dx_hat[i + 2]);
     let theta_body = block_vector(DX_THETA);
     let rate_block = (theta_body != Vector3::zeros()).then(|| {
@@ -590,33 +608,12 @@ pub fn fold_and_reset_relabeled_with(
             c_used = Some(c);
             first_row = DX_THETA_SUN;
         }
-        // Re-triangularize rows first_row..block+3 (columns from first_row on), in a
-        // row-major copy.
-        let count = block + 3 - first_row;
-        let width = ERROR_LEN - first_row;
-        let stride = width.next_multiple_of(householder::ROW_BLOCK);
-        let mut rows = [0.0; 6 * RESET_STRIDE];
-        let block_columns = || (0..width).map(|c| (first_row + c) * ERROR_LEN + first_row);
-        for (c, start) in block_columns().enumerate() {
-            for (k, v) in r.as_slice()[start..start + count].iter().enumerate() {
-                rows[k * stride + c] = *v;
-            }
-        }
-        householder::triangularize_row_major_with(
-            simd,
-            &mut rows,
-            count,
-            stride,
-            count,
-            &mut tail[..count],
-        )?;
-        for (c, start) in block_columns().enumerate() {
-            for (k, v) in r.as_mut_slice()[start..start + count]
-                .iter_mut()
-                .enumerate()
-            {
-                *v = rows[k * stride + c];
-            }
+        // Re-triangularize rows first_row..block+3 in place: the block's, or the sun's and the
+        // horizon's together.
+        if first_row == block {
+            householder::retriangularize_rows_fixed::<ERROR_LEN, 3>(r, first_row);
+        } else {
+            householder::retriangularize_rows_fixed::<ERROR_LEN, 6>(r, first_row);
         }
     }
     Ok((dx_hat, c_used))
@@ -646,10 +643,6 @@ pub fn sqrt_info_from_upper_triangle(packed: &[f64]) -> SqrtInfo {
     }
     r
 }
-
-/// Row stride of [`fold_and_reset`]'s copies: room for the widest (rows from the first
-/// rotation block on).
-const RESET_STRIDE: usize = ERROR_LEN.next_multiple_of(householder::ROW_BLOCK);
 
 /// 1-sigma of every error state, `sqrt(diag(R^-1 R^-T))`: the row norms of `R^-1`.
 pub fn sigmas_from_sqrt_info(r: &SqrtInfo) -> Result<ErrorVector, LinalgError> {

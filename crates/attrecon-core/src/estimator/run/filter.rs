@@ -18,7 +18,7 @@ use crate::estimator::measurements::{
     horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry,
 };
 use crate::estimator::record::SmootherRecord;
-use crate::estimator::relabeling::BodyRelabeling;
+use crate::estimator::relabeling::{BodyRelabeling, GeneratorCache};
 use crate::estimator::srif::{innovation, srif_time_update_with_decay, TimeUpdateWork};
 use crate::estimator::state::{
     ErrorVector, ReferenceState, SqrtInfo, DYNAMIC_LEN, ERROR_LEN, FIELD_ERROR_LEN,
@@ -66,6 +66,8 @@ pub(super) struct Filter<'a> {
     pub(super) step_hint_s: Option<f64>,
     /// The relabeled reset's generator, when the configuration asks for it.
     pub(super) relabeling: Option<BodyRelabeling>,
+    /// The generator of the reference's parts after the last fold.
+    pub(super) generators: GeneratorCache,
     pub(super) record: Option<SmootherRecord>,
     pub(super) stats: RunStats,
 }
@@ -190,7 +192,13 @@ impl<'a> Filter<'a> {
         let passed = inn.chi_square <= self.gate[P];
         let used = passed && apply;
         if used {
-            householder::srif_measurement_update_fixed(&mut self.r, &mut self.z, &mut h, &mut y);
+            householder::srif_measurement_update_fixed_with(
+                self.simd,
+                &mut self.r,
+                &mut self.z,
+                &mut h,
+                &mut y,
+            );
             self.stats.measurements_used += 1;
         } else {
             self.stats.measurements_rejected += 1;

@@ -45,9 +45,9 @@ use super::dynamics::{
 };
 use super::offload::{Chunk, Offload};
 use super::record::RecordRelabeling;
-use super::relabeling::{BodyRelabeling, RelabelingParts};
+use super::relabeling::{BodyRelabeling, GeneratorCache, RelabelingParts};
 use super::srif::{
-    chi_square_quantile, fold_and_reset_relabeled_with, sigmas_from_sqrt_info_with,
+    chi_square_quantile, fold_and_reset_relabeled_cached, sigmas_from_sqrt_info_with,
     sqrt_info_from_upper_triangle, upper_triangle_columns, TimeUpdateWork, UPPER_TRIANGLE_LEN,
 };
 use super::state::{
@@ -280,6 +280,7 @@ pub fn run_filter(
         simd: householder::Simd::detect(),
         step_hint_s: None,
         relabeling,
+        generators: GeneratorCache::default(),
         record,
         stats: RunStats::default(),
     };
@@ -457,12 +458,15 @@ fn run_epochs(
                 );
             }
             if any_used {
-                let (dx_hat, relabeling_c) = fold_and_reset_relabeled_with(
+                let (dx_hat, relabeling_c) = fold_and_reset_relabeled_cached(
                     filter.simd,
                     &mut filter.x,
                     &mut filter.r,
                     &mut filter.z,
-                    filter.relabeling.as_ref(),
+                    filter
+                        .relabeling
+                        .as_ref()
+                        .map(|g| (g, &mut filter.generators)),
                 )?;
                 if let Some(record) = filter.record.as_mut() {
                     let dx: [f64; ERROR_LEN] = std::array::from_fn(|i| dx_hat[i]);

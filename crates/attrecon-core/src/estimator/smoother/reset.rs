@@ -8,7 +8,9 @@ use super::input;
 use super::sweep::SweepArray;
 use crate::estimator::relabeling::{RelabelingReset, CORRECTED_ROWS, CORRECTION_ROW_COUNT};
 use crate::estimator::srif::reset_block_inverse;
-use crate::estimator::state::{DX_OMEGA, DX_THETA, DX_THETA_SUN, ERROR_LEN, MULTIPLICATIVE_BLOCKS};
+use crate::estimator::state::{
+    DX_OMEGA, DX_THETA, DX_THETA_HOR, DX_THETA_SUN, ERROR_LEN, MULTIPLICATIVE_BLOCKS,
+};
 use crate::estimator::EstimatorError;
 use crate::quaternion::Quaternion;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
@@ -40,35 +42,9 @@ impl RelabelingUndo {
 /// `R_i K` for the rows `i` below `rows` of the array's `R` (upper triangular), its three
 /// numbers in the first three of four: four rows at a time, their sums side by side (each over
 /// K's rows in order), from the first of K's rows that the block's first row meets (those
-/// before add exact zeros). Compiled a second time for AVX2, chosen by `avx2` (the same
-/// operations in the same order: the same numbers, bit for bit).
-fn sqrt_info_times_k(
-    array: &SweepArray,
-    k_rows: &[(usize, [f64; 4]); CORRECTION_ROW_COUNT],
-    rows: usize,
-    avx2: bool,
-) -> [[f64; 4]; CORRECTED_ROWS] {
-    #[cfg(target_arch = "x86_64")]
-    if avx2 {
-        // SAFETY: `avx2` is set only where the CPU has AVX2.
-        return unsafe { sqrt_info_times_k_avx2(array, k_rows, rows) };
-    }
-    let _ = avx2;
-    sqrt_info_times_k_portable(array, k_rows, rows)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn sqrt_info_times_k_avx2(
-    array: &SweepArray,
-    k_rows: &[(usize, [f64; 4]); CORRECTION_ROW_COUNT],
-    rows: usize,
-) -> [[f64; 4]; CORRECTED_ROWS] {
-    sqrt_info_times_k_portable(array, k_rows, rows)
-}
-
+/// before add exact zeros). Built for AVX2 inside [`undo_reset_info`]'s AVX2 build.
 #[inline(always)]
-fn sqrt_info_times_k_portable(
+fn sqrt_info_times_k(
     array: &SweepArray,
     k_rows: &[(usize, [f64; 4]); CORRECTION_ROW_COUNT],
     rows: usize,
@@ -96,7 +72,8 @@ fn sqrt_info_times_k_portable(
 /// `inverse_blocks` are the blocks of `M⁻¹` (first index, 3 x 3 block, inside the states);
 /// with `relabeling`, `R (I + K Wᵀ)⁻¹` comes first (row by row, in the sun sensor's
 /// columns). `R` must be upper triangular (only the rows down to a block's end meet its
-/// columns).
+/// columns). Compiled a second time for AVX2, chosen by `avx2` (the same operations in the
+/// same order: the same numbers, bit for bit).
 pub(super) fn undo_reset_info(
     array: &mut SweepArray,
     dx_hat: &[f64],
@@ -104,11 +81,44 @@ pub(super) fn undo_reset_info(
     relabeling: Option<&RelabelingUndo>,
     avx2: bool,
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2 {
+        // SAFETY: `avx2` is set only where the CPU has AVX2.
+        unsafe { undo_reset_info_avx2(array, dx_hat, inverse_blocks, relabeling) };
+        return;
+    }
+    let _ = avx2;
+    undo_reset_info_portable(array, dx_hat, inverse_blocks, relabeling);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn undo_reset_info_avx2(
+    array: &mut SweepArray,
+    dx_hat: &[f64],
+    inverse_blocks: &[(usize, Matrix3<f64>)],
+    relabeling: Option<&RelabelingUndo>,
+) {
+    undo_reset_info_portable(array, dx_hat, inverse_blocks, relabeling);
+}
+
+/// How far left of its diagonal a row of `R M'⁻¹` can have entries: two columns inside a 3 x 3
+/// block of `M⁻¹`, and five in the horizon sensor's rows, which the relabeled reset's undoing
+/// fills in the sun sensor's columns.
+const LEFT_OF_DIAGONAL: usize = DX_THETA_HOR + 2 - DX_THETA_SUN;
+
+#[inline(always)]
+fn undo_reset_info_portable(
+    array: &mut SweepArray,
+    dx_hat: &[f64],
+    inverse_blocks: &[(usize, Matrix3<f64>)],
+    relabeling: Option<&RelabelingUndo>,
+) {
     let n = array.n;
     if let Some(relabeling) = relabeling {
         // Each row's R_i K first, then the sun sensor's columns.
         let rows = CORRECTED_ROWS.min(n);
-        let r_k = sqrt_info_times_k(array, &relabeling.k_rows, rows, avx2);
+        let r_k = sqrt_info_times_k(array, &relabeling.k_rows, rows);
         for (i, g) in r_k[..rows].iter().enumerate() {
             let change = nalgebra::RowVector3::new(g[0], g[1], g[2]) * relabeling.undo;
             let row = array.info_row_mut(i);
@@ -132,8 +142,15 @@ pub(super) fn undo_reset_info(
     }
     if dx_hat.iter().any(|v| *v != 0.0) {
         for i in 0..n {
+            // The entries further left are exact zeros, whose products add nothing.
+            let first = i.saturating_sub(LEFT_OF_DIAGONAL);
             let row = array.info_row_mut(i);
-            let shift: f64 = row[..n].iter().zip(dx_hat).map(|(r, d)| r * d).sum();
+            debug_assert!(row[..first].iter().all(|v| *v == 0.0), "row {i} of R M⁻¹");
+            let shift: f64 = row[first..n]
+                .iter()
+                .zip(&dx_hat[first..])
+                .map(|(r, d)| r * d)
+                .sum();
             row[n] += shift;
         }
     }
@@ -247,6 +264,31 @@ mod tests {
         }
     }
 
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn sqrt_info_times_k_avx2(
+        array: &SweepArray,
+        k_rows: &[(usize, [f64; 4]); CORRECTION_ROW_COUNT],
+        rows: usize,
+    ) -> [[f64; 4]; CORRECTED_ROWS] {
+        sqrt_info_times_k(array, k_rows, rows)
+    }
+
+    /// [`sqrt_info_times_k`] as the portable build or, with `avx2`, as the AVX2 build makes it.
+    fn sqrt_info_times_k_built(
+        array: &SweepArray,
+        k_rows: &[(usize, [f64; 4]); CORRECTION_ROW_COUNT],
+        rows: usize,
+        avx2: bool,
+    ) -> [[f64; 4]; CORRECTED_ROWS] {
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: called with `avx2` only where the CPU has AVX2.
+            return unsafe { sqrt_info_times_k_avx2(array, k_rows, rows) };
+        }
+        sqrt_info_times_k(array, k_rows, rows)
+    }
+
     /// `R K` on the corrected rows of a random upper-triangular `R` (with noise columns in
     /// front, as the sweep's array has them): the AVX2 build against the portable one bit for
     /// bit, and both against the dense product.
@@ -273,14 +315,14 @@ mod tests {
             }
         }
         let dense = &r * &k;
-        let portable = sqrt_info_times_k(&array, &k_rows, CORRECTED_ROWS, false);
+        let portable = sqrt_info_times_k_built(&array, &k_rows, CORRECTED_ROWS, false);
         for (i, got) in portable.iter().enumerate() {
             for c in 0..3 {
                 assert!((got[c] - dense[(i, c)]).abs() < 1e-14, "({i}, {c})");
             }
         }
         if crate::householder::has_avx2() {
-            let avx2 = sqrt_info_times_k(&array, &k_rows, CORRECTED_ROWS, true);
+            let avx2 = sqrt_info_times_k_built(&array, &k_rows, CORRECTED_ROWS, true);
             let bits = |m: &[[f64; 4]; CORRECTED_ROWS]| {
                 m.iter().flatten().map(|v| v.to_bits()).collect::<Vec<_>>()
             };
