@@ -340,6 +340,7 @@ fn row_major_reflections(
 /// for the sign of a zero: the kernel leaves out the rows whose entry in the pivot's column is
 /// zero, and here every reflection runs over all `COUNT` rows (a fixed length the loops unroll
 /// for), those above its pivot with a zero in its vector: the products left out are zeros.
+#[inline(always)]
 pub fn retriangularize_rows_fixed<const N: usize, const COUNT: usize>(
     r: &mut SMatrix<f64, N, N>,
     first: usize,

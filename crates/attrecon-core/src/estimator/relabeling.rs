@@ -433,14 +433,30 @@ impl RelabelingReset {
         dx_hat: &[f64],
         c: &Matrix3<f64>,
     ) -> Self {
+        let inverse_blocks = [DX_THETA, DX_THETA_MAG, DX_THETA_SUN, DX_THETA_HOR]
+            .map(|first| (first, reset_block_inverse(&block3(dx_hat, first))));
+        Self::with_inverse_blocks(v_before, v_after, &inverse_blocks, c)
+    }
+
+    /// [`RelabelingReset::new`] from the blocks of `M⁻¹` (first index, 3 x 3 block) where `M`
+    /// is not the identity, as the smoother has them already: a rotation block without a
+    /// correction is the identity's.
+    pub fn with_inverse_blocks(
+        v_before: &Generator,
+        v_after: &Generator,
+        inverse_blocks: &[(usize, Matrix3<f64>)],
+        c: &Matrix3<f64>,
+    ) -> Self {
         // K on its rows only, block by block (the rows of M⁻¹ V(x⁻) as reset_inverse_times
         // makes them).
         let mut k_rows = [(0, [0.0; 3]); CORRECTION_ROW_COUNT];
         let mut slots = k_rows.iter_mut();
         for (first, count) in CORRECTION_ROWS {
-            let turned = (count == 3 && first != DX_N_D).then(|| {
-                reset_block_inverse(&block3(dx_hat, first)) * v_before.fixed_view::<3, 3>(first, 0)
-            });
+            // The torque's and the inertia's blocks of M are the identity.
+            let turned = inverse_blocks
+                .iter()
+                .find(|(offset, _)| *offset == first && count == 3 && first != DX_N_D)
+                .map(|(_, m_inv)| m_inv * v_before.fixed_view::<3, 3>(first, 0));
             for r in 0..count {
                 let b_row = match &turned {
                     Some(block) => block.row(r).into_owned(),

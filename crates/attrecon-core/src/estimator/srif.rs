@@ -151,6 +151,68 @@ where
     SRW: Storage<f64, W, W>,
     SZW: Storage<f64, W, U1>,
 {
+    #[cfg(target_arch = "x86_64")]
+    if work.simd.is_avx2() {
+        // SAFETY: a `Simd` that says AVX2 is made only where the CPU has it.
+        return unsafe {
+            time_update_avx2(r, z, phi_dyn_inv, decay_phi_inv, phi_inv_g, r_w, z_w, work)
+        };
+    }
+    time_update_body(r, z, phi_dyn_inv, decay_phi_inv, phi_inv_g, r_w, z_w, work)
+}
+
+/// [`time_update_body`] compiled for AVX2 (the same operations in the same order: the same
+/// numbers, bit for bit).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn time_update_avx2<N, D, W, SR, SZ, SP, SG, SRW, SZW>(
+    r: &mut Matrix<f64, N, N, SR>,
+    z: &mut Matrix<f64, N, U1, SZ>,
+    phi_dyn_inv: &Matrix<f64, D, D, SP>,
+    decay_phi_inv: &[f64],
+    phi_inv_g: &Matrix<f64, N, W, SG>,
+    r_w: &Matrix<f64, W, W, SRW>,
+    z_w: &Matrix<f64, W, U1, SZW>,
+    work: &mut TimeUpdateWork,
+) -> Result<(), LinalgError>
+where
+    N: Dim,
+    D: Dim,
+    W: Dim,
+    SR: StorageMut<f64, N, N>,
+    SZ: StorageMut<f64, N, U1>,
+    SP: Storage<f64, D, D>,
+    SG: Storage<f64, N, W>,
+    SRW: Storage<f64, W, W>,
+    SZW: Storage<f64, W, U1>,
+{
+    time_update_body(r, z, phi_dyn_inv, decay_phi_inv, phi_inv_g, r_w, z_w, work)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn time_update_body<N, D, W, SR, SZ, SP, SG, SRW, SZW>(
+    r: &mut Matrix<f64, N, N, SR>,
+    z: &mut Matrix<f64, N, U1, SZ>,
+    phi_dyn_inv: &Matrix<f64, D, D, SP>,
+    decay_phi_inv: &[f64],
+    phi_inv_g: &Matrix<f64, N, W, SG>,
+    r_w: &Matrix<f64, W, W, SRW>,
+    z_w: &Matrix<f64, W, U1, SZW>,
+    work: &mut TimeUpdateWork,
+) -> Result<(), LinalgError>
+where
+    N: Dim,
+    D: Dim,
+    W: Dim,
+    SR: StorageMut<f64, N, N>,
+    SZ: StorageMut<f64, N, U1>,
+    SP: Storage<f64, D, D>,
+    SG: Storage<f64, N, W>,
+    SRW: Storage<f64, W, W>,
+    SZW: Storage<f64, W, U1>,
+{
     let n = r.nrows();
     let d = phi_dyn_inv.nrows();
     let nw = r_w.nrows();
@@ -547,6 +609,36 @@ pub fn fold_and_reset_relabeled_with(
 /// [`fold_and_reset_relabeled_with`] taking `V(x⁻)` from `cache` where the previous fold
 /// left it, and leaving `V(x⁺)` there for the next (the same numbers as computing both).
 pub fn fold_and_reset_relabeled_cached(
+    simd: householder::Simd,
+    x: &mut ReferenceState,
+    r: &mut SqrtInfo,
+    z: &mut ErrorVector,
+    relabeling: Option<(&BodyRelabeling, &mut GeneratorCache)>,
+) -> Result<(ErrorVector, Option<Matrix3<f64>>), LinalgError> {
+    #[cfg(target_arch = "x86_64")]
+    if simd.is_avx2() {
+        // SAFETY: a `Simd` that says AVX2 is made only where the CPU has it.
+        return unsafe { fold_and_reset_avx2(simd, x, r, z, relabeling) };
+    }
+    fold_and_reset_body(simd, x, r, z, relabeling)
+}
+
+/// [`fold_and_reset_body`] compiled for AVX2 (the same operations in the same order: the same
+/// numbers, bit for bit).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fold_and_reset_avx2(
+    simd: householder::Simd,
+    x: &mut ReferenceState,
+    r: &mut SqrtInfo,
+    z: &mut ErrorVector,
+    relabeling: Option<(&BodyRelabeling, &mut GeneratorCache)>,
+) -> Result<(ErrorVector, Option<Matrix3<f64>>), LinalgError> {
+    fold_and_reset_body(simd, x, r, z, relabeling)
+}
+
+#[inline(always)]
+fn fold_and_reset_body(
     simd: householder::Simd,
     x: &mut ReferenceState,
     r: &mut SqrtInfo,

@@ -122,8 +122,11 @@ impl Steps for EstimatorSteps<'_> {
                 let before = parts.before_fold(dx_hat);
                 let v_before = generator.generator(&before);
                 let c = Matrix3::from_row_slice(&self.record.relabeling_c[9 * k..9 * k + 9]);
-                *relabeling = Some(RelabelingUndo::new(RelabelingReset::new(
-                    &v_before, v_after, dx_hat, &c,
+                *relabeling = Some(RelabelingUndo::new(RelabelingReset::with_inverse_blocks(
+                    &v_before,
+                    v_after,
+                    inverse_blocks,
+                    &c,
                 ))?);
                 (*parts, *v_after) = (before, v_before);
             }
