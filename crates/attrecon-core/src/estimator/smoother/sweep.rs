@@ -32,8 +32,9 @@ use nalgebra::{DMatrix, DVector, Matrix3};
 /// multiple of it.
 const LANES: usize = 4;
 
-/// Householder triangularization, in place, of the first `n_reduce` columns of the row-major
-/// `m x stride` array `a` (Bierman's reflections from the left, right-hand sides carried), each
+/// Householder triangularization, in place, of the columns `first..n_reduce` of the row-major
+/// `m x stride` array `a` (Bierman's reflections from the left, right-hand sides carried; the
+/// columns before `first` must be triangular already, as all-zero columns are), each
 /// reflection limited to the rows from the pivot to the last non-zero of its column and
 /// skipping zero rows in between. Those rows are left alone by the reflection anyway, so the
 /// result is that of a full triangularization (up to the order of roundings) at the cost of
@@ -50,13 +51,17 @@ const LANES: usize = 4;
 /// stay zero; column j is overwritten with its final value after the update, and every other
 /// column is computed exactly as without the blocks.
 #[inline(always)]
-fn triangularize_rows(a: &mut [f64], m: usize, stride: usize, n_reduce: usize, w: &mut [f64]) {
+fn triangularize_rows(
+    a: &mut [f64],
+    m: usize,
+    stride: usize,
+    first: usize,
+    n_reduce: usize,
+    w: &mut [f64],
+) {
     debug_assert!(stride.is_multiple_of(LANES) && a.len() >= m * stride);
-    for j in 0..n_reduce.min(m) {
-        let last = (j + 1..m)
-            .rev()
-            .find(|&i| a[i * stride + j] != 0.0)
-            .unwrap_or(j);
+    for j in first..n_reduce.min(m) {
+        let last = last_non_zero(a, stride, j, m).unwrap_or(j);
         let pivot = a[j * stride + j];
         let tail_sq: f64 = (j + 1..=last).map(|i| a[i * stride + j].powi(2)).sum();
         if tail_sq == 0.0 && pivot >= 0.0 {
@@ -114,6 +119,19 @@ fn triangularize_rows(a: &mut [f64], m: usize, stride: usize, n_reduce: usize, w
             }
         }
     }
+}
+
+/// The last row below `j` (from `j + 1` to `m - 1`) whose entry in column `j` is not zero,
+/// looking from the bottom.
+#[inline(always)]
+fn last_non_zero(a: &[f64], stride: usize, j: usize, m: usize) -> Option<usize> {
+    if j + 1 >= m {
+        return None;
+    }
+    let mut column = a[(j + 1) * stride..m * stride]
+        .chunks_exact(stride)
+        .map(|row| row[j]);
+    column.rposition(|v| v != 0.0).map(|k| j + 1 + k)
 }
 
 /// What the sweep reads of forward step `k` (epoch `k` to epoch `k + 1`).
@@ -346,7 +364,10 @@ fn combine_with_step_portable(
             row[j] += value * row[nw + k];
         }
     }
-    triangularize_rows(a, m, stride, nw + n, &mut work.scratch);
+    // Without noise the noise columns are zero throughout, their reductions nothing.
+    let quiet = inputs.is_empty() && work.entries.is_empty();
+    let first = if quiet { nw } else { 0 };
+    triangularize_rows(a, m, stride, first, nw + n, &mut work.scratch);
 }
 
 /// The backward sweep: calls `visit(j, array)` with the smoothed `[R | z]` at every epoch
@@ -439,7 +460,7 @@ mod tests {
         }
         let mut reference = DMatrix::from_fn(m, width, |i, j| a[i * stride + j]);
         let mut w = vec![f64::NAN; stride];
-        triangularize_rows(&mut a, m, stride, 10, &mut w);
+        triangularize_rows(&mut a, m, stride, 0, 10, &mut w);
         householder::triangularize(&mut reference, 10).unwrap();
         for i in 0..m {
             for j in 0..stride {
