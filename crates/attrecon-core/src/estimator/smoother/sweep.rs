@@ -331,7 +331,8 @@ fn combine_with_step_portable(
     let product = &mut work.scratch[..d];
     let a = &mut array.data;
     // Lower rows: [0 | R Φ | z]; columns from d on are R's own (Φ is the identity there).
-    for (i, row) in a.chunks_exact_mut(stride).skip(nw).take(n).enumerate() {
+    let (_, lower) = a[..m * stride].split_at_mut(nw * stride);
+    for (i, row) in lower.chunks_exact_mut(stride).enumerate() {
         row[..nw].fill(0.0);
         if i < rows_mixed {
             times_transition(&mut row[nw..], phi, general, product);
