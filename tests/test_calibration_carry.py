@@ -75,6 +75,32 @@ def test_leave_one_out_is_the_prior_and_every_other_arc(knowledge):
         )
 
 
+def test_an_arc_that_ends_knowing_less_gives_no_negative_information(knowledge):
+    # The middle arc's posterior knows a tenth of its prior's information on one parameter
+    # (what the fold's relabeled reset can do to a misalignment the arc had no data for): the
+    # others' priors take nothing negative from it, and its own is the rest's, as before.
+    rng = np.random.default_rng(11)
+    calibrations, (p_info, _), own = _arcs(rng, knowledge, 3)
+    middle = calibrations[1]
+    information = middle.posterior.information.copy()
+    k = PARAMETER_NAMES.index("theta_z_sun_rad")
+    information[k, :] *= np.sqrt(0.1)
+    information[:, k] *= np.sqrt(0.1)
+    information[k, k] = 0.1 * middle.prior.information[k, k]
+    calibrations[1] = replace(middle, posterior=_gaussian(information, middle.posterior.mean))
+    priors = leave_one_out(calibrations, knowledge)
+    first_prior = calibrations[0].prior.information
+    for got in priors:
+        # Each holds the first prior at least: no direction knows less than it did.
+        assert (
+            np.linalg.eigvalsh(got.information - first_prior).min()
+            > -1e-9 * np.abs(first_prior).max()
+        )
+    np.testing.assert_allclose(
+        priors[1].information, p_info + own[0][0] + own[2][0], rtol=ALGEBRA_RTOL
+    )
+
+
 def test_ageing_widens_and_leave_one_out_ages_the_other_arcs(knowledge):
     drift_deg = 0.01
     g = replace(

@@ -185,7 +185,13 @@ class Gaussian:
         (the parameters' prior sigmas: a pinned parameter's information is 1e18 where a free
         one's is 1e-8, too far apart for one unscaled factorization)."""
         normalized = _symmetric(scale[:, None] * information * scale[None, :])
-        factor = np.linalg.cholesky(normalized).T
+        try:
+            factor = np.linalg.cholesky(normalized).T
+        except np.linalg.LinAlgError as exc:
+            raise AttreconError(
+                "the constants' combined information is not positive definite: the calibrations "
+                "combined contradict each other"
+            ) from exc
         mean = scale * np.linalg.solve(normalized, scale * vector)
         return cls(mean, factor / scale[None, :])
 
@@ -330,7 +336,7 @@ def leave_one_out(calibrations: list[Calibration], knowledge: Knowledge) -> list
     for c in calibrations:
         contribution = c.posterior.information - c.prior.information
         vector = c.posterior.information @ c.posterior.mean - c.prior.information @ c.prior.mean
-        own.append((contribution, vector))
+        own.append(_without_losses(contribution, vector, c.posterior.mean, scale))
     priors = []
     for k, c in enumerate(calibrations):
         information = c.prior.information.copy()
@@ -348,6 +354,24 @@ def leave_one_out(calibrations: list[Calibration], knowledge: Knowledge) -> list
             Gaussian.from_information(information + back_information, vector + back_vector, scale)
         )
     return priors
+
+
+def _without_losses(contribution, vector, mean, scale) -> tuple[np.ndarray, np.ndarray]:
+    """An arc's own information (its posterior's less its prior's) without the directions in
+    which it is negative. The fold's relabeled reset turns information between the constants
+    and the attitude along the body's unseen rotation (design §40), so the constants' marginal
+    can end an arc knowing less than it began of what the arc had no data for (a day without
+    the Sun: the sun sensor's misalignment); no data take knowledge away, and those directions
+    are left out, with the matching part of ``Λ p̂`` (taken at the posterior's mean). Judged in
+    the prior's units ``scale``."""
+    scaled = _symmetric(scale[:, None] * contribution * scale[None, :])
+    values, vectors = np.linalg.eigh(scaled)
+    lost = values < 0.0
+    if not lost.any():
+        return contribution, vector
+    dropped = (vectors[:, lost] * values[lost]) @ vectors[:, lost].T
+    dropped = dropped / scale[:, None] / scale[None, :]
+    return contribution - dropped, vector - dropped @ mean
 
 
 def _aged_information(information, vector, days: float, drift) -> tuple[np.ndarray, np.ndarray]:
