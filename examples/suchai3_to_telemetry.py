@@ -10,12 +10,12 @@ INPUT.csv is the layout of the SPEL "Experimental-Attitude-Dataset" on-board com
 magnetometer, raw, in mG = 100 nT) and ``sun2``, ``sun3``, ``sun4`` (photodiode coarse sun
 sensors, mA), the columns in any order.
 
-OUTPUT.csv (or .parquet) is attrecon's telemetry table (docs/telemetry.md): one ``mag`` row per
-reading, ``mag_x_nT`` ... in the magnetometer's own axes, raw (uncalibrated: its bias is about
-110 000 nT, so the spacecraft file must widen ``magnetometer.raw_field_range_nT``; see
-docs/suchai3.md). The table has no kind for gyro rates or coarse sun sensor currents, so they
-go to a side file beside it, ``OUTPUT_gyro_css.csv``: ``time_utc``, ``sat_index``,
-``gyro_x_deg_s`` ... and ``css_2_mA``, ``css_3_mA``, ``css_4_mA``.
+OUTPUT.csv (or .parquet) is attrecon's telemetry table (docs/telemetry.md): per reading one
+``mag`` row, ``mag_x_nT`` ... in the magnetometer's own axes, raw (uncalibrated: its bias is
+about 110 000 nT, so the spacecraft file must widen ``magnetometer.raw_field_range_nT``; see
+docs/suchai3.md), one ``gyro`` row, ``gyro_x_rad_s`` ... in the gyro's axes, and three ``css``
+rows, photodiodes 1, 2 and 3 for the columns ``sun2``, ``sun3`` and ``sun4``
+(``css_current_mA``).
 
 The time stamps are Unix seconds, which count no leap second: each is the UTC second it names.
 Rows are written in time order (the upstream tables join downlinks out of order); a row whose
@@ -33,11 +33,11 @@ from pathlib import Path
 import numpy as np
 
 from attrecon.errors import AttreconError
-from attrecon.io import write_csv
 from attrecon.telemetry import Telemetry, write_telemetry
 from attrecon.times import Time
 
 NT_PER_MG = 100.0
+RAD_PER_DEG = np.pi / 180.0
 MAG_COLUMNS = ("mag_x", "mag_y", "mag_z")
 GYRO_COLUMNS = ("acc_x", "acc_y", "acc_z")
 CSS_COLUMNS = ("sun2", "sun3", "sun4")
@@ -81,18 +81,16 @@ def convert(input_path: Path, output_path: Path) -> list[str]:
     telemetry = Telemetry.empty()
     telemetry.mag_time = time
     telemetry.mag_sensor_nT = NT_PER_MG * np.column_stack([columns[c] for c in MAG_COLUMNS])
+    telemetry.gyro_time = time
+    telemetry.gyro_rad_s = RAD_PER_DEG * np.column_stack([columns[c] for c in GYRO_COLUMNS])
+    n = len(time)
+    telemetry.css_time = Time(np.repeat(time.tai_ns, len(CSS_COLUMNS)))
+    telemetry.css_diode = np.tile(np.arange(1, len(CSS_COLUMNS) + 1), n)
+    telemetry.css_current_mA = np.column_stack([columns[c] for c in CSS_COLUMNS]).reshape(-1)
     write_telemetry(output_path, telemetry)
-    side_path = output_path.with_name(output_path.stem + "_gyro_css.csv")
-    side = {"time_utc": np.asarray(time.utc_iso(6)), "sat_index": columns["sat_index"]}
-    for axis, name in zip("xyz", GYRO_COLUMNS, strict=True):
-        side[f"gyro_{axis}_deg_s"] = columns[name]
-    for name in CSS_COLUMNS:
-        side[f"css_{name[-1]}_mA"] = columns[name]
-    write_csv(side_path, side)
     lines = [
-        f"wrote     {len(time)} magnetometer rows to {output_path}, "
-        f"{time[0].utc_iso(0)} .. {time[-1].utc_iso(0)}",
-        f"wrote     gyro and coarse sun sensor columns to {side_path}",
+        f"wrote     {n} magnetometer, {n} gyro and {len(CSS_COLUMNS) * n} photodiode rows to "
+        f"{output_path}, {time[0].utc_iso(0)} .. {time[-1].utc_iso(0)}",
     ]
     if unreadable:
         lines.append(f"skipped   {unreadable} rows without a whole-second time stamp")

@@ -74,7 +74,7 @@ def _csv(path) -> list[dict]:
 
 def _row(line: dict, time: str | None = None) -> tuple:
     """A telemetry row (or a truth-list line's telemetry columns) as text, in column order."""
-    return (time or line["time_utc"], *(line[name] for name in COLUMNS[1:]))
+    return (time or line["time_utc"], *(line.get(name, "") for name in COLUMNS[1:]))
 
 
 def _t(stamps, epoch: Time) -> np.ndarray:

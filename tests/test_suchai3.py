@@ -39,7 +39,11 @@ def test_the_2023_table_becomes_magnetometer_rows_in_nT(tmp_path, capsys):
     telemetry = read_telemetry(tmp_path / "telemetry.csv", SUCHAI3_RAW_RANGE_NT)
     # Three rows share one second: the reader keeps the first.
     assert len(telemetry.mag_time) == len(rows) - 2
-    assert telemetry.rejected == {"mag: duplicate time": 2}
+    assert telemetry.rejected == {
+        "mag: duplicate time": 2,
+        "gyro: duplicate time": 2,
+        "css: duplicate time and diode": 6,
+    }
     first = rows[0]
     assert telemetry.mag_time[0].utc_iso(0) == "2023-09-04T14:48:23Z"
     assert int(first["timestamp"]) == 1693838903
@@ -50,19 +54,23 @@ def test_the_2023_table_becomes_magnetometer_rows_in_nT(tmp_path, capsys):
     assert len(read_telemetry(tmp_path / "telemetry.csv").mag_time) < len(rows) - 2
 
 
-def test_gyro_and_sun_sensor_columns_go_to_the_side_file_by_name(tmp_path):
+def test_gyro_and_photodiode_columns_become_rows_by_name(tmp_path):
     # The 2022 table orders its sun columns sun4, sun2, sun3.
     name = "suchai3_obc_2022-09-19_first20.csv"
     assert _converter().main([str(AUTHORITIES / name), str(tmp_path / "t.csv")]) == 0
-    with (tmp_path / "t_gyro_css.csv").open() as handle:
-        side = list(csv.DictReader(handle))
-    rows = _input_rows(name)
-    assert len(side) == len(rows)
-    for got, given in zip(side, rows, strict=True):
-        assert float(got["css_4_mA"]) == float(given["sun4"])
-        assert float(got["css_2_mA"]) == float(given["sun2"])
-        assert float(got["gyro_z_deg_s"]) == float(given["acc_z"])
-        assert int(float(got["sat_index"])) == int(given["sat_index"])
+    telemetry = read_telemetry(tmp_path / "t.csv", SUCHAI3_RAW_RANGE_NT)
+    rows = sorted(_input_rows(name), key=lambda row: int(row["timestamp"]))
+    assert len(telemetry.gyro_time) == len(rows)
+    np.testing.assert_array_equal(telemetry.gyro_time.tai_ns, telemetry.mag_time.tai_ns)
+    np.testing.assert_allclose(
+        np.degrees(telemetry.gyro_rad_s[:, 2]), [float(r["acc_z"]) for r in rows], rtol=1e-12
+    )
+    # Photodiodes 1, 2, 3 are the columns sun2, sun3, sun4, each second.
+    assert len(telemetry.css_time) == 3 * len(rows)
+    np.testing.assert_array_equal(telemetry.css_diode, np.tile([1, 2, 3], len(rows)))
+    current = telemetry.css_current_mA.reshape(-1, 3)
+    assert current[:, 2].tolist() == [float(r["sun4"]) for r in rows]
+    assert current[:, 0].tolist() == [float(r["sun2"]) for r in rows]
 
 
 @pytest.mark.parametrize(

@@ -5,13 +5,23 @@ import numpy as np
 import pytest
 
 from attrecon.errors import TelemetryError
-from attrecon.telemetry import COLUMNS, read_telemetry
+from attrecon.telemetry import COLUMNS, OPTIONAL_COLUMNS, read_telemetry, write_telemetry
 
 HEADER = ",".join(COLUMNS)
 
 
-def _row(time, kind, sun=("", ""), mag=("", "", ""), edge="", coil=("", "", "")):
-    return ",".join([time, kind, *map(str, sun), *map(str, mag), edge, *map(str, coil)])
+def _row(
+    time,
+    kind,
+    sun=("", ""),
+    mag=("", "", ""),
+    edge="",
+    coil=("", "", ""),
+    gyro=("", "", ""),
+    css=("", ""),
+):
+    cells = [*map(str, sun), *map(str, mag), edge, *map(str, coil), *map(str, gyro)]
+    return ",".join([time, kind, *cells, *map(str, css)])
 
 
 def _write(tmp_path, rows, name="t.csv"):
@@ -38,6 +48,40 @@ def test_clean_rows_are_read_by_sensor(tmp_path):
     assert list(t.horizon_earth_in) == [True, False]
     assert t.horizon_time[0].utc_iso(6) == "1993-07-15T00:00:03.412518Z"
     assert not t.rejected
+
+
+def test_gyro_and_photodiode_rows_are_read_and_checked(tmp_path):
+    rows = [_row(f"2023-09-04T14:48:{s:02d}Z", "gyro", gyro=(0.1, -1.0, 0.02)) for s in range(5)]
+    rows += [
+        _row(f"2023-09-04T14:48:{s:02d}Z", "css", css=(d, 10.0 * d))
+        for s in range(5)
+        for d in (1, 2)
+    ]
+    rows += [
+        _row("2023-09-04T14:48:01Z", "css", css=(2, 99.0)),  # the same diode at the same time
+        _row("2023-09-04T14:48:06Z", "css", css=(1.5, 3.0)),
+        _row("2023-09-04T14:48:06Z", "css", css=(0, 3.0)),
+        _row("2023-09-04T14:48:06Z", "css", css=(3, "")),
+        _row("2023-09-04T14:48:06Z", "gyro", gyro=(100.0, 0.0, 0.0)),
+        _row("2023-09-04T14:48:07Z", "gyro", gyro=("", 0.0, 0.0)),
+    ]
+    t = read_telemetry(_write(tmp_path, rows))
+    assert t.counts() == {"sun": 0, "mag": 0, "horizon": 0, "coil": 0, "gyro": 5, "css": 10}
+    np.testing.assert_array_equal(t.gyro_rad_s[3], [0.1, -1.0, 0.02])
+    np.testing.assert_array_equal(t.css_diode[:4], [1, 2, 1, 2])
+    assert t.css_current_mA[3] == 20.0  # the first of the two readings of diode 2 at 01 s
+    r = t.rejected
+    assert r["css: duplicate time and diode"] == 1
+    assert sum(v for k, v in r.items() if k.startswith("css: diode not")) == 3
+    assert sum(v for k, v in r.items() if k.startswith("gyro: rate")) == 2
+
+
+def test_a_file_without_gyro_or_photodiode_rows_keeps_the_spinner_s_columns(tmp_path):
+    path = _write(tmp_path, [_row("1993-07-15T00:00:00Z", "mag", mag=(1.0, 2.0, 3.0))])
+    out = tmp_path / "again.csv"
+    write_telemetry(out, read_telemetry(path))
+    header = out.read_text().splitlines()[0].split(",")
+    assert header == [name for name in COLUMNS if name not in OPTIONAL_COLUMNS]
 
 
 def test_garbage_is_dropped_and_counted(tmp_path):

@@ -306,6 +306,47 @@ class HorizonSensorSpec:
 
 
 @dataclass(frozen=True)
+class GyroSpec:
+    """A rate gyro (a MEMS triad): what the ground knows of it, and its priors (1 sigma)."""
+
+    available: bool = False
+    rate_hz: float = 1.0
+    q_sensor_body: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    #: White noise of one reading, per axis.
+    noise_rad_s: float = 1e-3
+    quantization_rad_s: float = 0.0
+    #: The bias's random walk (rate random walk) and the bias's prior.
+    bias_random_walk_rad_s_per_sqrt_s: float = 1e-6
+    bias_prior_rad_s: float = 0.01
+    #: Each axis's scale error (a fraction) and each axis's misalignment (the six
+    #: off-diagonal elements of the gyro's matrix, rad as deg here).
+    scale_prior_fraction: float = 0.01
+    misalignment_prior_deg: float = 0.5
+
+
+@dataclass(frozen=True)
+class CssSpec:
+    """Coarse sun sensors: photodiodes on the faces, each with a cosine response about its
+    normal (docs/models/gyro-estimator.md)."""
+
+    available: bool = False
+    rate_hz: float = 1.0
+    #: One row per photodiode (diode n of the telemetry is row n - 1), body axes, unit.
+    normals_body: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    #: The current at normal incidence in full sunlight, each diode (nominal).
+    scale_mA: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    noise_mA: float = 1.0
+    quantization_mA: float = 0.0
+    scale_prior_fraction: float = 0.05
+    offset_prior_mA: float = 1.0
+    #: Earth albedo: the reflected sunlight on a face is modelled as a fraction of the
+    #: direct-sun current (a Lambertian Earth seen as a point at its centre); what that model
+    #: misses is noise with a 1-sigma of ``albedo_error_fraction`` of the same term.
+    albedo_fraction: float = 0.3
+    albedo_error_fraction: float = 0.1
+
+
+@dataclass(frozen=True)
 class GroundTuning:
     """Priors (1 sigma) and filter tuning: the ground's choices, read by the estimator."""
 
@@ -375,6 +416,14 @@ class Knowledge:
     magnetometer: MagnetometerSpec
     horizon_sensor: HorizonSensorSpec
     ground: GroundTuning
+    gyro: GyroSpec = field(default_factory=GyroSpec)
+    css: CssSpec = field(default_factory=CssSpec)
+    #: How the attitude is carried between measurements: "dynamics" (the rigid body's
+    #: dynamics, the spinner's estimator) or "gyro" (the gyro's rates, the gyro estimator).
+    propagation: str = "dynamics"
+
+
+PROPAGATIONS = ("dynamics", "gyro")
 
 
 @dataclass(frozen=True)
@@ -467,6 +516,31 @@ class TruthSpec:
     hor_trigger_delay_s: float
     #: The faults injected into the telemetry (``[[truth.faults]]``), in the file's order.
     faults: tuple[Fault, ...] = ()
+    #: A tumble instead of a spin: the initial body rate; the attitude is then drawn uniform.
+    initial_rate_body_rad_s: np.ndarray | None = None
+    gyro: GyroTruthSpec | None = None
+    css: CssTruthSpec | None = None
+
+
+@dataclass(frozen=True)
+class GyroTruthSpec:
+    """``[truth.gyro]``: the gyro's constant bias, its walk, and each axis's scale error and
+    misalignment (1 sigma of the draws)."""
+
+    bias_rad_s: np.ndarray
+    bias_random_walk_rad_s_per_sqrt_s: float
+    scale_error_fraction: float
+    misalignment_deg: float
+
+
+@dataclass(frozen=True)
+class CssTruthSpec:
+    """``[truth.css]``: each diode's scale error and offset (1 sigma of the draws) and the
+    Earth's albedo the diodes see."""
+
+    scale_error_fraction: float
+    offset_mA: float
+    albedo_fraction: float
 
 
 @dataclass(frozen=True)
@@ -488,6 +562,9 @@ class Scenario:
     truth: TruthSpec
     source: str
     text: str = field(repr=False, default="")
+    gyro: GyroSpec = field(default_factory=GyroSpec)
+    css: CssSpec = field(default_factory=CssSpec)
+    propagation: str = "dynamics"
 
     @property
     def period_s(self) -> float:
@@ -512,6 +589,10 @@ _KNOWN_TABLES = {
     "truth.magnetometer",
     "truth.horizon_sensor",
     "truth.faults",
+    "gyro",
+    "css",
+    "truth.gyro",
+    "truth.css",
 }
 
 
@@ -647,12 +728,103 @@ def read_knowledge(data: dict, source: str, name: str | None = None) -> Knowledg
         key: g.number(key, low, high, default=default)
         for key, ((low, high), default) in _CALIBRATION_DRIFT_KEYS.items()
     }
+    propagation = g.text("propagation", default="dynamics", choices=PROPAGATIONS)
     ground = GroundTuning(**values)
     g.finish()
-    return Knowledge(name, spacecraft, sun_sensor, magnetometer, horizon, ground)
+    gyro = _gyro_spec(data, source)
+    css = _css_spec(data, source)
+    if propagation == "gyro" and not gyro.available:
+        raise ConfigError(
+            f"{source}: ground.propagation = 'gyro' needs a [gyro] table with available = true"
+        )
+    return Knowledge(
+        name, spacecraft, sun_sensor, magnetometer, horizon, ground, gyro, css, propagation
+    )
+
+
+def _gyro_spec(data: dict, source: str) -> GyroSpec:
+    """``[gyro]``, or an absent gyro when the file has no such table."""
+    if "gyro" not in data:
+        return GyroSpec()
+    s = Section(data, "gyro", source)
+    spec = GyroSpec(
+        available=s.flag("available", default=True),
+        rate_hz=s.number("rate_hz", 0.001, 1000.0),
+        q_sensor_body=_unit_quaternion(s, "q_sensor_body"),
+        noise_rad_s=s.number("noise_rad_s", 0.0, 1.0),
+        quantization_rad_s=s.number("quantization_rad_s", 0.0, 1.0, default=0.0),
+        bias_random_walk_rad_s_per_sqrt_s=s.number(
+            "bias_random_walk_rad_s_per_sqrt_s", 0.0, 1e-2, default=1e-6
+        ),
+        bias_prior_rad_s=s.number("bias_prior_rad_s", 1e-9, 1.0, default=0.01),
+        scale_prior_fraction=s.number("scale_prior_fraction", 1e-9, 0.5, default=0.01),
+        misalignment_prior_deg=s.number("misalignment_prior_deg", 1e-6, 30.0, default=0.5),
+    )
+    s.finish()
+    return spec
+
+
+def _css_spec(data: dict, source: str) -> CssSpec:
+    """``[css]``, or absent photodiodes when the file has no such table."""
+    if "css" not in data:
+        return CssSpec()
+    s = Section(data, "css", source)
+    available = s.flag("available", default=True)
+    rate_hz = s.number("rate_hz", 0.001, 1000.0)
+    normals = s.raw("normals_body")
+    array = np.array(normals, dtype=object) if isinstance(normals, list) else None
+    if (
+        array is None
+        or array.ndim != 2
+        or array.shape[1] != 3
+        or not 1 <= array.shape[0] <= 64
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in array.flat)
+        or not np.all(np.isfinite(array.astype(float)))
+    ):
+        raise ConfigError(
+            f"{source}: css.normals_body should be a list of 1 to 64 [x, y, z] body vectors"
+        )
+    normals = array.astype(float)
+    lengths = np.linalg.norm(normals, axis=1)
+    if np.any(np.abs(lengths - 1.0) > 1e-6):
+        raise ConfigError(
+            f"{source}: css.normals_body row {int(np.argmax(np.abs(lengths - 1.0))) + 1} is not "
+            f"a unit vector"
+        )
+    scale = s.raw("scale_mA")
+    if isinstance(scale, int | float) and not isinstance(scale, bool):
+        scale = [scale] * len(normals)
+    scale_array = np.array(scale, dtype=object) if isinstance(scale, list) else None
+    if (
+        scale_array is None
+        or scale_array.shape != (len(normals),)
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in scale_array)
+        or not np.all(scale_array.astype(float) > 0.0)
+        or not np.all(np.isfinite(scale_array.astype(float)))
+    ):
+        raise ConfigError(
+            f"{source}: css.scale_mA should be a positive number or one for each of the "
+            f"{len(normals)} diodes"
+        )
+    spec = CssSpec(
+        available=available,
+        rate_hz=rate_hz,
+        normals_body=normals / lengths[:, None],
+        scale_mA=scale_array.astype(float),
+        noise_mA=s.number("noise_mA", 0.0, 1e5),
+        quantization_mA=s.number("quantization_mA", 0.0, 1e5, default=0.0),
+        scale_prior_fraction=s.number("scale_prior_fraction", 1e-9, 1.0, default=0.05),
+        offset_prior_mA=s.number("offset_prior_mA", 1e-9, 1e5, default=1.0),
+        albedo_fraction=s.number("albedo_fraction", 0.0, 1.0, default=0.3),
+        albedo_error_fraction=s.number("albedo_error_fraction", 0.0, 1.0, default=0.1),
+    )
+    s.finish()
+    return spec
 
 
 _KNOWLEDGE_TABLES = {
+    "gyro",
+    "css",
     "spacecraft",
     "sun_sensor",
     "magnetometer",
@@ -689,6 +861,8 @@ def load_knowledge(path: str | Path) -> Knowledge:
             "timing_noise_s",
             knowledge.horizon_sensor.timing_noise_s,
         ),
+        (knowledge.gyro, "gyro", "noise_rad_s", knowledge.gyro.noise_rad_s),
+        (knowledge.css, "css", "noise_mA", knowledge.css.noise_mA),
     ):
         if sensor.available and not noise > 0.0:
             raise ConfigError(
@@ -746,11 +920,46 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
 
     t = Section(data, "truth.spacecraft", source)
     inertia_error = t.number("inertia_error_fraction", 0.0, 0.5)
-    spin_period = t.number("spin_period_s", 1.0, 10000.0)
-    sun_offset = t.number("spin_axis_sun_offset_deg", 0.0, 90.0)
-    nutation = t.number("nutation_half_cone_deg", 0.0, 45.0)
+    tumble = t.vector("initial_rate_body_deg_s", low=-3600.0, high=3600.0, default=None)
+    # A tumble has no spin axis: the spin's keys are then not read.
+    spin_default = ... if tumble is None else 0.0
+    spin_period = t.number("spin_period_s", 1.0, 10000.0, default=spin_default)
+    sun_offset = t.number("spin_axis_sun_offset_deg", 0.0, 90.0, default=spin_default)
+    nutation = t.number("nutation_half_cone_deg", 0.0, 45.0, default=spin_default)
     nutation_axis = t.text("nutation_axis", "principal_axis", choices=NUTATION_AXES)
     t.finish()
+    if tumble is not None and any(
+        key in data["truth"]["spacecraft"]
+        for key in ("spin_period_s", "spin_axis_sun_offset_deg", "nutation_half_cone_deg")
+    ):
+        raise ConfigError(
+            f"{source}: truth.spacecraft.initial_rate_body_deg_s (a tumble) and the spin's "
+            f"keys exclude each other"
+        )
+    gyro_truth = css_truth = None
+    if "gyro" in data.get("truth", {}):
+        t = Section(data, "truth.gyro", source)
+        gyro_truth = GyroTruthSpec(
+            bias_rad_s=t.vector("bias_rad_s", low=-1.0, high=1.0),
+            bias_random_walk_rad_s_per_sqrt_s=t.number(
+                "bias_random_walk_rad_s_per_sqrt_s", 0.0, 1e-2
+            ),
+            scale_error_fraction=t.number("scale_error_fraction", 0.0, 0.5),
+            misalignment_deg=t.number("misalignment_deg", 0.0, 30.0),
+        )
+        t.finish()
+    if "css" in data.get("truth", {}):
+        t = Section(data, "truth.css", source)
+        css_truth = CssTruthSpec(
+            scale_error_fraction=t.number("scale_error_fraction", 0.0, 1.0),
+            offset_mA=t.number("offset_mA", 0.0, 1e5),
+            albedo_fraction=t.number("albedo_fraction", 0.0, 1.0),
+        )
+        t.finish()
+    if knowledge.gyro.available and gyro_truth is None:
+        raise ConfigError(f"{source}: a scenario that flies a gyro needs a [truth.gyro] table")
+    if knowledge.css.available and css_truth is None:
+        raise ConfigError(f"{source}: a scenario that flies photodiodes needs a [truth.css] table")
     t = Section(data, "truth.torques", source)
     torques = dict(
         gravity_gradient=t.flag("gravity_gradient", default=True),
@@ -795,6 +1004,9 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         **mag_truth,
         **hor_truth,
         faults=faults,
+        initial_rate_body_rad_s=None if tumble is None else np.radians(tumble),
+        gyro=gyro_truth,
+        css=css_truth,
     )
     return Scenario(
         name=name,
@@ -814,6 +1026,9 @@ def load_scenario(name_or_path: str | Path = DEFAULT_SCENARIO) -> Scenario:
         truth=truth,
         source=source,
         text=text,
+        gyro=knowledge.gyro,
+        css=knowledge.css,
+        propagation=knowledge.propagation,
     )
 
 

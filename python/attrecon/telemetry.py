@@ -5,12 +5,15 @@ and value columns whose names carry their units:
 
 =================  ===========================================================================
 ``time_utc``       ISO 8601 UTC with ``Z`` (microseconds or finer)
-``kind``           ``sun``, ``mag``, ``horizon`` or ``coil``
+``kind``           ``sun``, ``mag``, ``horizon``, ``coil``, ``gyro`` or ``css``
 ``sun_alpha_deg``  fine sun sensor angle ``atan2(s_x, s_z)`` in the sensor frame
 ``sun_beta_deg``   fine sun sensor angle ``atan2(s_y, s_z)``
 ``mag_x_nT`` ...   magnetometer reading, sensor axes
 ``horizon_edge``   ``in`` (Earth-in) or ``out`` (Earth-out) for a horizon crossing event
 ``coil_x_A_m2``..  commanded coil dipole in body axes, in force from this time on
+``gyro_x_rad_s``.. gyro rates in the gyro's own axes
+``css_diode``      the coarse sun sensor's photodiode (1 .. N, the spacecraft file's order)
+``css_current_mA`` that photodiode's current
 =================  ===========================================================================
 
 Cells that do not apply to a row's kind are empty (CSV) or null (Parquet). The reader never
@@ -37,12 +40,20 @@ from attrecon.errors import TelemetryError
 from attrecon.io import atomic_path, csv_write_options
 from attrecon.times import Time, parse_utc_lenient, tai_ns_of_plain_utc
 
-KINDS = ("sun", "mag", "horizon", "coil")
+KINDS = ("sun", "mag", "horizon", "coil", "gyro", "css")
+#: The kinds of the spinner's sensors (fine sun sensor, magnetometer, horizon crossing
+#: indicator, coils): the archive and the fault injection handle these.
+SPINNER_KINDS = KINDS[:4]
 VALUE_COLUMNS = {
     "sun": ("sun_alpha_deg", "sun_beta_deg"),
     "mag": ("mag_x_nT", "mag_y_nT", "mag_z_nT"),
     "coil": ("coil_x_A_m2", "coil_y_A_m2", "coil_z_A_m2"),
+    "gyro": ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s"),
+    "css": ("css_diode", "css_current_mA"),
 }
+#: Written only when some row has a value in them: a file of the spinner's sensors alone
+#: keeps the four kinds' columns.
+OPTIONAL_COLUMNS = (*VALUE_COLUMNS["gyro"], *VALUE_COLUMNS["css"])
 COLUMNS = (
     "time_utc",
     "kind",
@@ -50,11 +61,23 @@ COLUMNS = (
     *VALUE_COLUMNS["mag"],
     "horizon_edge",
     *VALUE_COLUMNS["coil"],
+    *OPTIONAL_COLUMNS,
 )
 #: Plausibility bounds: a reading outside them is corrupt, not a measurement. The raw
 #: field's range is the spacecraft file's (``magnetometer.raw_field_range_nT``).
 MAX_SUN_ANGLE_DEG = 90.0
 MAX_COIL_DIPOLE_A_M2 = 1.0e3
+#: A MEMS gyro's range is a few thousand deg/s: beyond 50 rad/s (2900 deg/s) a reading is
+#: corrupt.
+MAX_GYRO_RATE_RAD_S = 50.0
+#: Photodiode numbers run 1 .. this; a current beyond ``MAX_CSS_CURRENT_MA`` in magnitude is
+#: corrupt.
+MAX_CSS_DIODE = 64
+MAX_CSS_CURRENT_MA = 1.0e5
+
+
+def _empty_time() -> Time:
+    return Time(np.zeros(0, dtype=np.int64))
 
 
 @dataclass
@@ -74,6 +97,13 @@ class Telemetry:
     rejected: Counter = field(default_factory=Counter)
     """Rows dropped, by reason."""
     reordered_rows: int = 0
+    gyro_time: Time = field(default_factory=_empty_time)
+    gyro_rad_s: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    """Gyro rates in the gyro's own axes."""
+    css_time: Time = field(default_factory=_empty_time)
+    css_diode: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """The photodiode of each reading, 1 .. N."""
+    css_current_mA: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @classmethod
     def empty(cls) -> Telemetry:
@@ -91,18 +121,29 @@ class Telemetry:
         )
 
     def counts(self) -> dict[str, int]:
-        return {
+        """Rows by kind: the spinner's four always, a gyro's and photodiodes' when present."""
+        counts = {
             "sun": len(self.sun_time),
             "mag": len(self.mag_time),
             "horizon": len(self.horizon_time),
             "coil": len(self.coil_time),
         }
+        for kind in ("gyro", "css"):
+            if len(getattr(self, f"{kind}_time")):
+                counts[kind] = len(getattr(self, f"{kind}_time"))
+        return counts
 
     def span(self) -> tuple[Time, Time]:
         """First and last measurement time over all sensors."""
-        stamps = np.concatenate(
-            [t.tai_ns for t in (self.sun_time, self.mag_time, self.horizon_time, self.coil_time)]
+        times = (
+            self.sun_time,
+            self.mag_time,
+            self.horizon_time,
+            self.coil_time,
+            self.gyro_time,
+            self.css_time,
         )
+        stamps = np.concatenate([t.tai_ns for t in times])
         if stamps.size == 0:
             raise TelemetryError("the telemetry holds no usable measurement")
         return Time(stamps.min()), Time(stamps.max())
@@ -125,10 +166,18 @@ def telemetry_rows(telemetry: Telemetry) -> tuple[np.ndarray, dict[str, np.ndarr
         ("mag", telemetry.mag_time, telemetry.mag_sensor_nT),
         ("horizon", telemetry.horizon_time, None),
         ("coil", telemetry.coil_time, telemetry.coil_dipole_body_A_m2),
+        ("gyro", telemetry.gyro_time, telemetry.gyro_rad_s),
+        (
+            "css",
+            telemetry.css_time,
+            np.column_stack([telemetry.css_diode, telemetry.css_current_mA]),
+        ),
     ):
         n = len(np.atleast_1d(time.tai_ns))
         block = {
-            name: np.full(n, np.nan) for name in COLUMNS if name.endswith(("_deg", "nT", "m2"))
+            name: np.full(n, np.nan)
+            for name in COLUMNS
+            if name.endswith(("_deg", "nT", "m2", "rad_s", "mA", "diode"))
         }
         block["tai_ns"] = np.atleast_1d(time.tai_ns)
         block["kind"] = np.full(n, kind, dtype=object)
@@ -153,7 +202,11 @@ def telemetry_columns(telemetry: Telemetry) -> dict[str, np.ndarray]:
 
 def _arrow_table(columns: dict[str, np.ndarray]) -> pa.Table:
     arrays = {}
+    kinds = set(np.asarray(columns["kind"], dtype=object).tolist())
+    absent = {name for kind in ("gyro", "css") if kind not in kinds for name in VALUE_COLUMNS[kind]}
     for name in COLUMNS:
+        if name in absent:
+            continue
         values = columns[name]
         if name in ("time_utc", "kind", "horizon_edge"):
             arrays[name] = pa.array(list(values), type=pa.string())
@@ -476,6 +529,43 @@ def read_telemetry(
     telemetry.coil_time, telemetry.coil_dipole_body_A_m2 = select(
         "coil", coil, coil_ok, "dipole missing, not a number or implausibly large"
     )
+
+    gyro = np.column_stack([_fast_numbers(table, n) for n in VALUE_COLUMNS["gyro"]])
+    gyro_ok = np.all(np.isfinite(gyro) & (np.abs(gyro) <= MAX_GYRO_RATE_RAD_S), axis=1)
+    telemetry.gyro_time, telemetry.gyro_rad_s = select(
+        "gyro", gyro, gyro_ok, f"rate missing, not a number or beyond {MAX_GYRO_RATE_RAD_S:g} rad/s"
+    )
+
+    diode = _fast_numbers(table, "css_diode")
+    current = _fast_numbers(table, "css_current_mA")
+    css_ok = (
+        np.isfinite(diode)
+        & (diode == np.round(diode))
+        & (diode >= 1)
+        & (diode <= MAX_CSS_DIODE)
+        & np.isfinite(current)
+        & (np.abs(current) <= MAX_CSS_CURRENT_MA)
+    )
+    rows = usable & (kinds == KINDS.index("css"))
+    bad = rows & ~css_ok
+    if bad.any():
+        rejected[
+            f"css: diode not a whole number in 1 .. {MAX_CSS_DIODE}, or current missing, "
+            f"not a number or beyond {MAX_CSS_CURRENT_MA:g} mA"
+        ] += int(bad.sum())
+    index = np.flatnonzero(rows & css_ok)
+    # Each photodiode is a sensor of its own: a duplicate is the same diode at the same time.
+    index = index[np.lexsort((index, diode[index], tai_ns[index]))]
+    duplicate = np.zeros(len(index), dtype=bool)
+    if len(index) > 1:
+        duplicate[1:] = (np.diff(tai_ns[index]) == 0) & (np.diff(diode[index]) == 0)
+    if duplicate.any():
+        rejected["css: duplicate time and diode"] += int(duplicate.sum())
+    index = index[~duplicate]
+    telemetry.css_time = Time(tai_ns[index])
+    telemetry.css_diode = diode[index].astype(np.int64)
+    telemetry.css_current_mA = current[index]
+
     if sum(telemetry.counts().values()) == 0:
         reasons = "; ".join(f"{n} {reason}" for reason, n in rejected.most_common())
         raise TelemetryError(f"{path} holds no usable measurement ({reasons or 'no rows'})")

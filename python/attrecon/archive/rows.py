@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pa_parquet
 
 from attrecon.errors import ArchiveError
-from attrecon.telemetry import KINDS, Telemetry
+from attrecon.telemetry import KINDS, SPINNER_KINDS, Telemetry
 from attrecon.times import Time
 
 from .storage import sha256_bytes
@@ -90,7 +90,7 @@ def _sorted(rows: Rows) -> Rows:
 def rows_of(telemetry: Telemetry) -> Rows:
     """The reader's clean rows as archive rows (time, kind order)."""
     blocks = []
-    for code, kind in enumerate(KINDS):
+    for code, kind in enumerate(SPINNER_KINDS):
         time = getattr(telemetry, f"{kind}_time")
         n = len(np.atleast_1d(time.tai_ns))
         block = {name: np.full(n, np.nan) for name in VALUE_NAMES}

@@ -43,6 +43,7 @@ from attrecon.simulation.truth import Truth
 from attrecon.telemetry import (
     COLUMNS,
     KINDS,
+    OPTIONAL_COLUMNS,
     VALUE_COLUMNS,
     Telemetry,
     telemetry_rows,
@@ -51,8 +52,17 @@ from attrecon.telemetry import (
 from attrecon.times import Time
 
 #: The value columns a row carries, in the order of ``_Rows.values``.
-VALUE_NAMES = (*VALUE_COLUMNS["sun"], *VALUE_COLUMNS["mag"], *VALUE_COLUMNS["coil"])
-_SUN, _MAG, _COIL = slice(0, 2), slice(2, 5), slice(5, 8)
+VALUE_NAMES = (
+    *VALUE_COLUMNS["sun"],
+    *VALUE_COLUMNS["mag"],
+    *VALUE_COLUMNS["coil"],
+    *VALUE_COLUMNS["gyro"],
+    *VALUE_COLUMNS["css"],
+)
+_SUN, _MAG, _COIL, _GYRO = slice(0, 2), slice(2, 5), slice(5, 8), slice(8, 11)
+_CSS_DIODE, _CSS_CURRENT = 11, 12
+#: The faults act on the spinner's sensors; their truth list carries those sensors' columns.
+SPINNER_COLUMNS = tuple(name for name in COLUMNS[2:] if name not in OPTIONAL_COLUMNS)
 _KIND = {name: code for code, name in enumerate(KINDS)}
 _STAGES = (
     ("mag_spike", "mag_stuck_axis", "mag_saturation", "mag_coil_offset", "sun_glint"),
@@ -85,7 +95,7 @@ FAULT_COLUMNS = (
     "time_utc",
     "stop_utc",
     "rows",
-    *COLUMNS[2:],
+    *SPINNER_COLUMNS,
     *TRUE_COLUMNS,
 )
 
@@ -121,7 +131,9 @@ class _Rows:
         kind = np.zeros(len(tai), dtype=np.int8)
         for name, code in _KIND.items():
             kind[columns["kind"] == name] = code
-        values = np.column_stack([columns[name] for name in VALUE_NAMES]).reshape(-1, 8)
+        values = np.column_stack([columns[name] for name in VALUE_NAMES]).reshape(
+            -1, len(VALUE_NAMES)
+        )
         ids = np.arange(len(tai))
         return cls(tai, kind, values, columns["horizon_edge"] == "in", ids, ids.copy(), tai)
 
@@ -157,8 +169,14 @@ class _Rows:
                 out.mag_time, out.mag_sensor_nT = time, values[:, _MAG]
             elif name == "horizon":
                 out.horizon_time, out.horizon_earth_in = time, rows.earth_in[mine]
-            else:
+            elif name == "coil":
                 out.coil_time, out.coil_dipole_body_A_m2 = time, values[:, _COIL]
+            elif name == "gyro":
+                out.gyro_time, out.gyro_rad_s = time, values[:, _GYRO]
+            else:
+                out.css_time = time
+                out.css_diode = values[:, _CSS_DIODE].astype(np.int64)
+                out.css_current_mA = values[:, _CSS_CURRENT]
         return out
 
 
@@ -387,7 +405,7 @@ def _insert_pairs(context, fault, rows, log, t_in, t_out) -> _Rows:
     new = _Rows(
         tai_ns=tai,
         kind=np.full(2 * n, _KIND["horizon"], dtype=np.int8),
-        values=np.full((2 * n, 8), np.nan),
+        values=np.full((2 * n, len(VALUE_NAMES)), np.nan),
         earth_in=np.arange(2 * n) < n,
         row_id=ids,
         origin=np.full(2 * n, -1),
@@ -605,7 +623,7 @@ def _lines(fault: Fault | None, action: str, rows: _Rows, base: _Rows) -> dict:
         "time_utc": columns["time_utc"].astype(object),
         "stop_utc": np.full(n, None, dtype=object),
         "rows": np.ones(n, dtype=np.int64),
-        **{name: columns[name] for name in COLUMNS[2:]},
+        **{name: columns[name] for name in SPINNER_COLUMNS},
         "true_time_utc": _utc(rows.true_tai_ns).astype(object),
         "_tai": rows.tai_ns,
     }

@@ -485,8 +485,26 @@ def spacecraft_knowledge(scenario: Scenario) -> dict:
             },
             **s.ground.knobs,
             **s.ground.calibration_drift,
+            **({"propagation": s.propagation} if s.propagation != "dynamics" else {}),
         },
+        **_gyro_css_tables(s),
     }
+
+
+def _gyro_css_tables(s: Scenario) -> dict:
+    """The gyro's and the photodiodes' tables, for a scenario that flies them."""
+    tables = {}
+    if s.gyro.available:
+        tables["gyro"] = {
+            k: (v.tolist() if isinstance(v, np.ndarray) else v)
+            for k, v in dataclasses.asdict(s.gyro).items()
+        }
+    if s.css.available:
+        tables["css"] = {
+            k: (v.tolist() if isinstance(v, np.ndarray) else v)
+            for k, v in dataclasses.asdict(s.css).items()
+        }
+    return tables
 
 
 def _truth_columns(epoch: Time, record: _Record, q, omega, torques, truth: Truth) -> dict:
