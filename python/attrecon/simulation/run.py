@@ -211,7 +211,8 @@ def simulate(
 
     # Truth output: 1 Hz and the sensor sample times.
     sample_times = [np.arange(0.0, duration_s + 1e-9, 1.0 / TRUTH_RATE_HZ)]
-    for spec in (scenario.sun_sensor, scenario.magnetometer):
+    extra = [spec for spec in (scenario.gyro, scenario.css) if spec.available]
+    for spec in (scenario.sun_sensor, scenario.magnetometer, *extra):
         sample_times.append(np.arange(0.0, duration_s + 1e-9, 1.0 / spec.rate_hz))
     out_t = np.unique(np.round(np.concatenate(sample_times), 9))
     q = np.empty((len(out_t), 4))
@@ -325,6 +326,24 @@ def _sensor_telemetry(scenario, truth: Truth, table, record, rng, out_t, q, omeg
         b_true = table.field_at(t) + truth.field_error.value_nT(t)
         telemetry.mag_time = epoch + t
         telemetry.mag_sensor_nT = truth.magnetometer.measure(rng["mag_noise"], q[index], b_true)
+
+    if scenario.gyro.available:
+        t, index = at_rate(scenario.gyro.rate_hz)
+        telemetry.gyro_time = epoch + t
+        telemetry.gyro_rad_s, _ = truth.gyro.measure(
+            rng["gyro_bias"], rng["gyro_noise"], t, omega[index]
+        )
+
+    if scenario.css.available:
+        t, index = at_rate(scenario.css.rate_hz)
+        env = record.env if np.array_equal(t, record.t_s) else table.at(t)
+        current = truth.css.measure(
+            rng["css_noise"], q[index], env.sun_gcrs, env.illuminated_fraction, env.r_gcrs_km
+        )
+        n_diodes = current.shape[1]
+        telemetry.css_time = epoch + np.repeat(t, n_diodes)
+        telemetry.css_diode = np.tile(np.arange(1, n_diodes + 1), len(t))
+        telemetry.css_current_mA = current.reshape(-1)
 
     if scenario.horizon_sensor.available:
         crossing_t, earth_in = _horizon_crossings(truth, table, out_t, q, omega, duration_s)

@@ -16,6 +16,7 @@ from attrecon import _core
 from attrecon.rotations import compose, major_principal_axis, sensor_frame_from_line_of_sight
 from attrecon.scenario import Scenario
 from attrecon.simulation.field_error import FieldError
+from attrecon.simulation.gyro_css import CssTruth, GyroTruth
 from attrecon.simulation.sensors import (
     HorizonSensorTruth,
     MagnetometerTruth,
@@ -39,6 +40,11 @@ STREAMS = (
     "horizon_noise",
     # Each fault's own stream is a child of this one (simulation/faults.py).
     "faults",
+    "gyro",
+    "gyro_bias",
+    "gyro_noise",
+    "css",
+    "css_noise",
 )
 
 
@@ -63,6 +69,8 @@ class Truth:
     dq_mag: np.ndarray
     dq_hor: np.ndarray
     field_error: FieldError
+    gyro: GyroTruth | None = None
+    css: CssTruth | None = None
 
     def parameters_json(self, scenario: Scenario) -> dict:
         """The truth parameters file (``truth_parameters.json``)."""
@@ -98,7 +106,26 @@ class Truth:
                 "dh_km": self.horizon_sensor.co2_height_latitude_variation_km,
             },
             "horizon_trigger_delay_s": self.horizon_sensor.trigger_delay_s,
+            **self._gyro_css_json(),
         }
+
+    def _gyro_css_json(self) -> dict:
+        out = {}
+        if self.gyro is not None:
+            out["gyro"] = {
+                "convention": "reading = M A(q_gyro_body) omega_body + bias + noise",
+                "matrix_M": self.gyro.matrix.tolist(),
+                "initial_bias_rad_s": self.gyro.bias_rad_s.tolist(),
+                "bias_random_walk_rad_s_per_sqrt_s": self.gyro.bias_random_walk_rad_s_per_sqrt_s,
+            }
+        if self.css is not None:
+            out["css"] = {
+                "convention": "current = scale (lit cos+ + albedo) + offset + noise",
+                "scale_mA": self.css.scale_mA.tolist(),
+                "offset_mA": self.css.offset_mA.tolist(),
+                "albedo_fraction": self.css.albedo_fraction,
+            }
+        return out
 
 
 def _perturbed_inertia(rng, nominal: np.ndarray, fraction: float) -> np.ndarray:
@@ -131,6 +158,11 @@ def initial_state(rng, scenario: Scenario, inertia: np.ndarray, sun_gcrs_0: np.n
     from it; a random phase about that axis; and the rate whose angular momentum ``I ω`` lies
     along the momentum's direction with a spin component of 2π/period about body +z."""
     t = scenario.truth
+    if t.initial_rate_body_rad_s is not None:
+        # A tumble: any attitude (a uniform rotation), the rate as given.
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        return (q if q[0] >= 0 else -q), np.array(t.initial_rate_body_rad_s, dtype=float)
     h_gcrs = _tilt(rng, sun_gcrs_0, np.radians(t.spin_axis_sun_offset_deg))
     axis_gcrs = _tilt(rng, h_gcrs, np.radians(t.nutation_half_cone_deg))
     axis_body = major_principal_axis(inertia) if t.nutation_axis == "principal_axis" else _Z_BODY
@@ -196,4 +228,8 @@ def draw_truth(scenario: Scenario, rng: dict, sun_gcrs_0: np.ndarray) -> Truth:
         field_error=FieldError.draw(
             rng["field_error"], t.field_error_rms_nT, t.field_error_correlation_s
         ),
+        gyro=(
+            GyroTruth.draw(rng["gyro"], scenario.gyro, t.gyro) if scenario.gyro.available else None
+        ),
+        css=CssTruth.draw(rng["css"], scenario.css, t.css) if scenario.css.available else None,
     )
