@@ -14,6 +14,7 @@ import dataclasses
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from attrecon import __version__
 from attrecon.errors import AttreconError
 from attrecon.estimation.calibration import (
     check_compatible,
@@ -21,9 +22,11 @@ from attrecon.estimation.calibration import (
     read_calibration,
     write_calibration,
 )
+from attrecon.estimation.gyro import GyroRun, run_gyro_filter
 from attrecon.estimation.run import Reconstitution, run_filter, smooth_run
 from attrecon.io import check_output_folder, staged_folder
 from attrecon.orbit import load_orbit, orbit_object
+from attrecon.products.gyro_writers import write_gyro_solution
 from attrecon.products.writers import (
     SOLUTION_PRODUCTS,
     write_filter_attitude,
@@ -45,7 +48,7 @@ def reconstitute(
     aem_version: int = 2,
     calibration_in: str | Path | None = None,
     calibration_out: str | Path | None = None,
-) -> Reconstitution:
+) -> Reconstitution | GyroRun:
     """Reconstitute one arc into ``out_dir`` (docs/products.md). ``calibration_in``: a
     calibration file of an earlier arc (or a leave-one-out prior) that the constants start
     from; ``calibration_out``: where to write this arc's (docs/models/calibration-carry.md)."""
@@ -74,6 +77,24 @@ def reconstitute(
         f"telemetry: {telemetry.counts()} rows" + (f", {dropped} dropped" if dropped else "")
     )
     orbit = load_orbit(orbit_path)
+    if knowledge.propagation == "gyro":
+        if calibration_in is not None or calibration_out is not None:
+            raise AttreconError(
+                "the gyro estimator (ground.propagation = 'gyro') does not carry a calibration "
+                "between arcs; run it without --calibration-in and --calibration-out"
+            )
+        if not smooth:
+            raise AttreconError("the gyro estimator always smooths; run it without --no-smooth")
+        gyro_run = run_gyro_filter(telemetry, orbit, knowledge, progress)
+        with staged_folder(Path(out_dir), SOLUTION_PRODUCTS) as staging:
+            write_gyro_solution(
+                staging,
+                gyro_run,
+                f"attrecon {__version__}",
+                {"orbit": Path(orbit_path), "spacecraft": Path(spacecraft_path)},
+            )
+        progress.stage(f"solution written to {out_dir}")
+        return gyro_run
     run = run_filter(telemetry, orbit, knowledge, progress, smooth, calibration)
     run.summary.update(orbit_object(orbit))
     # The products are staged beside the folder and moved in when all are complete. The

@@ -24,6 +24,7 @@ pub mod csv;
 pub mod estimator;
 pub mod fixed_width;
 pub mod geomagnetic;
+pub mod gyro_filter;
 pub mod householder;
 pub mod integrator;
 pub mod interp;

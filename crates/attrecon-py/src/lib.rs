@@ -20,6 +20,7 @@ mod errors;
 mod estimator;
 mod fixed_width;
 mod geomagnetic;
+mod gyro_filter;
 mod schema;
 #[cfg(feature = "testing")]
 mod testing;
@@ -58,6 +59,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(estimator::start::triad, m)?)?;
     m.add_function(wrap_pyfunction!(estimator::start::rate_from_fixes, m)?)?;
     m.add_function(wrap_pyfunction!(estimator::prior::a_priori_sqrt_info, m)?)?;
+    m.add_function(wrap_pyfunction!(gyro_filter::gyro_filter_run, m)?)?;
     m.add_function(wrap_pyfunction!(schema::schema, m)?)?;
     m.add_function(wrap_pyfunction!(csv::write_csv_columns, m)?)?;
     m.add_function(wrap_pyfunction!(fixed_width::fixed_width_columns, m)?)?;
