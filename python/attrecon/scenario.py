@@ -339,11 +339,15 @@ class CssSpec:
     quantization_mA: float = 0.0
     scale_prior_fraction: float = 0.05
     offset_prior_mA: float = 1.0
-    #: Earth albedo: the reflected sunlight on a face is modelled as a fraction of the
-    #: direct-sun current (a Lambertian Earth seen as a point at its centre); what that model
-    #: misses is noise with a 1-sigma of ``albedo_error_fraction`` of the same term.
+    #: Earth albedo: the reflected sunlight on a face is a modelled term, the Earth a
+    #: Lambertian sphere lit as the point below the spacecraft, seen through the face's view
+    #: factor; its albedo is ``albedo_fraction`` plus an estimated Gauss-Markov error
+    #: (``albedo_sigma``, ``albedo_correlation_s``); what the uniformly lit model misses is
+    #: noise with a 1-sigma of ``albedo_error_fraction`` of a full view's term.
     albedo_fraction: float = 0.3
-    albedo_error_fraction: float = 0.1
+    albedo_sigma: float = 0.1
+    albedo_correlation_s: float = 1200.0
+    albedo_error_fraction: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -816,7 +820,9 @@ def _css_spec(data: dict, source: str) -> CssSpec:
         scale_prior_fraction=s.number("scale_prior_fraction", 1e-9, 1.0, default=0.05),
         offset_prior_mA=s.number("offset_prior_mA", 1e-9, 1e5, default=1.0),
         albedo_fraction=s.number("albedo_fraction", 0.0, 1.0, default=0.3),
-        albedo_error_fraction=s.number("albedo_error_fraction", 0.0, 1.0, default=0.1),
+        albedo_sigma=s.number("albedo_sigma", 1e-6, 1.0, default=0.1),
+        albedo_correlation_s=s.number("albedo_correlation_s", 0.0, 1e7, default=1200.0),
+        albedo_error_fraction=s.number("albedo_error_fraction", 0.0, 1.0, default=0.02),
     )
     s.finish()
     return spec

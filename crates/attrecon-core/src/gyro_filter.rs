@@ -6,8 +6,10 @@
 //! The error state, in this order: the attitude error `dθ` (rad, body axes, `q_true =
 //! dq(dθ) ⊗ q`), the gyro bias `b` (rad/s, gyro axes), the gyro matrix `E` (row-major, nine:
 //! scale errors on its diagonal, misalignment off it; a reading is `(I + E) A_gb ω + b`), the
-//! magnetometer's residual bias (nT, sensor axes), and per photodiode its scale error (a
-//! fraction of the nominal scale) and its offset (mA). Everything but the attitude is kept as
+//! magnetometer's residual bias (nT, sensor axes), the field model's error (nT, GCRS, three
+//! first-order Gauss-Markov states), the Earth's albedo's error (a Gauss-Markov state added
+//! to the nominal albedo), and per photodiode its scale error (a fraction of the
+//! nominal scale) and its offset (mA). Everything but the attitude is kept as
 //! totals; the attitude error is folded into `q` after each update (the reset). Covariance
 //! updates are in Joseph form, symmetrized.
 
@@ -21,7 +23,9 @@ pub const ATTITUDE: usize = 3;
 pub const BIAS: usize = 3;
 pub const MATRIX: usize = 6;
 pub const MAG_BIAS: usize = 15;
-pub const CSS: usize = 18;
+pub const FIELD: usize = 18;
+pub const ALBEDO: usize = 21;
+pub const CSS: usize = 22;
 
 /// What the filter knows of the sensors, its priors (1 sigma) and its tuning.
 #[derive(Clone, Debug)]
@@ -34,15 +38,25 @@ pub struct GyroFilterConfig {
     pub bias_prior_rad_s: f64,
     pub scale_prior: f64,
     pub misalignment_prior_rad: f64,
-    /// The magnetometer's 1-sigma per axis, its noise and the field model's error together.
+    /// The magnetometer's noise, 1-sigma per axis.
     pub mag_sigma_nT: f64,
     pub mag_bias_prior_nT: f64,
+    /// The magnetometer bias's random walk (a hard-iron bias that drifts with currents and
+    /// temperature).
+    pub mag_bias_random_walk_nT_per_sqrt_s: f64,
+    /// The field model's error: each GCRS component's 1-sigma and correlation time.
+    pub field_error_nT: f64,
+    pub field_error_correlation_s: f64,
     pub css_normals_body: Vec<Vector3<f64>>,
     pub css_scale_mA: Vec<f64>,
     pub css_noise_mA: f64,
     pub css_scale_prior: f64,
     pub css_offset_prior_mA: f64,
     pub albedo_fraction: f64,
+    /// The albedo's error about `albedo_fraction`: 1-sigma and correlation time.
+    pub albedo_sigma: f64,
+    pub albedo_correlation_s: f64,
+    /// What the uniformly lit model misses, as a fraction of a face's full-view albedo term.
     pub albedo_error_fraction: f64,
     pub attitude_prior_rad: f64,
     /// The chi-square bound of a measurement block, as a tail probability.
@@ -65,9 +79,10 @@ pub struct GyroFilterInputs {
     pub sun_gcrs: Vec<Vector3<f64>>,
     pub lit_fraction: Vec<f64>,
     pub nadir_gcrs: Vec<Vector3<f64>>,
-    /// `(R/r)² cos⁺ ζ`, ζ the Sun's zenith angle below the spacecraft: the point-Earth
-    /// albedo's factor.
-    pub albedo_factor: Vec<f64>,
+    /// `R/r`, the Earth's radius over the spacecraft's distance from its centre.
+    pub earth_radius_ratio: Vec<f64>,
+    /// `cos⁺ ζ`, ζ the Sun's zenith angle at the point below the spacecraft.
+    pub sun_zenith_cos: Vec<f64>,
 }
 
 /// One measurement component's residual.
@@ -142,7 +157,9 @@ pub fn prior_variances(config: &GyroFilterConfig) -> DVector<f64> {
         p[i] = config.attitude_prior_rad.powi(2);
         p[BIAS + i] = config.bias_prior_rad_s.powi(2);
         p[MAG_BIAS + i] = config.mag_bias_prior_nT.powi(2);
+        p[FIELD + i] = config.field_error_nT.powi(2);
     }
+    p[ALBEDO] = config.albedo_sigma.powi(2);
     for i in 0..3 {
         for j in 0..3 {
             let sigma = if i == j {
@@ -259,6 +276,12 @@ fn propagate(
                 f[(r, c)] = turn[(r, c)];
             }
         }
+        let field_decay = decay(config.field_error_correlation_s, dt);
+        for i in 0..3 {
+            f[(FIELD + i, FIELD + i)] = field_decay;
+        }
+        let albedo_decay = decay(config.albedo_correlation_s, dt);
+        f[(ALBEDO, ALBEDO)] = albedo_decay;
         // The rate's error through the bias and the matrix, over the step.
         let coupling = DMatrix::from_fn(3, 3, |r, c| half[(r, c)]) * &j0 * dt;
         for r in 0..3 {
@@ -272,13 +295,53 @@ fn propagate(
         } else {
             config.gap_rate_sigma_rad_s.powi(2) * dt
         };
+        let field_noise = config.field_error_nT.powi(2) * (1.0 - field_decay * field_decay);
+        new_p[(ALBEDO, ALBEDO)] +=
+            config.albedo_sigma.powi(2) * (1.0 - albedo_decay * albedo_decay);
         for i in 0..3 {
             new_p[(i, i)] += (density + gap_noise) * dt;
             new_p[(BIAS + i, BIAS + i)] += walk * dt;
+            new_p[(FIELD + i, FIELD + i)] += field_noise;
+            new_p[(MAG_BIAS + i, MAG_BIAS + i)] +=
+                config.mag_bias_random_walk_nT_per_sqrt_s.powi(2) * dt;
         }
         *p = symmetric(new_p);
         *phi = &f * &*phi;
     }
+}
+
+/// A Gauss-Markov state's decay over `dt` (1 when it does not decorrelate).
+fn decay(correlation_s: f64, dt: f64) -> f64 {
+    if correlation_s > 0.0 {
+        (-dt / correlation_s).exp()
+    } else {
+        1.0
+    }
+}
+
+/// The view factor from a small flat plate to a sphere of uniform radiance: the fraction of
+/// what the plate would get facing a uniformly bright hemisphere, for a sphere of angular
+/// radius `asin(ratio)` (`ratio = R/r`) whose centre lies at an angle with cosine `cos_tilt`
+/// from the plate's normal. The whole sphere in view: `cos_tilt ratio²`; partly below the
+/// plate's horizon: the closed form for the part above it.
+pub fn sphere_view_factor(ratio: f64, cos_tilt: f64) -> f64 {
+    let h = 1.0 / ratio;
+    let x = (h * h - 1.0).max(0.0).sqrt();
+    let c = cos_tilt.clamp(-1.0, 1.0);
+    let s = (1.0 - c * c).sqrt();
+    // The sphere's edge is at the plate's horizon where cos_tilt = ±ratio.
+    if c >= ratio {
+        return c * ratio * ratio;
+    }
+    if c <= -ratio {
+        return 0.0;
+    }
+    let first = 0.5 - (x / (h * s)).min(1.0).asin() / std::f64::consts::PI;
+    let cot = c / s;
+    let second = (c * (-x * cot).clamp(-1.0, 1.0).acos()
+        - x * (1.0 - h * h * c * c).max(0.0).sqrt())
+        / (std::f64::consts::PI * h * h);
+    (first + second).max(0.0)
 }
 
 fn symmetric(p: DMatrix<f64>) -> DMatrix<f64> {
@@ -351,15 +414,18 @@ fn mag_block(
         return None;
     }
     let n = x.len();
-    let b_body = q.rotate(&inputs.field_gcrs_nT[k]);
+    let field_error = Vector3::new(x[FIELD], x[FIELD + 1], x[FIELD + 2]);
+    let b_body = q.rotate(&(inputs.field_gcrs_nT[k] + field_error));
     let a_mb = config.q_mag_body.to_dcm();
     let bias = Vector3::new(x[MAG_BIAS], x[MAG_BIAS + 1], x[MAG_BIAS + 2]);
     let predicted = a_mb * b_body + bias;
     let h_att = a_mb * skew(&b_body);
+    let h_field = a_mb * q.to_dcm();
     let mut h = DMatrix::zeros(3, n);
     for r in 0..3 {
         for c in 0..3 {
             h[(r, c)] = h_att[(r, c)];
+            h[(r, FIELD + c)] = h_field[(r, c)];
         }
         h[(r, MAG_BIAS + r)] = 1.0;
     }
@@ -388,7 +454,11 @@ fn css_block(
     let sun_body = q.rotate(&inputs.sun_gcrs[k]);
     let nadir_body = q.rotate(&inputs.nadir_gcrs[k]);
     let lit = inputs.lit_fraction[k];
-    let albedo = config.albedo_fraction * inputs.albedo_factor[k];
+    let ratio = inputs.earth_radius_ratio[k];
+    // The Earth's reflected sunlight on a face, the Earth uniformly lit as below the
+    // spacecraft: the albedo times the Sun's zenith cosine there times the view factor.
+    let albedo_fraction = config.albedo_fraction + x[ALBEDO];
+    let albedo = albedo_fraction * inputs.sun_zenith_cos[k];
     let mut rows = Vec::new();
     for d in 0..diodes {
         let value = inputs.css_mA[k * diodes + d];
@@ -406,22 +476,40 @@ fn css_block(
         let normal = config.css_normals_body[d];
         let scale = config.css_scale_mA[d] * (1.0 + x[CSS + d]);
         let cos_sun = normal.dot(&sun_body);
-        let cos_earth = normal.dot(&nadir_body).max(0.0);
-        let light = lit * cos_sun.max(0.0) + albedo * cos_earth;
+        let cos_earth = normal.dot(&nadir_body);
+        let view = sphere_view_factor(ratio, cos_earth);
+        let light = lit * cos_sun.max(0.0) + albedo * view;
         predicted.push(scale * light + x[CSS + diodes + d]);
-        if cos_sun > 0.0 && lit > 0.0 {
-            // d(n · A s)/d(dθ) = n^T [A s ×].
-            let row = normal.transpose() * skew(&sun_body) * (scale * lit);
-            for c in 0..3 {
-                h[(r, c)] = row[c];
-            }
+        // d(n · A v)/d(dθ) = n^T [A v ×], for the Sun's and the nadir's directions.
+        let sun_slope = if cos_sun > 0.0 { scale * lit } else { 0.0 };
+        let step = 1e-6;
+        let view_slope = (sphere_view_factor(ratio, cos_earth + step)
+            - sphere_view_factor(ratio, cos_earth - step))
+            / (2.0 * step);
+        let row = normal.transpose() * skew(&sun_body) * sun_slope
+            + normal.transpose() * skew(&nadir_body) * (scale * albedo * view_slope);
+        for c in 0..3 {
+            h[(r, c)] = row[c];
         }
         h[(r, CSS + d)] = config.css_scale_mA[d] * light;
+        h[(r, ALBEDO)] = scale * inputs.sun_zenith_cos[k] * view;
         h[(r, CSS + diodes + d)] = 1.0;
-        // The point-Earth model misses the cap's extent: a face turned away from the nadir
-        // still sees part of the lit Earth. Its error is bounded by a fraction of the
-        // sub-satellite term whatever the face's direction.
-        let albedo_error = config.albedo_error_fraction * scale * albedo;
+        // The model takes the Earth's visible cap as lit like the point below: its error (the
+        // terminator across the cap) grows as the root of the face's share of a full view,
+        // and is a fifth of that with the point below in the dark (only the cap's lit rim).
+        let share = (view / (ratio * ratio)).clamp(0.0, 1.0);
+        let night = if inputs.sun_zenith_cos[k] > 0.0 {
+            1.0
+        } else {
+            0.2
+        };
+        let albedo_error = config.albedo_error_fraction
+            * scale
+            * albedo_fraction.max(0.0)
+            * ratio
+            * ratio
+            * share.sqrt()
+            * night;
         sigma.push((config.css_noise_mA.powi(2) + albedo_error.powi(2)).sqrt());
     }
     Some(Block {
@@ -498,14 +586,16 @@ fn update(
     }
 }
 
-/// Run the filter from epoch `first` (attitude `q0` there, parameters `x0`) to the last
-/// epoch, then the smoother back.
+/// Run the filter from epoch `first` (attitude `q0` there, parameters `x0`) up to the epoch
+/// before `end`, then, with `smoothing`, the smoother back.
 pub fn run(
     config: &GyroFilterConfig,
     inputs: &GyroFilterInputs,
     first: usize,
+    end: usize,
     q0: Quaternion,
     x0: DVector<f64>,
+    smoothing: bool,
 ) -> Result<GyroFilterOutput, GyroFilterError> {
     let n = state_size(config.css_normals_body.len());
     if x0.len() != n {
@@ -519,10 +609,10 @@ pub fn run(
             "the gyro filter needs gyro readings".to_string(),
         ));
     }
-    let epochs = inputs.epoch_t_s.len();
+    let epochs = end.min(inputs.epoch_t_s.len());
     if first >= epochs {
         return Err(GyroFilterError::Input(format!(
-            "the start epoch {first} is beyond the {epochs} epochs"
+            "the start epoch {first} is not before the end epoch {epochs}"
         )));
     }
     let mut q = q0;
@@ -592,13 +682,19 @@ pub fn run(
         out.x_filter.push(x.clone());
         out.p_filter.push(p.clone());
     }
-    smooth(
-        &mut out,
-        &transitions,
-        &q_predicted,
-        &x_predicted,
-        &p_predicted,
-    )?;
+    if smoothing {
+        smooth(
+            &mut out,
+            &transitions,
+            &q_predicted,
+            &x_predicted,
+            &p_predicted,
+        )?;
+    } else {
+        out.q_smooth = out.q_filter.clone();
+        out.x_smooth = out.x_filter.clone();
+        out.p_smooth = out.p_filter.clone();
+    }
     Ok(out)
 }
 

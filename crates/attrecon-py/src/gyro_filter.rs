@@ -68,12 +68,17 @@ fn config_of(config: &Bound<'_, PyDict>) -> PyResult<GyroFilterConfig> {
         misalignment_prior_rad: number(config, "misalignment_prior_rad")?,
         mag_sigma_nT: number(config, "mag_sigma_nT")?,
         mag_bias_prior_nT: number(config, "mag_bias_prior_nT")?,
+        mag_bias_random_walk_nT_per_sqrt_s: number(config, "mag_bias_random_walk_nT_per_sqrt_s")?,
+        field_error_nT: number(config, "field_error_nT")?,
+        field_error_correlation_s: number(config, "field_error_correlation_s")?,
         css_normals_body: normals,
         css_scale_mA: scale,
         css_noise_mA: number(config, "css_noise_mA")?,
         css_scale_prior: number(config, "css_scale_prior")?,
         css_offset_prior_mA: number(config, "css_offset_prior_mA")?,
         albedo_fraction: number(config, "albedo_fraction")?,
+        albedo_sigma: number(config, "albedo_sigma")?,
+        albedo_correlation_s: number(config, "albedo_correlation_s")?,
         albedo_error_fraction: number(config, "albedo_error_fraction")?,
         attitude_prior_rad: number(config, "attitude_prior_rad")?,
         gate_probability: number(config, "gate_probability")?,
@@ -82,14 +87,17 @@ fn config_of(config: &Bound<'_, PyDict>) -> PyResult<GyroFilterConfig> {
     })
 }
 
-/// Run the gyro filter and its smoother. Returns a dict of arrays: per epoch from the start
+/// Run the gyro filter and its smoother (`smoothing=False`: the filter alone, its values in
+/// the smoothed arrays too) from `first_epoch` to the epoch before `end_epoch` (the last by
+/// default). Returns a dict of arrays: per epoch from the start
 /// `t_s`, `q_filter`, `q_smooth` `(K, 4)`, `x_filter`, `x_smooth` `(K, n)` (the parameters
 /// after the three attitude-error slots, which are zero), `sigma_filter`, `sigma_smooth`
 /// `(K, n)`, `omega_filter`, `omega_smooth` `(K, 3)` and their sigmas, and the residual rows
 /// and block rows as columns.
 #[pyfunction]
 #[pyo3(signature = (config, gyro_t_s, gyro_rad_s, epoch_t_s, mag_nT, field_gcrs_nT, css_mA,
-    sun_gcrs, lit_fraction, nadir_gcrs, albedo_factor, first_epoch, q0_body_gcrs, x0))]
+    sun_gcrs, lit_fraction, nadir_gcrs, earth_radius_ratio, sun_zenith_cos, first_epoch, q0_body_gcrs, x0, end_epoch=None,
+    smoothing=true))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn gyro_filter_run<'py>(
     py: Python<'py>,
@@ -103,10 +111,13 @@ pub(crate) fn gyro_filter_run<'py>(
     sun_gcrs: ArrayIn<'py>,
     lit_fraction: ArrayIn<'py>,
     nadir_gcrs: ArrayIn<'py>,
-    albedo_factor: ArrayIn<'py>,
+    earth_radius_ratio: ArrayIn<'py>,
+    sun_zenith_cos: ArrayIn<'py>,
     first_epoch: usize,
     q0_body_gcrs: ArrayIn<'py>,
     x0: ArrayIn<'py>,
+    end_epoch: Option<usize>,
+    smoothing: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let config = config_of(config)?;
     let inputs = GyroFilterInputs {
@@ -119,7 +130,8 @@ pub(crate) fn gyro_filter_run<'py>(
         sun_gcrs: vectors("sun_gcrs", &sun_gcrs)?,
         lit_fraction: flat("lit_fraction", &lit_fraction, "one per epoch")?,
         nadir_gcrs: vectors("nadir_gcrs", &nadir_gcrs)?,
-        albedo_factor: flat("albedo_factor", &albedo_factor, "one per epoch")?,
+        earth_radius_ratio: flat("earth_radius_ratio", &earth_radius_ratio, "one per epoch")?,
+        sun_zenith_cos: flat("sun_zenith_cos", &sun_zenith_cos, "one per epoch")?,
     };
     let epochs = inputs.epoch_t_s.len();
     let diodes = config.css_normals_body.len();
@@ -129,7 +141,8 @@ pub(crate) fn gyro_filter_run<'py>(
         inputs.sun_gcrs.len(),
         inputs.lit_fraction.len(),
         inputs.nadir_gcrs.len(),
-        inputs.albedo_factor.len(),
+        inputs.earth_radius_ratio.len(),
+        inputs.sun_zenith_cos.len(),
     ];
     if same.iter().any(|&len| len != epochs) || inputs.css_mA.len() != epochs * diodes {
         return Err(value_error(format!(
@@ -148,7 +161,17 @@ pub(crate) fn gyro_filter_run<'py>(
     let q0 = Quaternion::new(q0[0], q0[1], q0[2], q0[3]);
     let x0 = DVector::from_vec(flat("x0", &x0, "the initial state")?);
     let result = py
-        .detach(|| gyro_filter::run(&config, &inputs, first_epoch, q0, x0))
+        .detach(|| {
+            gyro_filter::run(
+                &config,
+                &inputs,
+                first_epoch,
+                end_epoch.unwrap_or(epochs),
+                q0,
+                x0,
+                smoothing,
+            )
+        })
         .map_err(|e| EstimatorError::new_err(e.to_string()))?;
 
     let count = result.q_filter.len();

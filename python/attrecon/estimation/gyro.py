@@ -30,6 +30,11 @@ GAP_RATE_SIGMA_RAD_S = 0.05
 #: fraction of its scale, and the Sun must be at least this far from the field.
 START_LIT_FRACTION = 0.05
 START_MIN_SEPARATION_DEG = 20.0
+#: The photodiodes' start is looked for over the arc's first this many seconds; without one,
+#: the start is the field's direction and the angle about it that fits this window best,
+#: searched in steps of ``START_SEARCH_STEP_DEG``.
+START_WINDOW_S = 900.0
+START_SEARCH_STEP_DEG = 10.0
 
 
 @dataclass
@@ -58,6 +63,10 @@ def state_names(diodes: int) -> tuple[list[str], list[str]]:
             units.append("1" if i == j else "rad")
     names += [f"b_mag_{a}_nT" for a in "xyz"]
     units += ["nT"] * 3
+    names += [f"field_error_{a}_gcrs_nT" for a in "xyz"]
+    units += ["nT"] * 3
+    names += ["albedo_error"]
+    units += ["1"]
     names += [f"css_scale_error_{d + 1}" for d in range(diodes)]
     units += ["1"] * diodes
     names += [f"css_offset_{d + 1}_mA" for d in range(diodes)]
@@ -71,20 +80,33 @@ def _config(knowledge: Knowledge, diodes: int) -> dict:
     return {
         "q_gyro_body": g.q_sensor_body,
         "q_mag_body": m.q_sensor_body,
-        # A reading's white noise at the gyro's rate as a density: sigma / sqrt(rate).
-        "gyro_noise_rad_s_sqrt_s": g.noise_rad_s / np.sqrt(g.rate_hz),
+        # A reading's white noise and its step's (q²/12) at the gyro's rate as a density:
+        # sigma / sqrt(rate).
+        "gyro_noise_rad_s_sqrt_s": float(
+            np.hypot(g.noise_rad_s, g.quantization_rad_s / np.sqrt(12))
+        )
+        / np.sqrt(g.rate_hz),
         "bias_random_walk_rad_s_per_sqrt_s": g.bias_random_walk_rad_s_per_sqrt_s,
         "bias_prior_rad_s": g.bias_prior_rad_s,
         "scale_prior": g.scale_prior_fraction,
         "misalignment_prior_rad": np.radians(g.misalignment_prior_deg),
-        "mag_sigma_nT": float(np.hypot(m.noise_nT, field_error)),
+        "mag_sigma_nT": float(np.hypot(m.noise_nT, m.quantization_nT / np.sqrt(12))),
         "mag_bias_prior_nT": knowledge.ground.mag_bias_prior_sigma_nT,
+        "mag_bias_random_walk_nT_per_sqrt_s": knowledge.ground.knobs.get(
+            "mag_bias_random_walk_nT_per_sqrt_s", 0.0
+        ),
+        "field_error_nT": field_error,
+        "field_error_correlation_s": knowledge.ground.knobs.get(
+            "field_model_error_correlation_s", 0.0
+        ),
         "css_normals_body": c.normals_body[:diodes].reshape(-1, 3),
         "css_scale_mA": c.scale_mA[:diodes],
         "css_noise_mA": c.noise_mA,
         "css_scale_prior": c.scale_prior_fraction,
         "css_offset_prior_mA": c.offset_prior_mA,
         "albedo_fraction": c.albedo_fraction,
+        "albedo_sigma": c.albedo_sigma,
+        "albedo_correlation_s": c.albedo_correlation_s,
         "albedo_error_fraction": c.albedo_error_fraction,
         "attitude_prior_rad": np.radians(knowledge.ground.attitude_prior_deg),
         "gate_probability": GATE_PROBABILITY,
@@ -109,12 +131,15 @@ def _css_sun_body(knowledge: Knowledge, currents: np.ndarray) -> np.ndarray | No
     return s / norm if norm > 0.3 else None
 
 
-def _start(knowledge, epoch_t_s, mag, field, css, sun_gcrs, lit) -> tuple[int, np.ndarray, dict]:
-    """The first epoch with a field reading and a sun vector from the photodiodes well apart:
-    TRIAD there, the field as the primary (the more accurate direction)."""
+def _css_start(knowledge, epoch_t_s, mag, field, css, sun_gcrs, lit):
+    """The first epoch in the start window with a field reading and a sun vector from the
+    photodiodes well apart: TRIAD there, the field as the primary (the more accurate
+    direction). None when there is none."""
+    if css is None:
+        return None
     q_mb = knowledge.magnetometer.q_sensor_body
-    for k in range(len(epoch_t_s)):
-        if not np.all(np.isfinite(mag[k])) or lit[k] < 0.99 or css is None:
+    for k in np.flatnonzero(epoch_t_s <= epoch_t_s[0] + START_WINDOW_S):
+        if not np.all(np.isfinite(mag[k])) or lit[k] < 0.99:
             continue
         sun_body = _css_sun_body(knowledge, css[k])
         if sun_body is None:
@@ -125,10 +150,56 @@ def _start(knowledge, epoch_t_s, mag, field, css, sun_gcrs, lit) -> tuple[int, n
         if np.degrees(np.arccos(np.clip(b_body @ sun_body, -1, 1))) < START_MIN_SEPARATION_DEG:
             continue
         q = _core.triad(b_body, b_ref, sun_body, sun_gcrs[k])[0]
-        return k, q, {"method": "TRIAD (field, photodiodes' sun vector)", "epoch_index": k}
-    raise AttreconError(
-        "the gyro estimator found no epoch with a field reading and a sun vector from the "
-        "photodiodes to start from"
+        return int(k), q, {"method": "TRIAD (field, photodiodes' sun vector)"}
+    return None
+
+
+def _across(v: np.ndarray) -> np.ndarray:
+    helper = np.array([1.0, 0.0, 0.0]) if abs(v[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    across = np.cross(v, helper)
+    return across / np.linalg.norm(across)
+
+
+def _turned(q_ref: np.ndarray, axis_body: np.ndarray, angle_deg: float) -> np.ndarray:
+    half = np.radians(angle_deg) / 2.0
+    return _core.quat_multiply(np.concatenate([[np.cos(half)], np.sin(half) * axis_body]), q_ref)
+
+
+def _field_start(knowledge, epoch_t_s, mag, field, run_window):
+    """The field's direction at the first reading fixes two axes; the angle about it is the
+    one of a grid whose filter run over the start window has the smallest sum of the
+    magnetometer's normalized innovations squared (the field's direction turns in GCRS along
+    the orbit, and the gyro carries the attitude between)."""
+    have = np.flatnonzero(np.all(np.isfinite(mag), axis=1))
+    if len(have) == 0:
+        raise AttreconError("the gyro estimator found no magnetometer reading to start from")
+    k = int(have[0])
+    q_mb = knowledge.magnetometer.q_sensor_body
+    b_body = _core.quat_rotate(_conjugate(q_mb), mag[k])
+    b_body = b_body / np.linalg.norm(b_body)
+    b_ref = field[k] / np.linalg.norm(field[k])
+    q_ref = _core.triad(b_body, b_ref, _across(b_body), _across(b_ref))[0]
+    end = int(np.searchsorted(epoch_t_s, epoch_t_s[k] + START_WINDOW_S, side="right"))
+    angles = np.arange(0.0, 360.0, START_SEARCH_STEP_DEG)
+    costs = []
+    for angle in angles:
+        blocks = run_window(k, end, _turned(q_ref, b_body, angle))["blocks"]
+        # A rejected block counts at least at the gate's bound for three rows.
+        nis = np.where(blocks["used"], blocks["nis"], np.maximum(blocks["nis"], 30.0))
+        costs.append(float(np.sum(nis[blocks["sensor"] == 0])))
+    best = int(np.argmin(costs))
+    order = np.sort(costs)
+    return (
+        k,
+        _turned(q_ref, b_body, angles[best]),
+        {
+            "method": "field direction, the angle about it searched over the start window",
+            "search_step_deg": START_SEARCH_STEP_DEG,
+            "window_s": float(epoch_t_s[end - 1] - epoch_t_s[k]),
+            "angle_deg": float(angles[best]),
+            "cost": order[0],
+            "next_best_cost": order[1],
+        },
     )
 
 
@@ -173,22 +244,9 @@ def run_gyro_filter(telemetry: Telemetry, orbit, knowledge: Knowledge, progress)
     distance = np.linalg.norm(env.r_gcrs_km, axis=1)
     nadir = -env.r_gcrs_km / distance[:, None]
     cos_zenith = np.clip(np.sum(-nadir * env.sun_gcrs, axis=1), 0.0, None)
-    albedo_factor = (WGS84_A_KM / distance) ** 2 * cos_zenith
-    first, q0, start = _start(
-        knowledge,
-        epoch_t_s,
-        mag,
-        env.b_gcrs_nT,
-        css if use_css else None,
-        env.sun_gcrs,
-        env.illuminated_fraction,
-    )
-    start["time_utc"] = (epoch + epoch_t_s[first]).utc_iso(6)
-    start["t_s"] = float(epoch_t_s[first])
-    start["q_body_gcrs"] = np.asarray(q0).tolist()
     names, units = state_names(diodes)
-    result = _core.gyro_filter_run(
-        _config(knowledge, diodes),
+    config = _config(knowledge, diodes)
+    arrays = (
         (telemetry.gyro_time.tai_ns - epoch.tai_ns) / 1e9,
         telemetry.gyro_rad_s,
         epoch_t_s,
@@ -198,11 +256,30 @@ def run_gyro_filter(telemetry: Telemetry, orbit, knowledge: Knowledge, progress)
         env.sun_gcrs,
         env.illuminated_fraction,
         nadir,
-        albedo_factor,
-        first,
-        q0,
-        np.zeros(3 + len(names)),
+        WGS84_A_KM / distance,
+        cos_zenith,
     )
+    x0 = np.zeros(3 + len(names))
+
+    def run_window(first, end, q0):
+        return _core.gyro_filter_run(config, *arrays, first, q0, x0, end_epoch=end, smoothing=False)
+
+    found = _css_start(
+        knowledge,
+        epoch_t_s,
+        mag,
+        env.b_gcrs_nT,
+        css if use_css else None,
+        env.sun_gcrs,
+        env.illuminated_fraction,
+    )
+    if found is None:
+        found = _field_start(knowledge, epoch_t_s, mag, env.b_gcrs_nT, run_window)
+    first, q0, start = found
+    start["time_utc"] = (epoch + epoch_t_s[first]).utc_iso(6)
+    start["t_s"] = float(epoch_t_s[first])
+    start["q_body_gcrs"] = np.asarray(q0).tolist()
+    result = _core.gyro_filter_run(config, *arrays, first, q0, x0)
     progress.stage("gyro estimator: filtered and smoothed")
     start["css_rows_of_unknown_diodes"] = unknown
     return GyroRun(epoch, knowledge, epoch_t_s, result, start, names, units, telemetry)
