@@ -478,6 +478,24 @@ def _command_compare(args) -> None:
 
 def _metric_lines(m: dict) -> list[str]:
     att = m["attitude_error_deg"]
+    if "spin_axis_error_deg" not in m:  # the gyro estimator's figures
+        lines = [
+            f"first fix {m['init_error_deg']:.3f} deg from the truth",
+            f"attitude  rms {att['rms']:.4f}  p99 {att['p99']:.4f}  max {att['max']:.4f} deg "
+            f"(after {m['after_s']:.0f} s)",
+            "mag bias  error " + ", ".join(f"{v:+.1f}" for v in m["mag_bias_error_nT"]) + " nT",
+        ]
+        if "gyro_bias_error_rad_s" in m:
+            lines.append(
+                "gyro bias error "
+                + ", ".join(f"{v * 1e3:+.3f}" for v in m["gyro_bias_error_rad_s"])
+                + " mrad/s"
+            )
+        return [
+            *lines,
+            f"3-sigma   {m['fraction_outside_3sigma']:.4f} of epochs outside; mean NEES "
+            f"{m['nees_mean']:.2f} (3 when consistent)",
+        ]
     return [
         f"first fix {m['init_error_deg']:.3f} deg from the truth",
         f"attitude  rms {att['rms']:.4f}  p99 {att['p99']:.4f}  max {att['max']:.4f} deg "

@@ -356,6 +356,8 @@ def evaluate(
     """The figures of docs/products.md; ``final_key`` picks the end estimates from the summary
     (``final`` for the solution itself, ``filter_final`` for the forward filter's)."""
     _check_same_spacecraft(solution, truth)
+    if solution.summary.get("estimator") == "gyro":
+        return evaluate_gyro(solution, truth, after_s, final_key)
     t_s, dtheta, angle, spin_axis, phase, ia, ib = attitude_errors(solution, truth)
     start_s = float(solution.summary["start"]["t_s"])
     late = t_s >= start_s + after_s
@@ -424,3 +426,60 @@ def evaluate(
         "nees_mean": float(np.mean(nees[late])) if late.any() else None,
         "nees_dof": 3,
     }
+
+
+def evaluate_gyro(solution: Solution, truth: Truth, after_s: float, final_key: str) -> dict:
+    """The gyro estimator's figures (docs/products.md, "The gyro estimator"): the attitude
+    error and its consistency as for the spinner, the gyro's bias (against the truth's
+    initial bias: the truth's walks from it), matrix and the magnetometer bias."""
+    t_s, dtheta, angle, _, _, ia, ib = attitude_errors(solution, truth)
+    start_s = float(solution.summary["start"]["t_s"])
+    late = t_s >= start_s + after_s
+    if not late.any():
+        raise AttreconError(
+            f"no epoch the solution and the truth share is {after_s:g} s or more after the "
+            "start; give a smaller --after"
+        )
+    sigma_rad = np.radians(solution.sigma_att_body_deg[ia])
+    nees = np.sum((dtheta / sigma_rad) ** 2, axis=1)
+    rate_rel, _ = rate_errors(solution.omega_body_rad_s[ia], truth.omega_body_rad_s[ib])
+    final = solution.summary[final_key]
+    p = truth.parameters
+    start = solution.summary["start"]
+    k = int(np.argmin(np.abs(truth.times.tai_ns - Time.from_utc(start["time_utc"]).tai_ns)))
+    figures = {
+        "after_s": after_s,
+        "epochs": int(late.sum()),
+        "init_error_deg": float(
+            _core.quat_angle_deg(np.array(start["q_body_gcrs"]), truth.q_body_gcrs[k])
+        ),
+        "attitude_error_deg": statistics(angle[late]),
+        "rate_error_rel": statistics(rate_rel[late]),
+        "attitude_error_body_mean_deg": np.degrees(dtheta[late].mean(axis=0)).tolist(),
+        **claimed_accuracy(solution, ia, late, late),
+        "fraction_outside_3sigma": float(np.mean(nees[late] > CHI2_3DOF_3SIGMA)),
+        "nees_mean": float(np.mean(nees[late])),
+        "nees_dof": 3,
+    }
+    bias = np.array([final[f"b_mag_{a}_nT"]["value"] for a in "xyz"])
+    sigma = np.array([final[f"b_mag_{a}_nT"]["sigma"] for a in "xyz"])
+    figures["mag_bias_error_nT"] = (bias - np.array(p["mag_bias_nT"])).tolist()
+    figures["mag_bias_error_sigmas"] = ((bias - np.array(p["mag_bias_nT"])) / sigma).tolist()
+    if "gyro" in p:
+        gyro = p["gyro"]
+        bias = np.array([final[f"b_gyro_{a}_rad_s"]["value"] for a in "xyz"])
+        sigma = np.array([final[f"b_gyro_{a}_rad_s"]["sigma"] for a in "xyz"])
+        error = bias - np.array(gyro["initial_bias_rad_s"])
+        figures["gyro_bias_error_rad_s"] = error.tolist()
+        figures["gyro_bias_error_sigmas"] = (error / sigma).tolist()
+        names = [
+            f"gyro_scale_{i}" if i == j else f"gyro_misalignment_{i}{j}"
+            for i in "xyz"
+            for j in "xyz"
+        ]
+        matrix = np.array([final[n]["value"] for n in names]).reshape(3, 3)
+        matrix_sigma = np.array([final[n]["sigma"] for n in names]).reshape(3, 3)
+        matrix_error = matrix - (np.array(gyro["matrix_M"]) - np.eye(3))
+        figures["gyro_matrix_error"] = matrix_error.tolist()
+        figures["gyro_matrix_error_sigmas_max"] = float(np.max(np.abs(matrix_error / matrix_sigma)))
+    return figures
