@@ -99,7 +99,7 @@ def test_the_smoother_is_better_than_the_filter_and_the_residuals_name_each_diod
 
 
 def test_the_start_from_the_field_alone_finds_the_attitude(tumble, tmp_path):
-    """Without the photodiodes the angle about the field is searched over the first 15 min."""
+    """Without the photodiodes the angle about the field is searched over the first 45 min."""
     sim, _ = tumble
     text = (
         (sim / "spacecraft.toml")
@@ -113,7 +113,9 @@ def test_the_start_from_the_field_alone_finds_the_attitude(tumble, tmp_path):
     )
     summary = json.loads((tmp_path / "sol" / "summary.json").read_text())
     assert summary["start"]["method"].startswith("field direction")
-    assert summary["start"]["cost"] <= summary["start"]["next_best_cost"]
+    # The angle chosen fits clearly better than the grid's other local minima, if any.
+    rival = summary["start"]["rival_cost"]
+    assert rival is None or summary["start"]["cost"] < 0.9 * rival
     # The spacecraft file differs from the simulation's (its photodiodes off): evaluate says so.
     with pytest.warns(AttreconWarning, match="differs from the spacecraft file"):
         figures = evaluate(Solution.load(tmp_path / "sol"), Truth.load(sim), after_s=300.0)

@@ -30,10 +30,14 @@ GAP_RATE_SIGMA_RAD_S = 0.05
 #: fraction of its scale, and the Sun must be at least this far from the field.
 START_LIT_FRACTION = 0.05
 START_MIN_SEPARATION_DEG = 20.0
-#: The photodiodes' start is looked for over the arc's first this many seconds; without one,
-#: the start is the field's direction and the angle about it that fits this window best,
-#: searched in steps of ``START_SEARCH_STEP_DEG``.
+#: The photodiodes' start is looked for over the arc's first this many seconds.
 START_WINDOW_S = 900.0
+#: Without one, the start is the field's direction and the angle about it that fits the
+#: first 45 min best (the field's direction turns about 0.1 deg/s in GCRS; on SUCHAI-3's 2023
+#: pass 15 min leave two angles 130 deg apart within 0.3 % of each other's cost), searched in
+#: steps of ``START_SEARCH_STEP_DEG``; the summary gives the cost of the best other local
+#: minimum over the grid beside the one chosen.
+FIELD_START_WINDOW_S = 2700.0
 START_SEARCH_STEP_DEG = 10.0
 
 
@@ -168,8 +172,9 @@ def _turned(q_ref: np.ndarray, axis_body: np.ndarray, angle_deg: float) -> np.nd
 def _field_start(knowledge, epoch_t_s, mag, field, run_window):
     """The field's direction at the first reading fixes two axes; the angle about it is the
     one of a grid whose filter run over the start window has the smallest sum of the
-    magnetometer's normalized innovations squared (the field's direction turns in GCRS along
-    the orbit, and the gyro carries the attitude between)."""
+    magnetometer's normalized innovations squared over the first ``FIELD_START_WINDOW_S`` (the
+    field's direction turns in GCRS along the orbit, and the gyro carries the attitude
+    between)."""
     have = np.flatnonzero(np.all(np.isfinite(mag), axis=1))
     if len(have) == 0:
         raise AttreconError("the gyro estimator found no magnetometer reading to start from")
@@ -179,7 +184,7 @@ def _field_start(knowledge, epoch_t_s, mag, field, run_window):
     b_body = b_body / np.linalg.norm(b_body)
     b_ref = field[k] / np.linalg.norm(field[k])
     q_ref = _core.triad(b_body, b_ref, _across(b_body), _across(b_ref))[0]
-    end = int(np.searchsorted(epoch_t_s, epoch_t_s[k] + START_WINDOW_S, side="right"))
+    end = int(np.searchsorted(epoch_t_s, epoch_t_s[k] + FIELD_START_WINDOW_S, side="right"))
     angles = np.arange(0.0, 360.0, START_SEARCH_STEP_DEG)
     costs = []
     for angle in angles:
@@ -188,7 +193,10 @@ def _field_start(knowledge, epoch_t_s, mag, field, run_window):
         nis = np.where(blocks["used"], blocks["nis"], np.maximum(blocks["nis"], 30.0))
         costs.append(float(np.sum(nis[blocks["sensor"] == 0])))
     best = int(np.argmin(costs))
-    order = np.sort(costs)
+    cost = np.array(costs)
+    minima = np.flatnonzero((cost <= np.roll(cost, 1)) & (cost <= np.roll(cost, -1)))
+    others = [m for m in minima if m != best]
+    rival = min(others, key=lambda m: cost[m]) if others else None
     return (
         k,
         _turned(q_ref, b_body, angles[best]),
@@ -197,8 +205,9 @@ def _field_start(knowledge, epoch_t_s, mag, field, run_window):
             "search_step_deg": START_SEARCH_STEP_DEG,
             "window_s": float(epoch_t_s[end - 1] - epoch_t_s[k]),
             "angle_deg": float(angles[best]),
-            "cost": order[0],
-            "next_best_cost": order[1],
+            "cost": costs[best],
+            "rival_angle_deg": None if rival is None else float(angles[rival]),
+            "rival_cost": None if rival is None else float(cost[rival]),
         },
     )
 
