@@ -93,6 +93,14 @@ def test_the_smoother_is_better_than_the_filter_and_the_residuals_name_each_diod
     with (sol / "residuals.csv").open() as handle:
         rows = list(csv.DictReader(handle))
     assert {r["sensor"] for r in rows} == {"mag", "css"}
+    # Each row carries its block's NIS: a magnetometer block has three rows, a photodiode
+    # block one per diode.
+    assert {int(r["nis_dof"]) for r in rows if r["sensor"] == "mag"} == {3}
+    assert {int(r["nis_dof"]) for r in rows if r["sensor"] == "css"} == {6}
+    nis = np.array([float(r["nis"]) for r in rows if r["sensor"] == "mag"])
+    summary = json.loads((sol / "summary.json").read_text())
+    # Each block's NIS appears on each of its three rows.
+    assert np.isclose(nis.mean() / 3.0, summary["measurements"]["mag"]["nis_per_dof_mean"])
     assert {r["component"] for r in rows if r["sensor"] == "css"} == {
         f"diode_{d}" for d in range(1, 7)
     }

@@ -212,9 +212,14 @@ def test_every_embedded_scenario_simulates(name, tmp_path):
     # alexis-faults places its faults across its two orbits, which it must fly whole
     # (tests/test_simulation_faults.py flies it).
     duration_s = None if name == "alexis-faults" else 200.0
-    result = simulate(load_scenario(name), tmp_path / name, duration_s=duration_s, seed=2)
-    assert result.counts["horizon"] > 0
+    scenario = load_scenario(name)
+    result = simulate(scenario, tmp_path / name, duration_s=duration_s, seed=2)
     telemetry = read_telemetry(tmp_path / name / "telemetry.csv")
+    if scenario.horizon_sensor.available:
+        assert result.counts["horizon"] > 0
+    else:  # the small satellite's: a gyro and photodiodes instead
+        assert result.counts["horizon"] == 0
+        assert len(telemetry.gyro_time) > 0 and len(telemetry.css_time) > 0
     if name == "alexis-no-mag":
         assert len(telemetry.mag_time) == 0
     if name == "alexis-coils":

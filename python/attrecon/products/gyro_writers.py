@@ -47,7 +47,13 @@ def _parameter_columns(run: GyroRun, name: str) -> dict[str, np.ndarray]:
 
 def _residual_columns(run: GyroRun) -> dict[str, np.ndarray]:
     res = run.result["residuals"]
+    blocks = run.result["blocks"]
     t_s = run.epoch_t_s[res["epoch"]]
+    # Each row's block (its sensor's rows at its epoch): the normalized innovation squared
+    # and its degrees of freedom.
+    key = blocks["epoch"] * len(SENSORS) + blocks["sensor"]
+    order = np.argsort(key, kind="stable")
+    row_block = order[np.searchsorted(key[order], res["epoch"] * len(SENSORS) + res["sensor"])]
     sensor = np.array(SENSORS, dtype=object)[res["sensor"]]
     component = np.where(
         res["sensor"] == 0,
@@ -65,6 +71,8 @@ def _residual_columns(run: GyroRun) -> dict[str, np.ndarray]:
         "sigma": res["sigma"],
         "innovation_sigma": res["innovation_sigma"],
         "whitened": res["prefit"] / res["sigma"],
+        "nis": blocks["nis"][row_block],
+        "nis_dof": blocks["dof"][row_block],
         "used": np.where(res["used"], "true", "false").astype(object),
         "reason": np.where(res["used"], "", "gate").astype(object),
     }
