@@ -227,8 +227,8 @@ pub fn body_rate(
     (omega, jacobian)
 }
 
-/// Carry `q`, the state and the covariance from `t0` to `t1` over the gyro's readings;
-/// `phi` accumulates the transition matrix.
+/// Carry `q`, the state and the covariance from `t0` to `t1` over the gyro's readings (the
+/// Gauss-Markov states' means decay toward zero); `phi` accumulates the transition matrix.
 #[allow(clippy::too_many_arguments)]
 fn propagate(
     config: &GyroFilterConfig,
@@ -236,7 +236,7 @@ fn propagate(
     t0: f64,
     t1: f64,
     q: &mut Quaternion,
-    x: &DVector<f64>,
+    x: &mut DVector<f64>,
     p: &mut DMatrix<f64>,
     phi: &mut DMatrix<f64>,
 ) {
@@ -282,6 +282,10 @@ fn propagate(
         }
         let albedo_decay = decay(config.albedo_correlation_s, dt);
         f[(ALBEDO, ALBEDO)] = albedo_decay;
+        for i in 0..3 {
+            x[FIELD + i] *= field_decay;
+        }
+        x[ALBEDO] *= albedo_decay;
         // The rate's error through the bias and the matrix, over the step.
         let coupling = DMatrix::from_fn(3, 3, |r, c| half[(r, c)]) * &j0 * dt;
         for r in 0..3 {
@@ -643,7 +647,7 @@ pub fn run(
                 inputs.epoch_t_s[k - 1],
                 inputs.epoch_t_s[k],
                 &mut q,
-                &x,
+                &mut x,
                 &mut p,
                 &mut phi,
             );
