@@ -5,9 +5,16 @@ import numpy as np
 import pytest
 
 from attrecon.errors import TelemetryError
-from attrecon.telemetry import COLUMNS, OPTIONAL_COLUMNS, read_telemetry, write_telemetry
+from attrecon.telemetry import (
+    COLUMNS,
+    OPTIONAL_COLUMNS,
+    SIGHTING_COLUMNS,
+    VALUE_COLUMNS,
+    read_telemetry,
+    write_telemetry,
+)
 
-HEADER = ",".join(COLUMNS)
+HEADER = ",".join((*COLUMNS, *VALUE_COLUMNS["gyro"], *VALUE_COLUMNS["css"]))
 
 
 def _row(
@@ -82,6 +89,30 @@ def test_a_file_without_gyro_or_photodiode_rows_keeps_the_spinner_s_columns(tmp_
     write_telemetry(out, read_telemetry(path))
     header = out.read_text().splitlines()[0].split(",")
     assert header == [name for name in COLUMNS if name not in OPTIONAL_COLUMNS]
+
+
+def test_each_optional_group_is_written_after_the_spinner_s_columns_only_with_its_rows(tmp_path):
+    # A file with sightings and gyro rates but no photodiode currents: the sightings' five
+    # columns, then the gyro's three; read back with the frame declared, every row returns.
+    mag = _row("1993-07-15T00:00:00Z", "mag", mag=(1.0, 2.0, 3.0))
+    gyro = _row("1993-07-15T00:00:01Z", "gyro", gyro=(0.1, -0.2, 0.3))
+    path = _write(tmp_path, [mag, gyro])
+    telemetry = read_telemetry(path)
+    telemetry.sighting_time = telemetry.mag_time
+    telemetry.sighting_frame = np.array(["payload"], dtype=object)
+    telemetry.sighting_ref_ra_deg = np.array([10.0])
+    telemetry.sighting_ref_dec_deg = np.array([-20.0])
+    telemetry.sighting_alpha_deg = np.array([0.5])
+    telemetry.sighting_beta_deg = np.array([-1.0])
+    out = tmp_path / "both.csv"
+    write_telemetry(out, telemetry)
+    header = out.read_text().splitlines()[0].split(",")
+    assert header == [*COLUMNS, *SIGHTING_COLUMNS, *VALUE_COLUMNS["gyro"]]
+    again = read_telemetry(out, sighting_fields_of_view_deg={"payload": 4.0})
+    assert again.counts() == {"sun": 0, "mag": 1, "horizon": 0, "coil": 0, "sighting": 1, "gyro": 1}
+    np.testing.assert_array_equal(again.gyro_rad_s[0], [0.1, -0.2, 0.3])
+    assert again.sighting_frame.tolist() == ["payload"]
+    assert again.sighting_alpha_deg.tolist() == [0.5]
 
 
 def test_garbage_is_dropped_and_counted(tmp_path):

@@ -5,16 +5,25 @@ and value columns whose names carry their units:
 
 =================  ===========================================================================
 ``time_utc``       ISO 8601 UTC with ``Z`` (microseconds or finer)
-``kind``           ``sun``, ``mag``, ``horizon``, ``coil``, ``gyro`` or ``css``
+``kind``           ``sun``, ``mag``, ``horizon``, ``coil``, ``sighting``, ``gyro`` or ``css``
 ``sun_alpha_deg``  fine sun sensor angle ``atan2(s_x, s_z)`` in the sensor frame
 ``sun_beta_deg``   fine sun sensor angle ``atan2(s_y, s_z)``
 ``mag_x_nT`` ...   magnetometer reading, sensor axes
 ``horizon_edge``   ``in`` (Earth-in) or ``out`` (Earth-out) for a horizon crossing event
 ``coil_x_A_m2``..  commanded coil dipole in body axes, in force from this time on
+``frame``          a sighting's frame: the name of a ``[sighting_frames.NAME]`` table
+``ref_ra_deg``     the sighted source's ICRS right ascension and declination
+``ref_dec_deg``
+``sight_alpha_deg`` the source's angles in the frame, the sun sensor's convention (boresight
+``sight_beta_deg``  the frame's +z)
 ``gyro_x_rad_s``.. gyro rates in the gyro's own axes
 ``css_diode``      the coarse sun sensor's photodiode (1 .. N, the spacecraft file's order)
 ``css_current_mA`` that photodiode's current
 =================  ===========================================================================
+
+The five sighting columns, the gyro's three and the photodiodes' two are there when the file
+has rows of their kind, each group after the eleven of the spinner's sensors in the order
+above (a file without such rows may leave them out).
 
 Cells that do not apply to a row's kind are empty (CSV) or null (Parquet). The reader never
 stops at a bad row: it drops it and counts it under a reason, so that a run can report what it
@@ -40,7 +49,7 @@ from attrecon.errors import TelemetryError
 from attrecon.io import atomic_path, csv_write_options
 from attrecon.times import Time, parse_utc_lenient, tai_ns_of_plain_utc
 
-KINDS = ("sun", "mag", "horizon", "coil", "gyro", "css")
+KINDS = ("sun", "mag", "horizon", "coil", "sighting", "gyro", "css")
 #: The kinds of the spinner's sensors (fine sun sensor, magnetometer, horizon crossing
 #: indicator, coils): the archive and the fault injection handle these.
 SPINNER_KINDS = KINDS[:4]
@@ -48,12 +57,11 @@ VALUE_COLUMNS = {
     "sun": ("sun_alpha_deg", "sun_beta_deg"),
     "mag": ("mag_x_nT", "mag_y_nT", "mag_z_nT"),
     "coil": ("coil_x_A_m2", "coil_y_A_m2", "coil_z_A_m2"),
+    "sighting": ("ref_ra_deg", "ref_dec_deg", "sight_alpha_deg", "sight_beta_deg"),
     "gyro": ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s"),
     "css": ("css_diode", "css_current_mA"),
 }
-#: Written only when some row has a value in them: a file of the spinner's sensors alone
-#: keeps the four kinds' columns.
-OPTIONAL_COLUMNS = (*VALUE_COLUMNS["gyro"], *VALUE_COLUMNS["css"])
+#: The columns of a file of the spinner's sensors alone.
 COLUMNS = (
     "time_utc",
     "kind",
@@ -61,8 +69,20 @@ COLUMNS = (
     *VALUE_COLUMNS["mag"],
     "horizon_edge",
     *VALUE_COLUMNS["coil"],
-    *OPTIONAL_COLUMNS,
 )
+SIGHTING_COLUMNS = ("frame", *VALUE_COLUMNS["sighting"])
+#: The column groups of the other kinds: each written after COLUMNS, in KINDS order, only when
+#: the file has rows of its kind.
+OPTIONAL_GROUPS = {
+    "sighting": SIGHTING_COLUMNS,
+    "gyro": VALUE_COLUMNS["gyro"],
+    "css": VALUE_COLUMNS["css"],
+}
+OPTIONAL_COLUMNS = tuple(name for names in OPTIONAL_GROUPS.values() for name in names)
+#: Every column the format knows, in the order they are written.
+ALL_COLUMNS = (*COLUMNS, *OPTIONAL_COLUMNS)
+#: The text columns.
+TEXT_COLUMNS = ("time_utc", "kind", "horizon_edge", "frame")
 #: Plausibility bounds: a reading outside them is corrupt, not a measurement. The raw
 #: field's range is the spacecraft file's (``magnetometer.raw_field_range_nT``).
 MAX_SUN_ANGLE_DEG = 90.0
@@ -97,6 +117,13 @@ class Telemetry:
     rejected: Counter = field(default_factory=Counter)
     """Rows dropped, by reason."""
     reordered_rows: int = 0
+    sighting_time: Time = field(default_factory=_empty_time)
+    sighting_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=object))
+    """The frame's name per sighting."""
+    sighting_ref_ra_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sighting_ref_dec_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sighting_alpha_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    sighting_beta_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
     gyro_time: Time = field(default_factory=_empty_time)
     gyro_rad_s: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     """Gyro rates in the gyro's own axes."""
@@ -121,14 +148,14 @@ class Telemetry:
         )
 
     def counts(self) -> dict[str, int]:
-        """Rows by kind: the spinner's four always, a gyro's and photodiodes' when present."""
+        """Rows by kind: the spinner's four always, the others' when there are any."""
         counts = {
             "sun": len(self.sun_time),
             "mag": len(self.mag_time),
             "horizon": len(self.horizon_time),
             "coil": len(self.coil_time),
         }
-        for kind in ("gyro", "css"):
+        for kind in OPTIONAL_GROUPS:
             if len(getattr(self, f"{kind}_time")):
                 counts[kind] = len(getattr(self, f"{kind}_time"))
         return counts
@@ -140,6 +167,7 @@ class Telemetry:
             self.mag_time,
             self.horizon_time,
             self.coil_time,
+            self.sighting_time,
             self.gyro_time,
             self.css_time,
         )
@@ -155,7 +183,18 @@ class Telemetry:
 
 def telemetry_rows(telemetry: Telemetry) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The rows of all sensors merged in time order (stable: at equal times, KINDS order):
-    their TAI nanoseconds, and every column but ``time_utc``."""
+    their TAI nanoseconds, and every column but ``time_utc`` (an optional group only when
+    there are rows of its kind)."""
+    present = [kind for kind in OPTIONAL_GROUPS if len(getattr(telemetry, f"{kind}_time"))]
+    columns = (*COLUMNS, *(name for kind in present for name in OPTIONAL_GROUPS[kind]))
+    sightings = np.column_stack(
+        [
+            telemetry.sighting_ref_ra_deg,
+            telemetry.sighting_ref_dec_deg,
+            telemetry.sighting_alpha_deg,
+            telemetry.sighting_beta_deg,
+        ]
+    ).reshape(-1, 4)
     blocks = []
     for kind, time, values in (
         (
@@ -166,23 +205,27 @@ def telemetry_rows(telemetry: Telemetry) -> tuple[np.ndarray, dict[str, np.ndarr
         ("mag", telemetry.mag_time, telemetry.mag_sensor_nT),
         ("horizon", telemetry.horizon_time, None),
         ("coil", telemetry.coil_time, telemetry.coil_dipole_body_A_m2),
+        ("sighting", telemetry.sighting_time, sightings),
         ("gyro", telemetry.gyro_time, telemetry.gyro_rad_s),
         (
             "css",
             telemetry.css_time,
-            np.column_stack([telemetry.css_diode, telemetry.css_current_mA]),
+            np.column_stack([telemetry.css_diode, telemetry.css_current_mA]).reshape(-1, 2),
         ),
     ):
         n = len(np.atleast_1d(time.tai_ns))
-        block = {
-            name: np.full(n, np.nan)
-            for name in COLUMNS
-            if name.endswith(("_deg", "nT", "m2", "rad_s", "mA", "diode"))
-        }
+        block = {name: np.full(n, np.nan) for name in columns if name not in TEXT_COLUMNS}
         block["tai_ns"] = np.atleast_1d(time.tai_ns)
         block["kind"] = np.full(n, kind, dtype=object)
         block["horizon_edge"] = np.full(n, None, dtype=object)
-        if kind == "horizon":
+        if "frame" in columns:
+            block["frame"] = np.full(n, None, dtype=object)
+        if kind == "sighting":
+            if n:
+                block["frame"][:] = telemetry.sighting_frame
+                for i, name in enumerate(VALUE_COLUMNS[kind]):
+                    block[name] = np.asarray(values[:, i], dtype=float)
+        elif kind == "horizon":
             block["horizon_edge"][:] = np.where(telemetry.horizon_earth_in, "in", "out")
         else:
             for i, name in enumerate(VALUE_COLUMNS[kind]):
@@ -191,7 +234,7 @@ def telemetry_rows(telemetry: Telemetry) -> tuple[np.ndarray, dict[str, np.ndarr
     merged = {name: np.concatenate([b[name] for b in blocks]) for name in blocks[0]}
     order = np.argsort(merged.pop("tai_ns"), kind="stable")
     tai = np.concatenate([b["tai_ns"] for b in blocks])[order]
-    return tai, {name: merged[name][order] for name in COLUMNS[1:]}
+    return tai, {name: merged[name][order] for name in columns[1:]}
 
 
 def telemetry_columns(telemetry: Telemetry) -> dict[str, np.ndarray]:
@@ -203,12 +246,14 @@ def telemetry_columns(telemetry: Telemetry) -> dict[str, np.ndarray]:
 def _arrow_table(columns: dict[str, np.ndarray]) -> pa.Table:
     arrays = {}
     kinds = set(np.asarray(columns["kind"], dtype=object).tolist())
+    # The sightings' group when the rows carry it (as telemetry_rows gives it); the gyro's and
+    # the photodiodes' only when some row is of their kind.
     absent = {name for kind in ("gyro", "css") if kind not in kinds for name in VALUE_COLUMNS[kind]}
-    for name in COLUMNS:
-        if name in absent:
+    for name in ALL_COLUMNS:
+        if name in absent or name not in columns:
             continue
         values = columns[name]
-        if name in ("time_utc", "kind", "horizon_edge"):
+        if name in TEXT_COLUMNS:
             arrays[name] = pa.array(list(values), type=pa.string())
         else:
             arrays[name] = pa.array(values, mask=np.isnan(values), type=pa.float64())
@@ -282,7 +327,7 @@ def _read_table(path: Path, rejected: Counter) -> pa.Table:
             skipped["unreadable row (wrong number of fields)"] += 1
             return "skip"
 
-        types = {name: pa.string() for name in COLUMNS}
+        types = {name: pa.string() for name in ALL_COLUMNS}
         types.update({name: numbers for names in VALUE_COLUMNS.values() for name in names})
         table = pa_csv.read_csv(
             pa.BufferReader(data),
@@ -418,27 +463,32 @@ def read_telemetry(
     path: str | Path,
     raw_field_range_nT: tuple[float, float] = DEFAULT_RAW_FIELD_RANGE_NT,
     mag_calibration: MagnetometerCalibration | None = None,
+    sighting_fields_of_view_deg: dict[str, float] | None = None,
 ) -> Telemetry:
     """Read a telemetry file; bad rows are dropped and counted in ``Telemetry.rejected``.
     A magnetometer reading is kept when its components lie below the range's top and its
-    |B| in ``[low, high)``; ``mag_calibration`` is then applied to the kept readings."""
+    |B| in ``[low, high)``; ``mag_calibration`` is then applied to the kept readings. A
+    sighting is kept when its frame is one of ``sighting_fields_of_view_deg`` (the spacecraft
+    file's frames by name, each with its field of view's half-width) and its angles lie
+    inside that field of view; without the frames (None) every sighting is dropped and
+    counted."""
     path = Path(path)
     rejected: Counter = Counter()
     table = _read_table(path, rejected)
     named = Counter(table.column_names)
-    twice = [name for name in COLUMNS if named[name] > 1]
+    twice = [name for name in ALL_COLUMNS if named[name] > 1]
     if twice:
         raise TelemetryError(
             f"{path} has {named[twice[0]]} columns named {twice[0]}; each telemetry column "
-            f"appears once ({', '.join(COLUMNS)})"
+            f"appears once ({', '.join(ALL_COLUMNS)})"
         )
     missing = [name for name in ("time_utc", "kind") if name not in table.column_names]
     if missing:
         raise TelemetryError(
-            f"{path} has no {missing[0]} column; the telemetry columns are {', '.join(COLUMNS)}"
+            f"{path} has no {missing[0]} column; the telemetry columns are {', '.join(ALL_COLUMNS)}"
         )
     header = set(table.column_names)
-    for name in COLUMNS:
+    for name in ALL_COLUMNS:
         if name not in table.column_names:
             table = table.append_column(name, pa.nulls(table.num_rows, type=pa.string()))
     if table.num_rows == 0:
@@ -448,13 +498,18 @@ def read_telemetry(
     kinds = _codes(table.column("kind"), KINDS)
     # Rows of a kind whose value columns the header lacks (a misspelt name): not a bad row
     # each, but a file that does not follow the format.
-    for kind, names in {**VALUE_COLUMNS, "horizon": ("horizon_edge",)}.items():
+    needed = {
+        **VALUE_COLUMNS,
+        "horizon": ("horizon_edge",),
+        "sighting": SIGHTING_COLUMNS,
+    }
+    for kind, names in needed.items():
         absent = [name for name in names if name not in header]
         if absent and np.any(kinds == KINDS.index(kind)):
             raise TelemetryError(
                 f"{path} has {kind} rows but no {absent[0]} column (its header: "
                 f"{', '.join(table.column_names[: len(header)])}); the telemetry columns are "
-                f"{', '.join(COLUMNS)}"
+                f"{', '.join(ALL_COLUMNS)}"
             )
     known_kind = kinds >= 0
     early = _before_utc(table.column("time_utc"), ~time_ok)
@@ -478,11 +533,16 @@ def read_telemetry(
     order_violations = int(np.sum(np.diff(tai_ns[usable]) < 0)) if usable.sum() > 1 else 0
     telemetry.reordered_rows = order_violations
 
-    def select(kind: str, values: np.ndarray, valid: np.ndarray, reason: str):
+    def select(kind: str, values: np.ndarray, valid: np.ndarray, reason: str | tuple):
+        """The valid rows of ``kind``; the others counted under ``reason``, or under the first
+        of ``reason``'s ``(passed, reason)`` pairs each fails."""
         rows = usable & (kinds == KINDS.index(kind))
-        bad = rows & ~valid
-        if bad.any():
-            rejected[f"{kind}: {reason}"] += int(bad.sum())
+        checks = ((valid, reason),) if isinstance(reason, str) else reason
+        for passed, why in checks:
+            bad = rows & ~passed
+            if bad.any():
+                rejected[f"{kind}: {why}"] += int(bad.sum())
+            rows &= passed
         rows &= valid
         index = np.flatnonzero(rows)
         order = np.argsort(tai_ns[index], kind="stable")
@@ -529,6 +589,8 @@ def read_telemetry(
     telemetry.coil_time, telemetry.coil_dipole_body_A_m2 = select(
         "coil", coil, coil_ok, "dipole missing, not a number or implausibly large"
     )
+    if np.any(usable & (kinds == KINDS.index("sighting"))):
+        _read_sightings(table, telemetry, select, sighting_fields_of_view_deg or {})
 
     gyro = np.column_stack([_fast_numbers(table, n) for n in VALUE_COLUMNS["gyro"]])
     gyro_ok = np.all(np.isfinite(gyro) & (np.abs(gyro) <= MAX_GYRO_RATE_RAD_S), axis=1)
@@ -574,3 +636,45 @@ def read_telemetry(
     del table
     pa.default_memory_pool().release_unused()
     return telemetry
+
+
+def off_boresight_deg(alpha_deg: np.ndarray, beta_deg: np.ndarray) -> np.ndarray:
+    """The angle from the boresight (+z) of the direction with the sun sensor's angles
+    ``α = atan2(s_x, s_z)``, ``β = atan2(s_y, s_z)`` (both below 90 deg), deg."""
+    tangents = np.hypot(np.tan(np.radians(alpha_deg)), np.tan(np.radians(beta_deg)))
+    return np.degrees(np.arctan(tangents))
+
+
+def _read_sightings(table: pa.Table, telemetry: Telemetry, select, frames: dict) -> None:
+    """The sighting rows: a declared frame, a source direction and angles inside the frame's
+    field of view (each failure dropped and counted under its reason)."""
+    names = np.array(table.column("frame").cast(pa.string()).to_pylist(), dtype=object)
+    values = np.column_stack([_fast_numbers(table, n) for n in VALUE_COLUMNS["sighting"]])
+    ra, dec, alpha, beta = values.T
+    declared = np.array([name in frames for name in names], dtype=bool)
+    with np.errstate(invalid="ignore"):
+        source_ok = (ra >= 0.0) & (ra < 360.0) & (np.abs(dec) <= 90.0)
+        angles_ok = (np.abs(alpha) < MAX_SUN_ANGLE_DEG) & (np.abs(beta) < MAX_SUN_ANGLE_DEG)
+    half_deg = np.array([frames.get(name, 0.0) for name in names], dtype=float)
+    inside = np.zeros(len(names), dtype=bool)
+    inside[angles_ok] = off_boresight_deg(alpha[angles_ok], beta[angles_ok]) <= half_deg[angles_ok]
+    # Each row under its first failure, in this order.
+    checks = (
+        (declared, "frame not declared in the spacecraft file's [sighting_frames]"),
+        (
+            source_ok,
+            "ref_ra_deg or ref_dec_deg missing, not a number or outside 0 .. 360, -90 .. 90 deg",
+        ),
+        (
+            angles_ok,
+            f"sight_alpha_deg or sight_beta_deg missing, not a number or beyond "
+            f"{MAX_SUN_ANGLE_DEG:g} deg",
+        ),
+        (inside, "angles outside the frame's field of view"),
+    )
+    valid = declared & source_ok & angles_ok & inside
+    rows = np.column_stack([values, np.arange(len(names))])
+    telemetry.sighting_time, kept = select("sighting", rows, valid, checks)
+    telemetry.sighting_ref_ra_deg, telemetry.sighting_ref_dec_deg = kept[:, 0], kept[:, 1]
+    telemetry.sighting_alpha_deg, telemetry.sighting_beta_deg = kept[:, 2], kept[:, 3]
+    telemetry.sighting_frame = names[kept[:, 4].astype(int)]

@@ -88,7 +88,9 @@ def _sorted(rows: Rows) -> Rows:
 
 
 def rows_of(telemetry: Telemetry) -> Rows:
-    """The reader's clean rows as archive rows (time, kind order)."""
+    """The reader's clean rows as archive rows (time, kind order). Sightings, gyro rates and
+    photodiode currents are not among them: the archive's day files carry the spinner's four
+    sensor kinds only (docs/archive.md)."""
     blocks = []
     for code, kind in enumerate(SPINNER_KINDS):
         time = getattr(telemetry, f"{kind}_time")

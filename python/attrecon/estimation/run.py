@@ -11,9 +11,9 @@ import numpy as np
 
 from attrecon import __version__, _core
 from attrecon.environment.table import EnvironmentTable
-from attrecon.errors import AttreconError, AttreconWarning, TelemetryError
+from attrecon.errors import AttreconError, AttreconWarning, ConfigError, TelemetryError
 from attrecon.estimation.calibration import Calibration, Gaussian, constants_prior, prior_from
-from attrecon.estimation.config import filter_config, prior
+from attrecon.estimation.config import aligning_frame, body_from_frame, filter_config, prior
 from attrecon.estimation.layout import ERROR_NAMES, KIND_NAMES, REJECTION_REASONS
 from attrecon.estimation.phase import phase_budget
 from attrecon.estimation.segments import SegmentedRun, run_segments
@@ -76,11 +76,32 @@ class Reconstitution:
 
 
 def _usable(telemetry: Telemetry, knowledge: Knowledge) -> dict[str, bool]:
-    return {
+    usable = {
         "sun": knowledge.sun_sensor.available and len(telemetry.sun_time) > 0,
         "mag": knowledge.magnetometer.available and len(telemetry.mag_time) > 0,
         "horizon": knowledge.horizon_sensor.available and len(telemetry.horizon_time) > 0,
     }
+    if knowledge.sighting_frames:
+        usable["sighting"] = len(telemetry.sighting_time) > 0
+    return usable
+
+
+def check_sighting_frames(knowledge: Knowledge) -> None:
+    """Sighting frames the estimator supports: any number whose mountings are exact
+    (``alignment_prior_deg = 0``), or one frame alone with an uncertain mounting (the body
+    frame is then tied to it: docs/models/estimator.md, "Sightings"). Others are refused,
+    rather than used as if their mountings were exact."""
+    frames = list(knowledge.sighting_frames.values())
+    uncertain = [f for f in frames if f.alignment_prior_deg > 0.0]
+    if uncertain and len(frames) > 1:
+        frame = uncertain[0]
+        raise ConfigError(
+            f"sighting_frames.{frame.name}.alignment_prior_deg = "
+            f"{frame.alignment_prior_deg:g} beside {len(frames) - 1} other sighting frame(s): "
+            f"the estimator supports sighting frames whose mountings are exact "
+            f"(alignment_prior_deg = 0), or a single sighting frame with an uncertain mounting; "
+            f"estimating several frames' alignments is not supported"
+        )
 
 
 def run_filter(
@@ -94,6 +115,8 @@ def run_filter(
     """The filter over the telemetry; with ``calibration``, the constants start from it (aged
     to this arc's start) instead of the spacecraft file's priors."""
     usable = _usable(telemetry, knowledge)
+    if usable.get("sighting"):
+        check_sighting_frames(knowledge)
     if not any(usable.values()):
         disabled = [
             name
@@ -129,6 +152,7 @@ def run_filter(
         use_sun=usable["sun"],
         use_mag=usable["mag"],
         use_horizon=usable["horizon"],
+        sighting_frames=knowledge.sighting_frames if usable.get("sighting") else None,
     )
     start = deterministic_start(stream, knowledge)
     progress.stage(f"start: {start.method} at {(epoch + start.t_s).utc_iso(3)}")
@@ -166,7 +190,7 @@ def run_filter(
         except _core.CoreError as exc:
             raise AttreconError(f"the filter cannot run on this input: {exc}") from exc
 
-    result, residuals, handling = run_segments(
+    result, residuals, handling, start = run_segments(
         run_core,
         stream,
         knowledge,
@@ -225,6 +249,13 @@ def run_filter(
     else:
         final_prior = (x0, r0)
     summary["body_phase"] = phase_budget(result.final_x, result.final_r, *final_prior)
+    if aligning_frame(knowledge) is not None:
+        summary["body_from_sighting_frame"] = body_from_frame(
+            knowledge,
+            np.asarray(final_prior[1]),
+            np.asarray(result.final_x),
+            np.asarray(result.final_r),
+        )
     # The measurement stream (about 25 MB a day) is not kept: only its counts are needed.
     if calibration is not None:
         summary["calibration_in"] = {
@@ -245,6 +276,8 @@ def _measurement_counts(stream: MeasurementStream, residuals) -> dict:
     status_of = status[first_rows]
     for kind, name in enumerate(KIND_NAMES):
         available = int(np.count_nonzero(stream.kind == kind))
+        if name == "sighting" and not available:
+            continue
         by_status = np.bincount(status_of[kind_of == kind], minlength=len(REJECTION_REASONS))
         reasons = {REJECTION_REASONS[s]: int(n) for s, n in enumerate(by_status) if s and n}
         counts[name] = {

@@ -12,10 +12,21 @@ from pathlib import Path
 import numpy as np
 
 from attrecon import _core
-from attrecon.estimation.layout import DX_THETA, KIND_NAMES, REJECTION_REASONS, X_OMEGA, X_Q
+from attrecon.estimation.layout import (
+    DX_THETA,
+    KIND_NAMES,
+    REJECTION_REASONS,
+    X_D_INERTIA,
+    X_OMEGA,
+    X_Q,
+    X_Q_HOR,
+    X_Q_MAG,
+    X_Q_SUN,
+)
 from attrecon.estimation.run import Reconstitution
 from attrecon.io import write_csv, write_parquet
 from attrecon.products.aem import write_aem
+from attrecon.products.frame_output import BODY, frame_columns, frame_mounting, state_misalignment
 from attrecon.products.solution import (
     ORBIT_COPY,
     SPACECRAFT_COPY,
@@ -23,7 +34,10 @@ from attrecon.products.solution import (
     final_estimates,
     parameter_columns,
     parameter_rows,
+    segment_starts,
 )
+from attrecon.rotations import compose, from_rotation_vector
+from attrecon.scenario import load_knowledge
 from attrecon.times import Time
 
 #: What a solution folder holds (docs/products.md): a rerun into the folder removes those of
@@ -34,15 +48,24 @@ SOLUTION_PRODUCTS = (
     "attitude.parquet",
     "attitude.aem",
     "attitude_filter.csv",
+    # The tables in a named frame (--frame NAME): attitude_NAME.*, attitude_filter_NAME.csv.
+    "attitude_*.csv",
+    "attitude_*.parquet",
+    "attitude_*.aem",
     "parameters.csv",
     "residuals.csv",
     "summary.json",
     f"{ORBIT_COPY}.*",
     SPACECRAFT_COPY,
 )
-#: Component names by measurement kind (sun: two angles, magnetometer: three axes, horizon:
-#: the crossing's angle).
-COMPONENT_NAMES = {"sun": ("alpha", "beta"), "mag": ("x", "y", "z"), "horizon": ("g",)}
+#: Component names by measurement kind (sun and sightings: two angles, magnetometer: three
+#: axes, horizon: the crossing's angle).
+COMPONENT_NAMES = {
+    "sun": ("alpha", "beta"),
+    "mag": ("x", "y", "z"),
+    "horizon": ("g",),
+    "sighting": ("alpha", "beta"),
+}
 
 
 # Text columns are built as numpy bytes (``S``), which the writer hands to Arrow without
@@ -90,13 +113,39 @@ def write_residuals(staging: Path, run: Reconstitution) -> None:
     write_csv(staging / "residuals.csv", residual_columns(run.epoch, residuals))
 
 
+def as_body(run: Reconstitution, x: np.ndarray, sigma: np.ndarray):
+    """The states in the spacecraft file's body frame: the filter's own unless the body frame
+    was tied to a sighting frame (``summary.body_from_sighting_frame``, docs/models/
+    estimator.md, "Sightings"), which turns the attitude and the rate by ``ε``, the sensors'
+    misalignments and the inertia error back onto the body, and adds the variance of ``ε`` to
+    the attitude's."""
+    turn = run.summary.get("body_from_sighting_frame")
+    if turn is None:
+        return x, sigma
+    epsilon = np.asarray(turn["rotation_vector_body_rad"])
+    variance = np.diag(np.asarray(turn["covariance_body_rad2"]))
+    x, sigma = np.array(x), np.array(sigma)
+    back = from_rotation_vector(-epsilon[None, :])
+    x[:, X_Q] = compose(np.repeat(back, len(x), axis=0), x[:, X_Q])
+    x[:, X_OMEGA] = x[:, X_OMEGA] @ _core.quat_to_dcm(back)[0].T
+    for block, sensor in ((X_Q_MAG, "mag"), (X_Q_SUN, "sun"), (X_Q_HOR, "hor")):
+        q_nominal = turn["q_sensor_body_nominal"][sensor]
+        a = _core.quat_to_dcm(np.asarray(q_nominal, float)[None, :])[0]
+        turn_s = from_rotation_vector((a @ epsilon)[None, :])
+        x[:, block] = compose(x[:, block], np.repeat(turn_s, len(x), axis=0))
+    x[:, X_D_INERTIA] -= np.asarray(turn["inertia_coupling_kg_m2_per_rad"]) @ epsilon
+    sigma[:, DX_THETA] = np.sqrt(sigma[:, DX_THETA] ** 2 + variance)
+    return x, sigma
+
+
 def write_filter_attitude(staging: Path, run: Reconstitution) -> None:
     """``attitude_filter.csv``, the forward filter's attitude beside the smoothed one; it is
     written while the smoother runs."""
     f = run.filter_result
+    x, sigma = as_body(run, f.x, f.sigma)
     write_csv(
         staging / "attitude_filter.csv",
-        attitude_columns((run.epoch + f.t_s).utc_iso_bytes(6), f.t_s, f.x, f.sigma),
+        attitude_columns((run.epoch + f.t_s).utc_iso_bytes(6), f.t_s, x, sigma),
     )
 
 
@@ -106,6 +155,7 @@ def write_solution(
     smoothed: _core.SmoothedFilterRun | None,
     inputs: dict[str, Path],
     aem_version: int = 2,
+    frame: str = BODY,
 ) -> None:
     """Every product but the residuals into the staging folder (see :func:`reconstitute`).
     The orbit and spacecraft files are copied in, so that the folder alone serves
@@ -114,10 +164,13 @@ def write_solution(
     Each table is made just before it is written and dropped after, so that a day's run
     holds few at a time; the epochs' ISO strings are formatted once for all of them. The
     parameter table and the AEM are written on a second thread (the core's CSV writer and
-    Arrow's release the GIL) while this one writes the attitude tables."""
+    Arrow's release the GIL) while this one writes the attitude tables. With ``frame`` other
+    than ``body``, the tables and the AEM are also written in that frame (attitude_NAME.csv,
+    .parquet, .aem and, smoothed, attitude_filter_NAME.csv: docs/products.md)."""
     f = run.filter_result
     main = smoothed if smoothed is not None else f
-    t_s, x, sigma = main.t_s, main.x, main.sigma
+    t_s = main.t_s
+    x, sigma = as_body(run, main.x, main.sigma)
     times = run.epoch + t_s
     stamps = times.utc_iso_bytes(6)
     rows = parameter_rows(t_s, run.summary["settings"]["parameter_step_s"])
@@ -132,33 +185,97 @@ def write_solution(
         attitude = attitude_columns(stamps, t_s, x, sigma)
         write_csv(staging / "attitude.csv", attitude)
         write_parquet(staging / "attitude.parquet", attitude)
+        if frame != BODY:
+            _write_frame_tables(staging, run, smoothed, (x, sigma), inputs, frame, aem_version)
         del attitude
         others.result()
     summary = dict(run.summary)
     summary["kind"] = "smoother" if smoothed is not None else "filter"
     summary["final"] = final_estimates(x[-1], sigma[-1])
-    summary["filter_final"] = final_estimates(f.x[-1], f.sigma[-1])
+    f_x, f_sigma = as_body(run, f.x[-1:], f.sigma[-1:])
+    summary["filter_final"] = final_estimates(f_x[-1], f_sigma[-1])
     (staging / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     orbit = Path(inputs["orbit"])
     shutil.copyfile(orbit, staging / f"{ORBIT_COPY}{orbit.suffix or '.tle'}")
     shutil.copyfile(inputs["spacecraft"], staging / SPACECRAFT_COPY)
 
 
-def _write_aem(staging, run, times, x, sigma, stamps, smoothed: bool, aem_version: int) -> None:
-    sigma_att_rad = sigma[:, DX_THETA]
-    write_aem(
-        staging / "attitude.aem",
+def _write_frame_tables(staging, run, smoothed, body, inputs, frame, aem_version) -> None:
+    """The attitude tables and the AEM in the frame ``frame`` (products.frame_output), from
+    the body's states ``body = (x, sigma)``; the frame the body was tied to from the filter's
+    own (in which it sits at its nominal mounting, known to the filter's sigma)."""
+    knowledge = load_knowledge(inputs["spacecraft"])
+    main = smoothed if smoothed is not None else run.filter_result
+    aligning = run.summary.get("body_from_sighting_frame", {}).get("frame")
+
+    def states(result, body_states):
+        return (result.x, result.sigma) if frame == aligning else body_states
+
+    x, sigma = states(main, body)
+    q_frame_body = frame_mounting(knowledge, frame, state_misalignment(x[-1]))
+    stamps = (run.epoch + main.t_s).utc_iso_bytes(6)
+    columns = frame_columns(frame, attitude_columns(stamps, main.t_s, x, sigma), q_frame_body)
+    write_csv(staging / f"attitude_{frame}.csv", columns)
+    write_parquet(staging / f"attitude_{frame}.parquet", columns)
+    q = np.column_stack([columns[f"q_{c}_{frame}_gcrs"] for c in "wxyz"])
+    omega = np.column_stack([columns[f"omega_{a}_{frame}_rad_s"] for a in "xyz"])
+    sigma_deg = np.column_stack([columns[f"sigma_att_{a}_{frame}_deg"] for a in "xyz"])
+    times = run.epoch + main.t_s
+    _write_aem(
+        staging,
+        run,
         times,
-        x[:, X_Q],
-        x[:, X_OMEGA],
+        None,
+        np.radians(sigma_deg),
+        stamps,
+        smoothed is not None,
+        aem_version,
+        name=f"attitude_{frame}.aem",
+        frame=(frame, q, omega),
+    )
+    if smoothed is not None:
+        f = run.filter_result
+        body = attitude_columns((run.epoch + f.t_s).utc_iso_bytes(6), f.t_s, f.x, f.sigma)
+        write_csv(
+            staging / f"attitude_filter_{frame}.csv", frame_columns(frame, body, q_frame_body)
+        )
+
+
+def _write_aem(
+    staging,
+    run,
+    times,
+    x,
+    sigma,
+    stamps,
+    smoothed: bool,
+    aem_version: int,
+    name: str = "attitude.aem",
+    frame=None,
+) -> None:
+    """The AEM of the body frame, or with ``frame = (name, q_frame_gcrs, omega_frame_rad_s)``
+    (``sigma`` then the frame's attitude sigmas, rad) of that frame."""
+    if frame is None:
+        sigma_att_rad = sigma[:, DX_THETA]
+        q, omega, frame_b = x[:, X_Q], x[:, X_OMEGA], "SC_BODY_1"
+    else:
+        sigma_att_rad = sigma
+        frame_b, q, omega = frame[0].upper(), frame[1], frame[2]
+    write_aem(
+        staging / name,
+        times,
+        q,
+        omega,
         object_name=run.summary.get("object_name") or run.summary["spacecraft"].upper(),
         object_id=run.summary.get("object_id") or "UNKNOWN",
         version=aem_version,
         stamps_utc=stamps,
+        segment_starts=segment_starts(times.seconds_since(run.epoch), run.summary),
         comments=(
             f"{'smoother' if smoothed else 'filter'} solution; median 1-sigma attitude "
             f"{np.median(np.degrees(sigma_att_rad).max(axis=1)):.3f} deg",
             "Attitude between epochs: propagate with attrecon attitude-at (the body spins",
             "about 7 deg/s; interpolation over long steps is inaccurate).",
         ),
+        frame_b=frame_b,
     )

@@ -41,11 +41,14 @@ from attrecon.scenario import Fault, Scenario
 from attrecon.simulation.sensors import find_crossings, horizon_crossing_function
 from attrecon.simulation.truth import Truth
 from attrecon.telemetry import (
+    ALL_COLUMNS,
     COLUMNS,
     KINDS,
-    OPTIONAL_COLUMNS,
+    SPINNER_KINDS,
+    TEXT_COLUMNS,
     VALUE_COLUMNS,
     Telemetry,
+    telemetry_columns,
     telemetry_rows,
     write_telemetry_columns,
 )
@@ -62,8 +65,14 @@ VALUE_NAMES = (
 _SUN, _MAG, _COIL, _GYRO = slice(0, 2), slice(2, 5), slice(5, 8), slice(8, 11)
 _CSS_DIODE, _CSS_CURRENT = 11, 12
 #: The faults act on the spinner's sensors; their truth list carries those sensors' columns.
-SPINNER_COLUMNS = tuple(name for name in COLUMNS[2:] if name not in OPTIONAL_COLUMNS)
+SPINNER_COLUMNS = COLUMNS[2:]
 _KIND = {name: code for code, name in enumerate(KINDS)}
+#: The kinds of the rows: the spinner's sensors, which the faults act on, and the gyro's and
+#: the photodiodes', which they carry along; the sightings pass by them
+#: (FaultedTelemetry.sightings).
+_ROW_KINDS = (*SPINNER_KINDS, "gyro", "css")
+#: The columns of the rows as written (a kind's group left out when it has no rows).
+_ROW_COLUMNS = (*COLUMNS, *VALUE_COLUMNS["gyro"], *VALUE_COLUMNS["css"])
 _STAGES = (
     ("mag_spike", "mag_stuck_axis", "mag_saturation", "mag_coil_offset", "sun_glint"),
     ("moon_in_horizon", "spurious_horizon"),
@@ -131,7 +140,8 @@ class _Rows:
         kind = np.zeros(len(tai), dtype=np.int8)
         for name, code in _KIND.items():
             kind[columns["kind"] == name] = code
-        values = np.column_stack([columns[name] for name in VALUE_NAMES]).reshape(
+        absent = np.full(len(tai), np.nan)
+        values = np.column_stack([columns.get(name, absent) for name in VALUE_NAMES]).reshape(
             -1, len(VALUE_NAMES)
         )
         ids = np.arange(len(tai))
@@ -154,13 +164,13 @@ class _Rows:
         edge[horizon] = np.where(self.earth_in[horizon], "in", "out")
         columns = {"time_utc": _utc(self.tai_ns), "kind": kinds, "horizon_edge": edge}
         columns.update({name: self.values[:, i] for i, name in enumerate(VALUE_NAMES)})
-        return {name: columns[name] for name in COLUMNS}
+        return {name: columns[name] for name in _ROW_COLUMNS}
 
     def telemetry(self) -> Telemetry:
         """The rows by sensor, in time order (as a reader without duplicate checks sees them)."""
         rows = self.take(np.argsort(self.tai_ns, kind="stable"))
         out = Telemetry.empty()
-        for name in KINDS:
+        for name in _ROW_KINDS:
             mine = rows.kind == _KIND[name]
             time, values = Time(rows.tai_ns[mine]), rows.values[mine]
             if name == "sun":
@@ -217,15 +227,54 @@ class FaultedTelemetry:
 
     rows: _Rows
     truth_list: dict[str, np.ndarray]
+    #: The sightings (Telemetry.sighting_*), which no fault touches.
+    sightings: Telemetry | None = None
 
     @cached_property
     def telemetry(self) -> Telemetry:
         """The rows by sensor, in time order."""
-        return self.rows.telemetry()
+        telemetry = self.rows.telemetry()
+        if self.sightings is not None:
+            for name in _SIGHTING_FIELDS:
+                setattr(telemetry, name, getattr(self.sightings, name))
+        return telemetry
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The rows as written: the faults' rows and the sightings merged in time order."""
+        columns = self.rows.columns()
+        if self.sightings is None or not len(self.sightings.sighting_time):
+            return columns
+        extra = telemetry_columns(self.sightings)
+        for table, n in ((columns, len(self.rows)), (extra, len(self.sightings.sighting_time))):
+            for name in ALL_COLUMNS:
+                if name not in table:
+                    table[name] = (
+                        np.full(n, None, dtype=object)
+                        if name in TEXT_COLUMNS
+                        else np.full(n, np.nan)
+                    )
+        tai = np.concatenate([self.rows.tai_ns, self.sightings.sighting_time.tai_ns])
+        order = np.argsort(tai, kind="stable")
+        return {
+            name: np.concatenate([np.asarray(columns[name], dtype=object), extra[name]])[order]
+            if name in TEXT_COLUMNS
+            else np.concatenate([columns[name], extra[name]])[order]
+            for name in ALL_COLUMNS
+        }
 
     def write(self, folder: Path, telemetry_format: str) -> None:
-        write_telemetry_columns(folder / f"telemetry.{telemetry_format}", self.rows.columns())
+        write_telemetry_columns(folder / f"telemetry.{telemetry_format}", self.columns())
         _write_truth_list(folder / TRUTH_FAULTS_FILE, self.truth_list)
+
+
+_SIGHTING_FIELDS = (
+    "sighting_time",
+    "sighting_frame",
+    "sighting_ref_ra_deg",
+    "sighting_ref_dec_deg",
+    "sighting_alpha_deg",
+    "sighting_beta_deg",
+)
 
 
 def check_faults(scenario: Scenario, duration_s: float, packets: bool) -> None:

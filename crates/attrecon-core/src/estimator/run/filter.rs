@@ -15,10 +15,10 @@ use super::RunStats;
 use crate::estimator::config::EstimatorConfig;
 use crate::estimator::dynamics::{invert_dynamic_transition, FilterDynamics};
 use crate::estimator::measurements::{
-    horizon_model, magnetometer_model, sun_sensor_model, HorizonGeometry,
+    horizon_model, magnetometer_model, sighting_model, sun_sensor_model, HorizonGeometry,
 };
 use crate::estimator::record::SmootherRecord;
-use crate::estimator::relabeling::BodyRelabeling;
+use crate::estimator::relabeling::{BodyRelabeling, GeneratorCache};
 use crate::estimator::srif::{innovation, srif_time_update_with_decay, TimeUpdateWork};
 use crate::estimator::state::{
     ErrorVector, ReferenceState, SqrtInfo, DYNAMIC_LEN, ERROR_LEN, FIELD_ERROR_LEN,
@@ -66,6 +66,8 @@ pub(super) struct Filter<'a> {
     pub(super) step_hint_s: Option<f64>,
     /// The relabeled reset's generator, when the configuration asks for it.
     pub(super) relabeling: Option<BodyRelabeling>,
+    /// The generator of the reference's parts after the last fold.
+    pub(super) generators: GeneratorCache,
     pub(super) record: Option<SmootherRecord>,
     pub(super) stats: RunStats,
 }
@@ -94,6 +96,7 @@ pub(super) enum Prediction {
     Sun(Predicted<2>),
     Magnetometer(Predicted<3>),
     Horizon(Predicted<1>),
+    Sighting(Predicted<2>),
     Refused(MeasurementStatus, usize),
 }
 
@@ -166,6 +169,23 @@ impl<'a> Filter<'a> {
                     Err(_) => Prediction::Refused(MeasurementStatus::RejectedGeometry, 1),
                 }
             }
+            MeasurementData::Sighting {
+                alpha_rad,
+                beta_rad,
+                direction_gcrs,
+                q_frame_body,
+                sigma_rad,
+                ..
+            } => match sighting_model(x, &direction_gcrs, &q_frame_body) {
+                Ok(p) => Prediction::Sighting(Predicted {
+                    observed: SVector::<f64, 2>::new(alpha_rad, beta_rad),
+                    predicted: p.value,
+                    jacobian: p.jacobian,
+                    sigma: SVector::<f64, 2>::repeat(sigma_rad),
+                    horizon_rate_rad_s: f64::NAN,
+                }),
+                Err(_) => Prediction::Refused(MeasurementStatus::RejectedGeometry, 2),
+            },
         })
     }
 
@@ -190,7 +210,13 @@ impl<'a> Filter<'a> {
         let passed = inn.chi_square <= self.gate[P];
         let used = passed && apply;
         if used {
-            householder::srif_measurement_update_fixed(&mut self.r, &mut self.z, &mut h, &mut y);
+            householder::srif_measurement_update_fixed_with(
+                self.simd,
+                &mut self.r,
+                &mut self.z,
+                &mut h,
+                &mut y,
+            );
             self.stats.measurements_used += 1;
         } else {
             self.stats.measurements_rejected += 1;
@@ -359,6 +385,7 @@ fn residual_values(prediction: &Prediction) -> [f64; 3] {
         Prediction::Sun(p) => put(p.observed.as_slice(), p.predicted.as_slice()),
         Prediction::Magnetometer(p) => put(p.observed.as_slice(), p.predicted.as_slice()),
         Prediction::Horizon(p) => put(p.observed.as_slice(), p.predicted.as_slice()),
+        Prediction::Sighting(p) => put(p.observed.as_slice(), p.predicted.as_slice()),
         Prediction::Refused(..) => {}
     }
     out
