@@ -15,10 +15,10 @@ from attrecon.rotations import compose, from_rotation_vector
 from attrecon.scenario import load_knowledge, load_scenario
 from attrecon.simulation.run import simulate
 from attrecon.simulation.sightings import load_catalog, radec_unit_vectors
-from attrecon.telemetry import ALL_COLUMNS, COLUMNS, off_boresight_deg, read_telemetry
+from attrecon.telemetry import COLUMNS, SIGHTING_COLUMNS, off_boresight_deg, read_telemetry
 from attrecon.times import Time
 
-HEADER = ",".join(ALL_COLUMNS)
+HEADER = ",".join((*COLUMNS, *SIGHTING_COLUMNS))
 FRAMES = {"payload": 4.0}
 
 

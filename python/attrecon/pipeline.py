@@ -14,6 +14,7 @@ import dataclasses
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from attrecon import __version__
 from attrecon.errors import AttreconError
 from attrecon.estimation.calibration import (
     check_compatible,
@@ -21,10 +22,12 @@ from attrecon.estimation.calibration import (
     read_calibration,
     write_calibration,
 )
+from attrecon.estimation.gyro import GyroRun, run_gyro_filter
 from attrecon.estimation.run import Reconstitution, run_filter, smooth_run
 from attrecon.io import check_output_folder, staged_folder
 from attrecon.orbit import load_orbit, orbit_object
 from attrecon.products.frame_output import check_frame
+from attrecon.products.gyro_writers import write_gyro_solution
 from attrecon.products.writers import (
     SOLUTION_PRODUCTS,
     write_filter_attitude,
@@ -47,7 +50,7 @@ def reconstitute(
     calibration_in: str | Path | None = None,
     calibration_out: str | Path | None = None,
     frame: str = "body",
-) -> Reconstitution:
+) -> Reconstitution | GyroRun:
     """Reconstitute one arc into ``out_dir`` (docs/products.md). ``calibration_in``: a
     calibration file of an earlier arc (or a leave-one-out prior) that the constants start
     from; ``calibration_out``: where to write this arc's (docs/models/calibration-carry.md);
@@ -58,6 +61,19 @@ def reconstitute(
     knowledge = load_knowledge(spacecraft_path)
     check_frame(knowledge, frame)
     check_output_folder(out_dir)
+    if knowledge.propagation == "gyro":
+        _check_gyro_options(smooth, frame, calibration_in, calibration_out)
+        telemetry, orbit = _read_inputs(telemetry_path, orbit_path, knowledge, progress)
+        gyro_run = run_gyro_filter(telemetry, orbit, knowledge, progress)
+        with staged_folder(Path(out_dir), SOLUTION_PRODUCTS) as staging:
+            write_gyro_solution(
+                staging,
+                gyro_run,
+                f"attrecon {__version__}",
+                {"orbit": Path(orbit_path), "spacecraft": Path(spacecraft_path)},
+            )
+        progress.stage(f"solution written to {out_dir}")
+        return gyro_run
     run = _run_filter(telemetry_path, orbit_path, knowledge, smooth, progress, calibration_in)
     # The products are staged beside the folder and moved in when all are complete. The
     # smoother runs on a second thread (the core releases the GIL) while the residuals and the
@@ -106,6 +122,8 @@ def calibrate(
     ``calibration_out`` writes the same file beside its products)."""
     spacecraft_path = _spacecraft_path(telemetry_path, spacecraft_path)
     knowledge = load_knowledge(spacecraft_path)
+    if knowledge.propagation == "gyro":
+        _check_gyro_options(True, "body", calibration_in, calibration_out)
     run = _run_filter(
         telemetry_path, orbit_path, knowledge, False, Progress(enabled=False), calibration_in
     )
@@ -140,6 +158,14 @@ def _run_filter(
     if calibration_in is not None:
         calibration = read_calibration(calibration_in)
         check_compatible(calibration, knowledge)
+    telemetry, orbit = _read_inputs(telemetry_path, orbit_path, knowledge, progress)
+    run = run_filter(telemetry, orbit, knowledge, progress, keep_record, calibration)
+    run.summary.update(orbit_object(orbit))
+    return run
+
+
+def _read_inputs(telemetry_path, orbit_path, knowledge: Knowledge, progress):
+    """The telemetry (bad rows dropped and counted) and the orbit."""
     telemetry = read_telemetry(
         telemetry_path,
         raw_field_range_nT=knowledge.magnetometer.raw_field_range_nT,
@@ -150,10 +176,23 @@ def _run_filter(
     progress.stage(
         f"telemetry: {telemetry.counts()} rows" + (f", {dropped} dropped" if dropped else "")
     )
-    orbit = load_orbit(orbit_path)
-    run = run_filter(telemetry, orbit, knowledge, progress, keep_record, calibration)
-    run.summary.update(orbit_object(orbit))
-    return run
+    return telemetry, load_orbit(orbit_path)
+
+
+def _check_gyro_options(smooth: bool, frame: str, calibration_in, calibration_out) -> None:
+    """Refuse what the gyro estimator (ground.propagation = 'gyro') does not do."""
+    if calibration_in is not None or calibration_out is not None:
+        raise AttreconError(
+            "the gyro estimator (ground.propagation = 'gyro') does not carry a calibration "
+            "between arcs; run it without --calibration-in and --calibration-out"
+        )
+    if not smooth:
+        raise AttreconError("the gyro estimator always smooths; run it without --no-smooth")
+    if frame != "body":
+        raise AttreconError(
+            f"the gyro estimator writes its attitude in the body frame; run it without "
+            f"--frame {frame}"
+        )
 
 
 def _write_calibration(run, knowledge, calibration_out, inputs, calibration_in) -> None:

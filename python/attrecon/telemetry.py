@@ -5,7 +5,7 @@ and value columns whose names carry their units:
 
 =================  ===========================================================================
 ``time_utc``       ISO 8601 UTC with ``Z`` (microseconds or finer)
-``kind``           ``sun``, ``mag``, ``horizon`` or ``coil``
+``kind``           ``sun``, ``mag``, ``horizon``, ``coil``, ``sighting``, ``gyro`` or ``css``
 ``sun_alpha_deg``  fine sun sensor angle ``atan2(s_x, s_z)`` in the sensor frame
 ``sun_beta_deg``   fine sun sensor angle ``atan2(s_y, s_z)``
 ``mag_x_nT`` ...   magnetometer reading, sensor axes
@@ -16,10 +16,14 @@ and value columns whose names carry their units:
 ``ref_dec_deg``
 ``sight_alpha_deg`` the source's angles in the frame, the sun sensor's convention (boresight
 ``sight_beta_deg``  the frame's +z)
+``gyro_x_rad_s``.. gyro rates in the gyro's own axes
+``css_diode``      the coarse sun sensor's photodiode (1 .. N, the spacecraft file's order)
+``css_current_mA`` that photodiode's current
 =================  ===========================================================================
 
-The five sighting columns are there when the file has ``sighting`` rows (a file without
-them may leave them out).
+The five sighting columns, the gyro's three and the photodiodes' two are there when the file
+has rows of their kind, each group after the eleven of the spinner's sensors in the order
+above (a file without such rows may leave them out).
 
 Cells that do not apply to a row's kind are empty (CSV) or null (Parquet). The reader never
 stops at a bad row: it drops it and counts it under a reason, so that a run can report what it
@@ -45,14 +49,19 @@ from attrecon.errors import TelemetryError
 from attrecon.io import atomic_path, csv_write_options
 from attrecon.times import Time, parse_utc_lenient, tai_ns_of_plain_utc
 
-KINDS = ("sun", "mag", "horizon", "coil", "sighting")
+KINDS = ("sun", "mag", "horizon", "coil", "sighting", "gyro", "css")
+#: The kinds of the spinner's sensors (fine sun sensor, magnetometer, horizon crossing
+#: indicator, coils): the archive and the fault injection handle these.
+SPINNER_KINDS = KINDS[:4]
 VALUE_COLUMNS = {
     "sun": ("sun_alpha_deg", "sun_beta_deg"),
     "mag": ("mag_x_nT", "mag_y_nT", "mag_z_nT"),
     "coil": ("coil_x_A_m2", "coil_y_A_m2", "coil_z_A_m2"),
     "sighting": ("ref_ra_deg", "ref_dec_deg", "sight_alpha_deg", "sight_beta_deg"),
+    "gyro": ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s"),
+    "css": ("css_diode", "css_current_mA"),
 }
-#: The columns of a file without sightings (ALL_COLUMNS adds the sightings').
+#: The columns of a file of the spinner's sensors alone.
 COLUMNS = (
     "time_utc",
     "kind",
@@ -62,13 +71,33 @@ COLUMNS = (
     *VALUE_COLUMNS["coil"],
 )
 SIGHTING_COLUMNS = ("frame", *VALUE_COLUMNS["sighting"])
-ALL_COLUMNS = (*COLUMNS, *SIGHTING_COLUMNS)
+#: The column groups of the other kinds: each written after COLUMNS, in KINDS order, only when
+#: the file has rows of its kind.
+OPTIONAL_GROUPS = {
+    "sighting": SIGHTING_COLUMNS,
+    "gyro": VALUE_COLUMNS["gyro"],
+    "css": VALUE_COLUMNS["css"],
+}
+OPTIONAL_COLUMNS = tuple(name for names in OPTIONAL_GROUPS.values() for name in names)
+#: Every column the format knows, in the order they are written.
+ALL_COLUMNS = (*COLUMNS, *OPTIONAL_COLUMNS)
 #: The text columns.
 TEXT_COLUMNS = ("time_utc", "kind", "horizon_edge", "frame")
 #: Plausibility bounds: a reading outside them is corrupt, not a measurement. The raw
 #: field's range is the spacecraft file's (``magnetometer.raw_field_range_nT``).
 MAX_SUN_ANGLE_DEG = 90.0
 MAX_COIL_DIPOLE_A_M2 = 1.0e3
+#: A MEMS gyro's range is a few thousand deg/s: beyond 50 rad/s (2900 deg/s) a reading is
+#: corrupt.
+MAX_GYRO_RATE_RAD_S = 50.0
+#: Photodiode numbers run 1 .. this; a current beyond ``MAX_CSS_CURRENT_MA`` in magnitude is
+#: corrupt.
+MAX_CSS_DIODE = 64
+MAX_CSS_CURRENT_MA = 1.0e5
+
+
+def _empty_time() -> Time:
+    return Time(np.zeros(0, dtype=np.int64))
 
 
 @dataclass
@@ -88,13 +117,20 @@ class Telemetry:
     rejected: Counter = field(default_factory=Counter)
     """Rows dropped, by reason."""
     reordered_rows: int = 0
-    sighting_time: Time = field(default_factory=lambda: Time(np.zeros(0, dtype=np.int64)))
+    sighting_time: Time = field(default_factory=_empty_time)
     sighting_frame: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=object))
     """The frame's name per sighting."""
     sighting_ref_ra_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
     sighting_ref_dec_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
     sighting_alpha_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
     sighting_beta_deg: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    gyro_time: Time = field(default_factory=_empty_time)
+    gyro_rad_s: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    """Gyro rates in the gyro's own axes."""
+    css_time: Time = field(default_factory=_empty_time)
+    css_diode: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """The photodiode of each reading, 1 .. N."""
+    css_current_mA: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @classmethod
     def empty(cls) -> Telemetry:
@@ -112,21 +148,30 @@ class Telemetry:
         )
 
     def counts(self) -> dict[str, int]:
-        """Rows per kind (sightings only when there are any)."""
+        """Rows by kind: the spinner's four always, the others' when there are any."""
         counts = {
             "sun": len(self.sun_time),
             "mag": len(self.mag_time),
             "horizon": len(self.horizon_time),
             "coil": len(self.coil_time),
         }
-        if len(self.sighting_time):
-            counts["sighting"] = len(self.sighting_time)
+        for kind in OPTIONAL_GROUPS:
+            if len(getattr(self, f"{kind}_time")):
+                counts[kind] = len(getattr(self, f"{kind}_time"))
         return counts
 
     def span(self) -> tuple[Time, Time]:
         """First and last measurement time over all sensors."""
-        times = (self.sun_time, self.mag_time, self.horizon_time, self.coil_time)
-        stamps = np.concatenate([t.tai_ns for t in (*times, self.sighting_time)])
+        times = (
+            self.sun_time,
+            self.mag_time,
+            self.horizon_time,
+            self.coil_time,
+            self.sighting_time,
+            self.gyro_time,
+            self.css_time,
+        )
+        stamps = np.concatenate([t.tai_ns for t in times])
         if stamps.size == 0:
             raise TelemetryError("the telemetry holds no usable measurement")
         return Time(stamps.min()), Time(stamps.max())
@@ -138,9 +183,10 @@ class Telemetry:
 
 def telemetry_rows(telemetry: Telemetry) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The rows of all sensors merged in time order (stable: at equal times, KINDS order):
-    their TAI nanoseconds, and every column but ``time_utc`` (the sighting columns only when
-    there are sightings)."""
-    columns = ALL_COLUMNS if len(telemetry.sighting_time) else COLUMNS
+    their TAI nanoseconds, and every column but ``time_utc`` (an optional group only when
+    there are rows of its kind)."""
+    present = [kind for kind in OPTIONAL_GROUPS if len(getattr(telemetry, f"{kind}_time"))]
+    columns = (*COLUMNS, *(name for kind in present for name in OPTIONAL_GROUPS[kind]))
     sightings = np.column_stack(
         [
             telemetry.sighting_ref_ra_deg,
@@ -160,11 +206,15 @@ def telemetry_rows(telemetry: Telemetry) -> tuple[np.ndarray, dict[str, np.ndarr
         ("horizon", telemetry.horizon_time, None),
         ("coil", telemetry.coil_time, telemetry.coil_dipole_body_A_m2),
         ("sighting", telemetry.sighting_time, sightings),
+        ("gyro", telemetry.gyro_time, telemetry.gyro_rad_s),
+        (
+            "css",
+            telemetry.css_time,
+            np.column_stack([telemetry.css_diode, telemetry.css_current_mA]).reshape(-1, 2),
+        ),
     ):
         n = len(np.atleast_1d(time.tai_ns))
-        block = {
-            name: np.full(n, np.nan) for name in columns if name.endswith(("_deg", "nT", "m2"))
-        }
+        block = {name: np.full(n, np.nan) for name in columns if name not in TEXT_COLUMNS}
         block["tai_ns"] = np.atleast_1d(time.tai_ns)
         block["kind"] = np.full(n, kind, dtype=object)
         block["horizon_edge"] = np.full(n, None, dtype=object)
@@ -195,7 +245,13 @@ def telemetry_columns(telemetry: Telemetry) -> dict[str, np.ndarray]:
 
 def _arrow_table(columns: dict[str, np.ndarray]) -> pa.Table:
     arrays = {}
-    for name in ALL_COLUMNS if "frame" in columns else COLUMNS:
+    kinds = set(np.asarray(columns["kind"], dtype=object).tolist())
+    # The sightings' group when the rows carry it (as telemetry_rows gives it); the gyro's and
+    # the photodiodes' only when some row is of their kind.
+    absent = {name for kind in ("gyro", "css") if kind not in kinds for name in VALUE_COLUMNS[kind]}
+    for name in ALL_COLUMNS:
+        if name in absent or name not in columns:
+            continue
         values = columns[name]
         if name in TEXT_COLUMNS:
             arrays[name] = pa.array(list(values), type=pa.string())
@@ -535,6 +591,43 @@ def read_telemetry(
     )
     if np.any(usable & (kinds == KINDS.index("sighting"))):
         _read_sightings(table, telemetry, select, sighting_fields_of_view_deg or {})
+
+    gyro = np.column_stack([_fast_numbers(table, n) for n in VALUE_COLUMNS["gyro"]])
+    gyro_ok = np.all(np.isfinite(gyro) & (np.abs(gyro) <= MAX_GYRO_RATE_RAD_S), axis=1)
+    telemetry.gyro_time, telemetry.gyro_rad_s = select(
+        "gyro", gyro, gyro_ok, f"rate missing, not a number or beyond {MAX_GYRO_RATE_RAD_S:g} rad/s"
+    )
+
+    diode = _fast_numbers(table, "css_diode")
+    current = _fast_numbers(table, "css_current_mA")
+    css_ok = (
+        np.isfinite(diode)
+        & (diode == np.round(diode))
+        & (diode >= 1)
+        & (diode <= MAX_CSS_DIODE)
+        & np.isfinite(current)
+        & (np.abs(current) <= MAX_CSS_CURRENT_MA)
+    )
+    rows = usable & (kinds == KINDS.index("css"))
+    bad = rows & ~css_ok
+    if bad.any():
+        rejected[
+            f"css: diode not a whole number in 1 .. {MAX_CSS_DIODE}, or current missing, "
+            f"not a number or beyond {MAX_CSS_CURRENT_MA:g} mA"
+        ] += int(bad.sum())
+    index = np.flatnonzero(rows & css_ok)
+    # Each photodiode is a sensor of its own: a duplicate is the same diode at the same time.
+    index = index[np.lexsort((index, diode[index], tai_ns[index]))]
+    duplicate = np.zeros(len(index), dtype=bool)
+    if len(index) > 1:
+        duplicate[1:] = (np.diff(tai_ns[index]) == 0) & (np.diff(diode[index]) == 0)
+    if duplicate.any():
+        rejected["css: duplicate time and diode"] += int(duplicate.sum())
+    index = index[~duplicate]
+    telemetry.css_time = Time(tai_ns[index])
+    telemetry.css_diode = diode[index].astype(np.int64)
+    telemetry.css_current_mA = current[index]
+
     if sum(telemetry.counts().values()) == 0:
         reasons = "; ".join(f"{n} {reason}" for reason, n in rejected.most_common())
         raise TelemetryError(f"{path} holds no usable measurement ({reasons or 'no rows'})")

@@ -19,7 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pa_parquet
 
 from attrecon.errors import ArchiveError
-from attrecon.telemetry import KINDS, Telemetry
+from attrecon.telemetry import KINDS, SPINNER_KINDS, Telemetry
 from attrecon.times import Time
 
 from .storage import sha256_bytes
@@ -88,12 +88,11 @@ def _sorted(rows: Rows) -> Rows:
 
 
 def rows_of(telemetry: Telemetry) -> Rows:
-    """The reader's clean rows as archive rows (time, kind order). Sightings are not among
-    them: the archive's day files carry the four sensor kinds only (docs/archive.md)."""
+    """The reader's clean rows as archive rows (time, kind order). Sightings, gyro rates and
+    photodiode currents are not among them: the archive's day files carry the spinner's four
+    sensor kinds only (docs/archive.md)."""
     blocks = []
-    for code, kind in enumerate(KINDS):
-        if kind == "sighting":
-            continue
+    for code, kind in enumerate(SPINNER_KINDS):
         time = getattr(telemetry, f"{kind}_time")
         n = len(np.atleast_1d(time.tai_ns))
         block = {name: np.full(n, np.nan) for name in VALUE_NAMES}

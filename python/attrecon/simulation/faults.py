@@ -44,7 +44,7 @@ from attrecon.telemetry import (
     ALL_COLUMNS,
     COLUMNS,
     KINDS,
-    SIGHTING_COLUMNS,
+    SPINNER_KINDS,
     TEXT_COLUMNS,
     VALUE_COLUMNS,
     Telemetry,
@@ -55,11 +55,24 @@ from attrecon.telemetry import (
 from attrecon.times import Time
 
 #: The value columns a row carries, in the order of ``_Rows.values``.
-VALUE_NAMES = (*VALUE_COLUMNS["sun"], *VALUE_COLUMNS["mag"], *VALUE_COLUMNS["coil"])
-_SUN, _MAG, _COIL = slice(0, 2), slice(2, 5), slice(5, 8)
+VALUE_NAMES = (
+    *VALUE_COLUMNS["sun"],
+    *VALUE_COLUMNS["mag"],
+    *VALUE_COLUMNS["coil"],
+    *VALUE_COLUMNS["gyro"],
+    *VALUE_COLUMNS["css"],
+)
+_SUN, _MAG, _COIL, _GYRO = slice(0, 2), slice(2, 5), slice(5, 8), slice(8, 11)
+_CSS_DIODE, _CSS_CURRENT = 11, 12
+#: The faults act on the spinner's sensors; their truth list carries those sensors' columns.
+SPINNER_COLUMNS = COLUMNS[2:]
 _KIND = {name: code for code, name in enumerate(KINDS)}
-#: The kinds the faults act on: the sightings pass by them (FaultedTelemetry.sightings).
-_SENSOR_KINDS = ("sun", "mag", "horizon", "coil")
+#: The kinds of the rows: the spinner's sensors, which the faults act on, and the gyro's and
+#: the photodiodes', which they carry along; the sightings pass by them
+#: (FaultedTelemetry.sightings).
+_ROW_KINDS = (*SPINNER_KINDS, "gyro", "css")
+#: The columns of the rows as written (a kind's group left out when it has no rows).
+_ROW_COLUMNS = (*COLUMNS, *VALUE_COLUMNS["gyro"], *VALUE_COLUMNS["css"])
 _STAGES = (
     ("mag_spike", "mag_stuck_axis", "mag_saturation", "mag_coil_offset", "sun_glint"),
     ("moon_in_horizon", "spurious_horizon"),
@@ -91,7 +104,7 @@ FAULT_COLUMNS = (
     "time_utc",
     "stop_utc",
     "rows",
-    *COLUMNS[2:],
+    *SPINNER_COLUMNS,
     *TRUE_COLUMNS,
 )
 
@@ -127,7 +140,10 @@ class _Rows:
         kind = np.zeros(len(tai), dtype=np.int8)
         for name, code in _KIND.items():
             kind[columns["kind"] == name] = code
-        values = np.column_stack([columns[name] for name in VALUE_NAMES]).reshape(-1, 8)
+        absent = np.full(len(tai), np.nan)
+        values = np.column_stack([columns.get(name, absent) for name in VALUE_NAMES]).reshape(
+            -1, len(VALUE_NAMES)
+        )
         ids = np.arange(len(tai))
         return cls(tai, kind, values, columns["horizon_edge"] == "in", ids, ids.copy(), tai)
 
@@ -148,13 +164,13 @@ class _Rows:
         edge[horizon] = np.where(self.earth_in[horizon], "in", "out")
         columns = {"time_utc": _utc(self.tai_ns), "kind": kinds, "horizon_edge": edge}
         columns.update({name: self.values[:, i] for i, name in enumerate(VALUE_NAMES)})
-        return {name: columns[name] for name in COLUMNS}
+        return {name: columns[name] for name in _ROW_COLUMNS}
 
     def telemetry(self) -> Telemetry:
         """The rows by sensor, in time order (as a reader without duplicate checks sees them)."""
         rows = self.take(np.argsort(self.tai_ns, kind="stable"))
         out = Telemetry.empty()
-        for name in KINDS[: len(_SENSOR_KINDS)]:
+        for name in _ROW_KINDS:
             mine = rows.kind == _KIND[name]
             time, values = Time(rows.tai_ns[mine]), rows.values[mine]
             if name == "sun":
@@ -163,8 +179,14 @@ class _Rows:
                 out.mag_time, out.mag_sensor_nT = time, values[:, _MAG]
             elif name == "horizon":
                 out.horizon_time, out.horizon_earth_in = time, rows.earth_in[mine]
-            else:
+            elif name == "coil":
                 out.coil_time, out.coil_dipole_body_A_m2 = time, values[:, _COIL]
+            elif name == "gyro":
+                out.gyro_time, out.gyro_rad_s = time, values[:, _GYRO]
+            else:
+                out.css_time = time
+                out.css_diode = values[:, _CSS_DIODE].astype(np.int64)
+                out.css_current_mA = values[:, _CSS_CURRENT]
         return out
 
 
@@ -223,11 +245,14 @@ class FaultedTelemetry:
         if self.sightings is None or not len(self.sightings.sighting_time):
             return columns
         extra = telemetry_columns(self.sightings)
-        n = len(self.rows)
-        for name in SIGHTING_COLUMNS:
-            columns[name] = (
-                np.full(n, None, dtype=object) if name == "frame" else np.full(n, np.nan)
-            )
+        for table, n in ((columns, len(self.rows)), (extra, len(self.sightings.sighting_time))):
+            for name in ALL_COLUMNS:
+                if name not in table:
+                    table[name] = (
+                        np.full(n, None, dtype=object)
+                        if name in TEXT_COLUMNS
+                        else np.full(n, np.nan)
+                    )
         tai = np.concatenate([self.rows.tai_ns, self.sightings.sighting_time.tai_ns])
         order = np.argsort(tai, kind="stable")
         return {
@@ -429,7 +454,7 @@ def _insert_pairs(context, fault, rows, log, t_in, t_out) -> _Rows:
     new = _Rows(
         tai_ns=tai,
         kind=np.full(2 * n, _KIND["horizon"], dtype=np.int8),
-        values=np.full((2 * n, 8), np.nan),
+        values=np.full((2 * n, len(VALUE_NAMES)), np.nan),
         earth_in=np.arange(2 * n) < n,
         row_id=ids,
         origin=np.full(2 * n, -1),
@@ -647,7 +672,7 @@ def _lines(fault: Fault | None, action: str, rows: _Rows, base: _Rows) -> dict:
         "time_utc": columns["time_utc"].astype(object),
         "stop_utc": np.full(n, None, dtype=object),
         "rows": np.ones(n, dtype=np.int64),
-        **{name: columns[name] for name in COLUMNS[2:]},
+        **{name: columns[name] for name in SPINNER_COLUMNS},
         "true_time_utc": _utc(rows.true_tai_ns).astype(object),
         "_tai": rows.tai_ns,
     }
