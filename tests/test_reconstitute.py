@@ -308,3 +308,38 @@ def test_without_the_sun_the_start_takes_the_field_and_the_limb(tmp_path, seed):
     assert metrics["attitude_error_deg"]["rms"] < NO_SUN_RMS_DEG
     assert metrics["fraction_outside_3sigma"] <= 0.01
     assert summary["fault_handling"]["restarts"] == []
+
+
+def test_without_the_sun_a_fault_in_the_first_window_leaves_the_start_to_the_next(tmp_path):
+    # The magnetometer's x axis stuck for the first 400 s: that window's fix fails the limb's
+    # test (or its cones), and the start takes a window after the fault.
+    sim = tmp_path / "sim"
+    simulate(load_scenario("alexis"), sim, duration_s=3600.0, seed=1)
+    spacecraft = sim / "spacecraft.toml"
+    text = spacecraft.read_text()
+    spacecraft.write_text(
+        text.replace("[sun_sensor]\navailable = true", "[sun_sensor]\navailable = false", 1)
+    )
+    table = pa_csv.read_csv(
+        sim / "telemetry.csv",
+        convert_options=pa_csv.ConvertOptions(
+            strings_can_be_null=True,
+            column_types={"time_utc": pa.string(), "horizon_edge": pa.string()},
+        ),
+    )
+    t_s = Time.from_utc(table.column("time_utc").to_numpy(zero_copy_only=False).astype(str))
+    t_s = t_s.seconds_since(t_s[0])
+    kind = table.column("kind").to_numpy(zero_copy_only=False).astype(str)
+    x = table.column("mag_x_nT").to_numpy(zero_copy_only=False).astype(float)
+    stuck = (kind == "mag") & (t_s < 400.0)
+    x = np.where(stuck, x[np.flatnonzero(stuck)[0]], x)
+    index = table.schema.get_field_index("mag_x_nT")
+    table = table.set_column(index, "mag_x_nT", pa.array(x, mask=np.isnan(x)))
+    pa_csv.write_csv(table, sim / "telemetry.csv")
+    reconstitute(sim / "telemetry.csv", sim / "orbit.tle", tmp_path / "rec")
+    summary = json.loads((tmp_path / "rec" / "summary.json").read_text())
+    assert summary["start"]["method"].startswith("spin axis from the field and horizon crossings")
+    assert summary["start"]["t_s"] >= 300.0
+    metrics = evaluate(Solution.load(tmp_path / "rec"), Truth.load(sim))
+    assert metrics["init_error_deg"] < 3.0
+    assert metrics["attitude_error_deg"]["rms"] < NO_SUN_RMS_DEG

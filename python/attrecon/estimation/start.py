@@ -208,6 +208,10 @@ def start_sun_horizon(stream: MeasurementStream, knowledge: Knowledge) -> Start 
 #: crossings (three turns; a slow spin needs more time for them).
 MAG_HORIZON_WINDOW_S = 300.0
 MAG_HORIZON_LONGEST_S = 1200.0
+#: Windows are tried one after another over this much of the data from where the fix is
+#: sought [s]: a fault in one window leaves the next; beyond an hour the search is the
+#: restart's (each restart seeks on from where the filter was lost).
+MAG_HORIZON_SEARCH_S = 3600.0
 #: It needs this many horizon crossings in the window and consecutive readings this close [s].
 MAG_HORIZON_CROSSINGS = 6
 MAG_HORIZON_STEP_S = 2.0
@@ -249,11 +253,29 @@ def _rotate_about(axis: np.ndarray, v: np.ndarray, angle: np.ndarray) -> np.ndar
 
 
 def start_mag_horizon(stream: MeasurementStream, knowledge: Knowledge) -> Start | None:
-    """No Sun: the spin axis in body axes from the field's turn, in GCRS from the field's cones
-    and the limb, each fix TRIAD of spin axis and field (module docstring). The axis in GCRS
-    is found on a grid over the sphere; then, with the attitudes it gives, the magnetometer's
-    bias is taken out (the centre of the field's circle in body axes) and the axis found again
-    on a fine grid about the first."""
+    """No Sun: the first window of the data, one after another ``MAG_HORIZON_WINDOW_S`` apart
+    for up to ``MAG_HORIZON_SEARCH_S``, that makes a fix (:func:`_mag_horizon_fix`): a window a
+    fault falls in (a stuck axis, a burst of false crossings) fails the limb's test, and the
+    next one is tried."""
+    mag_t = stream.t_s[stream.of_kind(MAG)]
+    if len(mag_t) == 0:
+        return None
+    for begin_s in np.arange(mag_t[0], mag_t[0] + MAG_HORIZON_SEARCH_S, MAG_HORIZON_WINDOW_S):
+        first = int(np.searchsorted(stream.t_s, begin_s))
+        if first >= len(stream.t_s):
+            break
+        fix = _mag_horizon_fix(stream.part(slice(first, None)), knowledge)
+        if fix is not None:
+            return fix
+    return None
+
+
+def _mag_horizon_fix(stream: MeasurementStream, knowledge: Knowledge) -> Start | None:
+    """The fix of the data's first window: the spin axis in body axes from the field's turn, in
+    GCRS from the field's cones and the limb, each fix TRIAD of spin axis and field (module
+    docstring). The axis in GCRS is found on a grid over the sphere; then, with the attitudes
+    it gives, the magnetometer's bias is taken out (the centre of the field's circle in body
+    axes) and the axis found again on a fine grid about the first."""
     window = _MagHorizonWindow.of(stream, knowledge)
     if window is None:
         return None
@@ -474,6 +496,7 @@ def deterministic_start(stream: MeasurementStream, knowledge: Knowledge) -> Star
             "no deterministic start: the telemetry has neither a sun and magnetometer reading at "
             "the same time (twice, a few seconds apart), nor two horizon crossing pairs with a "
             f"sun reading, nor {MAG_HORIZON_CROSSINGS} horizon crossings and steady magnetometer "
-            f"readings within {MAG_HORIZON_LONGEST_S:g} s that fix the spin axis"
+            f"readings within {MAG_HORIZON_LONGEST_S:g} s that fix the spin axis (sought over "
+            f"the first {MAG_HORIZON_SEARCH_S:g} s of the data)"
         )
     return start
