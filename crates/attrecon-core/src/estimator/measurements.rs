@@ -90,6 +90,26 @@ fn sensor_matrix(q_mis: &Quaternion, q_nominal: &Quaternion) -> Matrix3<f64> {
     q_mis.multiply(q_nominal).to_dcm()
 }
 
+/// The sun sensor's angles `[α, β] = [atan2(x, z), atan2(y, z)]` of a direction in sensor
+/// axes (boresight +z); the sightings use the same convention.
+fn angles(s: &Vector3<f64>) -> Vector2<f64> {
+    Vector2::new(s.x.atan2(s.z), s.y.atan2(s.z))
+}
+
+/// `∂[α, β]/∂s` of [`angles`].
+fn d_angles_d_direction(s: &Vector3<f64>) -> SMatrix<f64, 2, 3> {
+    let xz = s.x * s.x + s.z * s.z;
+    let yz = s.y * s.y + s.z * s.z;
+    SMatrix::<f64, 2, 3>::new(
+        s.z / xz,
+        0.0,
+        -s.x / xz, //
+        0.0,
+        s.z / yz,
+        -s.y / yz,
+    )
+}
+
 /// Fine sun sensor angles `[α, β]` (rad) and their Jacobian, for the Sun direction `sun_gcrs`
 /// (unit, GCRS) and the nominal mounting `q_sun_body_nominal`.
 pub fn sun_sensor_model(
@@ -103,16 +123,7 @@ pub fn sun_sensor_model(
     if s.z.is_nan() || s.z <= 0.0 {
         return Err(GeometryError::SunBehindSensor { s_z: s.z });
     }
-    let xz = s.x * s.x + s.z * s.z;
-    let yz = s.y * s.y + s.z * s.z;
-    let d_angles_ds = SMatrix::<f64, 2, 3>::new(
-        s.z / xz,
-        0.0,
-        -s.x / xz, //
-        0.0,
-        s.z / yz,
-        -s.y / yz,
-    );
+    let d_angles_ds = d_angles_d_direction(&s);
     let mut jacobian = SMatrix::<f64, 2, ERROR_LEN>::zeros();
     jacobian
         .fixed_view_mut::<2, 3>(0, DX_THETA)
@@ -121,7 +132,7 @@ pub fn sun_sensor_model(
         .fixed_view_mut::<2, 3>(0, DX_THETA_SUN)
         .copy_from(&(d_angles_ds * skew(&s)));
     Ok(Prediction {
-        value: Vector2::new(s.x.atan2(s.z), s.y.atan2(s.z)),
+        value: angles(&s),
         jacobian,
     })
 }
@@ -140,22 +151,13 @@ pub fn sighting_model(
     if s.z.is_nan() || s.z <= 0.0 {
         return Err(GeometryError::SourceBehindFrame { s_z: s.z });
     }
-    let xz = s.x * s.x + s.z * s.z;
-    let yz = s.y * s.y + s.z * s.z;
-    let d_angles_ds = SMatrix::<f64, 2, 3>::new(
-        s.z / xz,
-        0.0,
-        -s.x / xz, //
-        0.0,
-        s.z / yz,
-        -s.y / yz,
-    );
+    let d_angles_ds = d_angles_d_direction(&s);
     let mut jacobian = SMatrix::<f64, 2, ERROR_LEN>::zeros();
     jacobian
         .fixed_view_mut::<2, 3>(0, DX_THETA)
         .copy_from(&(d_angles_ds * a_frame_body * skew(&s_body)));
     Ok(Prediction {
-        value: Vector2::new(s.x.atan2(s.z), s.y.atan2(s.z)),
+        value: angles(&s),
         jacobian,
     })
 }
